@@ -1,0 +1,339 @@
+"""Expert demonstration datasets: generation, atomic files, validated loading.
+
+Layout of a dataset directory::
+
+    DIR/train.npz      one file per split (a zip of .npy arrays plus a JSON header)
+    DIR/test.npz
+    DIR/manifest.json  schema version, seed, counts by outcome, planner, parameters, wall time
+
+Each split file holds the trajectories concatenated along time with offsets, and a JSON header
+(``header.json`` entry) with the file's magic, schema version, split name and, per
+demonstration, the full scenario geometry (so a demonstration can be used without the code
+that drew it), outcome, attempt and seed.
+
+Seeds. Demonstration ``i`` of split ``s`` uses the scenario seed
+``SeedSequence([seed, SPLIT_IDS[s], i, attempt])``; ``attempt`` starts at 0 and grows only when
+the planner finds no path (then the scenario is resampled and the failure counted). Work items
+are independent, so the bytes of the split files do not depend on ``--workers``; zip entries
+carry a fixed timestamp. Only ``manifest.json`` records wall time and the worker count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+import tempfile
+import time
+import zipfile
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from asv.errors import DatasetError
+from asv.expert import RrtStarPdExpert
+from asv.harbour import HarbourConfig, Scenario, make_scenario, scenario_from_dict, scenario_to_dict
+from asv.planner import PlannerConfig
+from asv.sim import Episode, PlantConfig, run_episode
+from asv.vessel import CYBERSHIP_II, VesselParams
+
+SCHEMA_VERSION = 1
+MAGIC = "asv-docking-demonstrations"
+SPLIT_IDS = {"train": 0, "test": 1}
+_ARRAYS = ("t", "eta", "nu", "tau")
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """One recorded expert run with its environment."""
+
+    scenario: Scenario
+    t: np.ndarray  # (N+1,) s
+    eta: np.ndarray  # (N+1, 3) x, y (m), psi (rad)
+    nu: np.ndarray  # (N+1, 3) u, v (m/s), r (rad/s)
+    tau: np.ndarray  # (N, 3) applied force
+    path: np.ndarray  # (P, 2) RRT* path with the final approach, m
+    outcome: str
+    index: int  # position in the split
+    attempt: int  # how many planner failures were resampled before this one
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """What ``asvdock generate`` produces."""
+
+    n_train: int = 500
+    n_test: int = 50
+    seed: int = 0
+    max_attempts: int = 20  # planner failures tolerated per demonstration before giving up
+    harbour: HarbourConfig = dataclasses.field(default_factory=HarbourConfig)
+    planner: PlannerConfig = dataclasses.field(default_factory=PlannerConfig)
+    plant: PlantConfig = dataclasses.field(default_factory=PlantConfig)
+    vessel: VesselParams = CYBERSHIP_II
+
+    def __post_init__(self) -> None:
+        if self.n_train < 0 or self.n_test < 0 or self.max_attempts < 1:
+            raise DatasetError(
+                f"n_train={self.n_train}, n_test={self.n_test} must be >= 0 and "
+                f"max_attempts={self.max_attempts} >= 1"
+            )
+
+
+def scenario_seed(seed: int, split: str, index: int, attempt: int = 0) -> int:
+    """The scenario seed of demonstration ``index`` of ``split`` (see the module docstring)."""
+    if split not in SPLIT_IDS:
+        raise DatasetError(f"unknown split {split!r}; known: {sorted(SPLIT_IDS)}")
+    seq = np.random.SeedSequence([int(seed), SPLIT_IDS[split], int(index), int(attempt)])
+    return int(seq.generate_state(1, dtype=np.uint32)[0])
+
+
+def _record_one(job: tuple[GenerationConfig, str, int]) -> tuple[dict, list[str]]:
+    """Plan and fly demonstration ``index`` of ``split``; returns it and the failed outcomes."""
+    config, split, index = job
+    expert = RrtStarPdExpert(config.vessel, config.planner)
+    failures: list[str] = []
+    for attempt in range(config.max_attempts):
+        seed = scenario_seed(config.seed, split, index, attempt)
+        scenario = make_scenario(seed, config.harbour, config.vessel)
+        episode = run_episode(scenario, expert, config.plant, config.vessel)
+        if episode.outcome == "planner_failure":
+            failures.append(episode.outcome)
+            continue
+        return _pack(episode, scenario, index, attempt), failures
+    raise DatasetError(
+        f"{split}[{index}]: the planner failed {config.max_attempts} times in a row; "
+        "check the harbour and planner configuration"
+    )
+
+
+def _pack(episode: Episode, scenario: Scenario, index: int, attempt: int) -> dict:
+    return {
+        "meta": {
+            "index": index,
+            "attempt": attempt,
+            "outcome": episode.outcome,
+            "scenario": scenario_to_dict(scenario),
+        },
+        "t": episode.t,
+        "eta": episode.eta,
+        "nu": episode.nu,
+        "tau": episode.tau,
+        "path": episode.path if episode.path is not None else np.zeros((0, 2)),
+    }
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write through a temporary file in the same directory, then rename over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _write_split(path: Path, split: str, records: list[dict], config: GenerationConfig) -> None:
+    arrays: dict[str, np.ndarray] = {}
+    for key in (*_ARRAYS, "path"):
+        parts = [np.asarray(r[key], dtype=np.float64) for r in records]
+        lengths = np.array([len(p) for p in parts], dtype=np.int64)
+        arrays[f"{key}_offsets"] = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        width = 2 if key == "path" else (1 if key == "t" else 3)
+        shape = (0,) if width == 1 else (0, width)
+        arrays[key] = np.concatenate(parts) if parts else np.zeros(shape)
+    header = {
+        "magic": MAGIC,
+        "schema_version": SCHEMA_VERSION,
+        "split": split,
+        "count": len(records),
+        "seed": config.seed,
+        "demonstrations": [r["meta"] for r in records],
+    }
+
+    def write(f):
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            info = zipfile.ZipInfo("header.json", date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            zf.writestr(info, json.dumps(header, sort_keys=True))
+            for key in sorted(arrays):
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.ascontiguousarray(arrays[key]))
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                zf.writestr(info, buf.getvalue())
+
+    _atomic_write(path, write)
+
+
+def generate(
+    out_dir: str | Path,
+    config: GenerationConfig | None = None,
+    workers: int = 1,
+    progress: bool = True,
+) -> dict:
+    """Generate the expert dataset into ``out_dir``; returns the manifest.
+
+    Parameters
+    ----------
+    out_dir : path
+        Directory to write ``train.npz``, ``test.npz`` and ``manifest.json`` into.
+    config : GenerationConfig, optional
+    workers : int
+        Worker processes; the split files are byte-identical for any value.
+    progress : bool
+        Show a progress bar (tqdm, on stderr).
+    """
+    from tqdm import tqdm
+
+    config = config or GenerationConfig()
+    if workers < 1:
+        raise DatasetError(f"workers must be >= 1, got {workers}")
+    out = Path(out_dir)
+    start = time.perf_counter()
+    jobs = [(config, "train", i) for i in range(config.n_train)]
+    jobs += [(config, "test", i) for i in range(config.n_test)]
+    results: list[tuple[dict, list[str]]] = []
+    bar = tqdm(total=len(jobs), desc="expert demonstrations", unit="demo", disable=not progress)
+    if workers == 1:
+        for job in jobs:
+            results.append(_record_one(job))
+            bar.update()
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for result in pool.imap(_record_one, jobs, chunksize=2):
+                results.append(result)
+                bar.update()
+    bar.close()
+
+    manifest_splits = {}
+    for split, n in (("train", config.n_train), ("test", config.n_test)):
+        part = results[:n] if split == "train" else results[config.n_train :]
+        records = [r for r, _ in part]
+        _write_split(out / f"{split}.npz", split, records, config)
+        outcomes = Counter(r["meta"]["outcome"] for r in records)
+        failures = Counter(f for _, fails in part for f in fails)
+        manifest_splits[split] = {
+            "file": f"{split}.npz",
+            "count": len(records),
+            "outcomes": dict(sorted(outcomes.items())),
+            "planner_failures": int(failures.get("planner_failure", 0)),
+            "resampled_scenarios": int(sum(len(f) for _, f in part)),
+            "docked_fraction": (outcomes.get("docked", 0) / len(records)) if records else None,
+        }
+    manifest = {
+        "magic": MAGIC,
+        "schema_version": SCHEMA_VERSION,
+        "seed": config.seed,
+        "splits": manifest_splits,
+        "planner": {"name": "RRTstar", "library": "ompl", **dataclasses.asdict(config.planner)},
+        "vessel": dataclasses.asdict(config.vessel),
+        "harbour": dataclasses.asdict(config.harbour),
+        "plant": dataclasses.asdict(config.plant),
+        "workers": workers,
+        "wall_time_s": round(time.perf_counter() - start, 3),
+    }
+    _atomic_write(
+        out / "manifest.json",
+        lambda f: f.write(json.dumps(manifest, indent=2, sort_keys=True).encode()),
+    )
+    return manifest
+
+
+def load(directory: str | Path, split: str) -> list[Demonstration]:
+    """Load the demonstrations of ``split`` from a dataset directory.
+
+    Raises
+    ------
+    DatasetError
+        One line naming the file: missing, truncated, foreign, of an unknown schema version,
+        or with inconsistent contents.
+    """
+    if split not in SPLIT_IDS:
+        raise DatasetError(f"unknown split {split!r}; known: {sorted(SPLIT_IDS)}")
+    path = Path(directory) / f"{split}.npz"
+    if not path.is_file():
+        raise DatasetError(f"{path}: no such dataset file")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            if "header.json" not in names:
+                raise DatasetError(f"{path}: not an asv-docking dataset (no header)")
+            header = json.loads(zf.read("header.json"))
+            if not isinstance(header, dict) or header.get("magic") != MAGIC:
+                raise DatasetError(f"{path}: not an asv-docking dataset (wrong magic)")
+            version = header.get("schema_version")
+            if version != SCHEMA_VERSION:
+                raise DatasetError(
+                    f"{path}: schema version {version!r} is not supported (this code reads "
+                    f"version {SCHEMA_VERSION})"
+                )
+            arrays = {}
+            for key in (*_ARRAYS, "path"):
+                for name in (key, f"{key}_offsets"):
+                    if f"{name}.npy" not in names:
+                        raise DatasetError(f"{path}: missing array {name!r}")
+                    arrays[name] = np.lib.format.read_array(
+                        io.BytesIO(zf.read(f"{name}.npy")), allow_pickle=False
+                    )
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, json.JSONDecodeError) as exc:
+        if isinstance(exc, DatasetError):
+            raise
+        raise DatasetError(f"{path}: corrupt or truncated ({type(exc).__name__}: {exc})") from exc
+    metas = header.get("demonstrations", [])
+    if header.get("split") != split or header.get("count") != len(metas):
+        raise DatasetError(f"{path}: header does not match split {split!r} or its count")
+    for key in (*_ARRAYS, "path"):
+        offsets = arrays[f"{key}_offsets"]
+        if (
+            len(offsets) != len(metas) + 1
+            or offsets[-1] != len(arrays[key])
+            or np.any(np.diff(offsets) < 0)
+        ):
+            raise DatasetError(f"{path}: offsets of {key!r} do not match the data")
+    demos = []
+    try:
+        for k, meta in enumerate(metas):
+            part = {
+                key: arrays[key][arrays[f"{key}_offsets"][k] : arrays[f"{key}_offsets"][k + 1]]
+                for key in (*_ARRAYS, "path")
+            }
+            demos.append(
+                Demonstration(
+                    scenario=scenario_from_dict(meta["scenario"]),
+                    outcome=str(meta["outcome"]),
+                    index=int(meta["index"]),
+                    attempt=int(meta["attempt"]),
+                    **part,
+                )
+            )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DatasetError(f"{path}: malformed demonstration record ({exc})") from exc
+    return demos
+
+
+def load_manifest(directory: str | Path) -> dict:
+    """Read and check ``manifest.json`` of a dataset directory."""
+    path = Path(directory) / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise DatasetError(f"{path}: no such file") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(manifest, dict) or manifest.get("magic") != MAGIC:
+        raise DatasetError(f"{path}: not an asv-docking manifest")
+    if manifest.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetError(f"{path}: schema version {manifest.get('schema_version')!r} unknown")
+    return manifest

@@ -1,0 +1,24 @@
+"""The project's exception hierarchy, in one place.
+
+Every error a user can cause (bad configuration, corrupt file, impossible scenario) is one of
+these, so a command line can print a one-line message and exit non-zero, and a library user can
+catch ``AsvError`` alone.
+"""
+
+from __future__ import annotations
+
+
+class AsvError(Exception):
+    """Base class of all errors raised on purpose by asv-docking."""
+
+
+class ConfigurationError(AsvError, ValueError):
+    """A configuration that cannot work (values carried in the message)."""
+
+
+class ScenarioError(AsvError):
+    """A scenario could not be built (for example no free spawn pose exists)."""
+
+
+class DatasetError(AsvError):
+    """A dataset file is missing, truncated, foreign or of an unknown schema version."""

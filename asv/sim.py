@@ -1,0 +1,234 @@
+"""Closed-loop simulation of any controller against the same plant.
+
+The controller protocol is deliberately tiny (like Gymnasium's ``Env``, the other way round):
+
+* ``reset(scenario)``: called once before the episode (plan, build solvers, ...);
+* ``act(t, state) -> tau``: generalised force (3,) for ``state`` = [x, y, psi, u, v, r];
+* optionally ``planned_path`` (an (P, 2) array or None) and ``step_diagnostics() -> dict`` of
+  scalars (solve time, solver status, ...) read after every ``act``.
+
+The plant integrates the vessel model generated from the one symbolic definition in
+:mod:`asv.vessel`, with what a controller does not know: actuator saturation (always), optional
+first-order thruster lag, a constant current and random force gusts (seeded). Outcomes are kept
+apart: ``docked``, ``collision``, ``timeout``, ``planner_failure``, ``controller_error`` and
+``invalid_state`` (NaN or infinite state or force).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from asv.errors import ConfigurationError
+from asv.harbour import DockingTolerance, Scenario
+from asv.planner import PlanningFailure
+from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, lag_thrust, wrap_angle
+
+OUTCOMES = (
+    "docked",
+    "collision",
+    "timeout",
+    "planner_failure",
+    "controller_error",
+    "invalid_state",
+)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What :func:`run_episode` needs of a controller."""
+
+    def reset(self, scenario: Scenario) -> None: ...
+
+    def act(self, t: float, state: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Environmental disturbances; all off by default (calm water)."""
+
+    current: tuple[float, float] = (0.0, 0.0)  # m/s, constant current in the world frame
+    gust_std: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N, N, N m: gust force std per DOF
+    gust_period: float = 2.0  # s, a new random body-frame gust force is drawn this often
+    seed: int = 0  # seeds the gusts
+
+    @classmethod
+    def named(cls, name: str, seed: int = 0) -> Disturbance:
+        """Preset by name: ``calm``, ``current`` (0.05 m/s across the waterway and 0.05 m/s
+        along it) or ``gusts`` (0.3 N, 0.2 N, 0.1 N m std every 2 s)."""
+        presets = {
+            "calm": cls(seed=seed),
+            "current": cls(current=(0.05, -0.05), seed=seed),
+            "gusts": cls(gust_std=(0.3, 0.2, 0.1), seed=seed),
+        }
+        if name not in presets:
+            raise ConfigurationError(f"unknown disturbance {name!r}; known: {sorted(presets)}")
+        return presets[name]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """How the plant is simulated."""
+
+    dt: float = 0.1  # s, control period (the force is held over it)
+    substeps: int = 2  # RK4 sub-steps per control period
+    max_time: float = 150.0  # s before the episode is a timeout
+    thrust_time_constant: float | None = None  # s; None takes the vessel's own value
+    disturbance: Disturbance = field(default_factory=Disturbance)
+    tolerance: DockingTolerance = field(default_factory=DockingTolerance)
+
+    def __post_init__(self) -> None:
+        if self.dt <= 0 or self.substeps < 1 or self.max_time <= 0:
+            raise ConfigurationError(
+                f"dt, substeps and max_time must be positive, got {self.dt}, {self.substeps}, "
+                f"{self.max_time}"
+            )
+
+
+@dataclass(frozen=True)
+class Episode:
+    """Record of one closed-loop run.
+
+    Arrays have one row per control step k = 0..N (``tau`` and ``diagnostics`` N rows: the
+    force applied from t[k] to t[k+1]).
+    """
+
+    t: np.ndarray  # (N+1,) s
+    eta: np.ndarray  # (N+1, 3) x, y (m), psi (rad, wrapped)
+    nu: np.ndarray  # (N+1, 3) u, v (m/s), r (rad/s)
+    tau: np.ndarray  # (N, 3) applied (saturated, lagged) force
+    tau_cmd: np.ndarray  # (N, 3) commanded force, before saturation and lag
+    outcome: str
+    path: np.ndarray | None  # (P, 2) the controller's planned path, if it has one
+    diagnostics: dict[str, np.ndarray]  # per-step controller diagnostics, (N,) each
+    message: str = ""  # why an error outcome happened
+    reset_seconds: float = 0.0  # wall time of controller.reset (planning, solver build)
+    step_seconds: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) act() time
+
+    def __post_init__(self) -> None:
+        if self.outcome not in OUTCOMES:
+            raise ConfigurationError(f"unknown outcome {self.outcome!r}; known: {OUTCOMES}")
+        n = len(self.t)
+        if self.eta.shape != (n, 3) or self.nu.shape != (n, 3):
+            raise ConfigurationError(
+                f"eta {self.eta.shape} and nu {self.nu.shape} must be ({n}, 3) to match t"
+            )
+        if self.tau.shape != (max(n - 1, 0), 3):
+            raise ConfigurationError(f"tau {self.tau.shape} must be ({n - 1}, 3)")
+
+    @property
+    def docked(self) -> bool:
+        return self.outcome == "docked"
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1]) if len(self.t) else 0.0
+
+
+def run_episode(
+    scenario: Scenario,
+    controller: Controller,
+    plant: PlantConfig | None = None,
+    vessel: VesselParams = CYBERSHIP_II,
+) -> Episode:
+    """Run ``controller`` from the scenario's spawn, at rest, until an outcome.
+
+    Terminates on docked (the harbour's docked predicate), collision (footprint against the
+    obstacles at every step), timeout, or an error. A controller that raises is recorded as
+    ``controller_error`` (``planner_failure`` when its planner gave up), never propagated.
+    """
+    plant = plant or PlantConfig()
+    model = VesselModel(vessel)
+    lag = (
+        vessel.thrust_time_constant
+        if plant.thrust_time_constant is None
+        else (plant.thrust_time_constant)
+    )
+    dist = plant.disturbance
+    rng = np.random.default_rng(dist.seed)
+    gust_every = max(1, round(dist.gust_period / plant.dt))
+    gust = np.zeros(3)
+    current = np.asarray(dist.current, dtype=float)
+
+    state = np.array([*scenario.spawn, 0.0, 0.0, 0.0], dtype=float)
+    states, taus, cmds, diags, step_times = [state.copy()], [], [], [], []
+    tau_actual = np.zeros(3)
+    outcome, message, path = "timeout", "", None
+
+    t0 = time.perf_counter()
+    try:
+        controller.reset(scenario)
+    except PlanningFailure as exc:
+        outcome, message = "planner_failure", str(exc)
+    except Exception as exc:  # noqa: BLE001 - any controller error is a recorded outcome
+        outcome, message = "controller_error", f"reset: {type(exc).__name__}: {exc}"
+    reset_seconds = time.perf_counter() - t0
+    if outcome == "timeout":
+        path = getattr(controller, "planned_path", None)
+        n_steps = int(math.ceil(plant.max_time / plant.dt - 1e-9))
+        for k in range(n_steps):
+            t = k * plant.dt
+            if scenario.in_collision(state):
+                outcome = "collision"
+                break
+            if scenario.is_docked(state[:3], state[3:], plant.tolerance):
+                outcome = "docked"
+                break
+            s0 = time.perf_counter()
+            try:
+                cmd = np.asarray(controller.act(t, state.copy()), dtype=float).reshape(3)
+            except Exception as exc:  # noqa: BLE001
+                outcome, message = (
+                    "controller_error",
+                    f"act at t={t:.2f}: {type(exc).__name__}: {exc}",
+                )
+                break
+            step_times.append(time.perf_counter() - s0)
+            if not np.all(np.isfinite(cmd)):
+                outcome, message = "invalid_state", f"non-finite force {cmd} at t={t:.2f}"
+                break
+            get_diag = getattr(controller, "step_diagnostics", None)
+            diags.append(dict(get_diag()) if get_diag else {})
+            tau_sat = model.saturate(cmd)
+            tau_actual = lag_thrust(tau_actual, tau_sat, plant.dt, lag) if lag else tau_sat
+            if k % gust_every == 0 and any(dist.gust_std):
+                gust = rng.normal(0.0, dist.gust_std)
+            state = model.step(
+                state, tau_actual, plant.dt, current=current, tau_ext=gust, substeps=plant.substeps
+            )
+            cmds.append(cmd)
+            taus.append(tau_actual.copy())
+            states.append(state.copy())
+            if not np.all(np.isfinite(state)):
+                outcome, message = "invalid_state", f"non-finite state at t={t + plant.dt:.2f}"
+                break
+        else:
+            # The loop ran out: check the final state once more before calling it a timeout.
+            if scenario.in_collision(state):
+                outcome = "collision"
+            elif scenario.is_docked(state[:3], state[3:], plant.tolerance):
+                outcome = "docked"
+    states_arr = np.array(states)
+    states_arr[:, 2] = wrap_angle(states_arr[:, 2])
+    n = len(states_arr)
+    keys = sorted({key for d in diags for key in d})
+    diagnostics = {
+        key: np.array([float(d.get(key, np.nan)) for d in diags], dtype=float) for key in keys
+    }
+    return Episode(
+        t=np.arange(n) * plant.dt,
+        eta=states_arr[:, :3],
+        nu=states_arr[:, 3:],
+        tau=np.array(taus).reshape(-1, 3),
+        tau_cmd=np.array(cmds).reshape(-1, 3),
+        outcome=outcome,
+        path=None if path is None else np.asarray(path, dtype=float),
+        diagnostics=diagnostics,
+        message=message,
+        reset_seconds=reset_seconds,
+        step_seconds=np.array(step_times),
+    )

@@ -1,0 +1,297 @@
+"""Speed of the MEDIRL inner loop: soft value iteration plus expected SVF, batched vs per sample.
+
+Run ``python -m benchmarks.irl_speed [--batch 16 --grid 40 --horizon 60 --repeats 7]``.
+
+Three implementations of the same computation (a batch of reward maps, one start cell and one
+horizon per sample, as in a MEDIRL training step) are timed in the same process, with one
+torch thread and with torch's default number of threads:
+
+* ``batched``: ``irl.mdp.soft_value_iteration`` over the whole batch (to the largest horizon),
+  then ``irl.mdp.expected_svf`` with per-sample horizons;
+* ``torch_loop``: a Python loop over the samples calling the same functions with B = 1 (each
+  to its own horizon), the straightforward baseline;
+* ``numpy_loop``: a pure-numpy per-sample implementation (next-state index gathers and
+  ``np.bincount``; a dense (S, A, S) matrix would be 184 MB for 40 x 40).
+
+All three are checked to agree before timing. The figure is the median wall time over the
+repeats, after one warm-up call; the implementations are interleaved round-robin so that
+background load on a shared machine affects them alike.
+
+JSON (``--json PATH``), stable keys::
+
+    {"benchmark": "irl_speed", "schema_version": 1,
+     "config": {"batch", "grid", "horizon", "horizons", "discount", "dtype", "repeats", "seed"},
+     "machine": {"cpu_count", "torch_default_threads", "loadavg_1min_start",
+                 "loadavg_1min_end"},
+     "runs": [{"threads", "batched_s", "batched_vi_s", "batched_svf_s", "torch_loop_s",
+               "numpy_loop_s", "speedup_vs_torch_loop", "speedup_vs_numpy_loop",
+               "batched_per_sample_ms"}, ...],
+     "max_abs_diff": {"torch_loop", "numpy_loop"}}
+
+On a shared machine under load, torch's default OpenMP busy-waiting can make the
+multi-thread figures collapse (seen here: 5 s instead of 0.15 s per batch at load 4 on 2
+cores); ``OMP_WAIT_POLICY=PASSIVE`` in the environment, or one thread, avoids it.
+
+A later step may add further keys (for example the time of a full training run) to the same
+file; existing keys keep their meaning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from irl import mdp
+
+SCHEMA_VERSION = 1
+
+
+def _median_times(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Median wall time of each function, the functions interleaved round-robin.
+
+    Interleaving makes background load (a shared machine) hit every implementation alike, so
+    the ratios stay fair even when the absolute times are noisy.
+    """
+    for fn in fns.values():
+        fn()  # warm-up: allocator, thread pool
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    names = list(fns)
+    for rep in range(repeats):
+        for name in names[rep % len(names) :] + names[: rep % len(names)]:
+            t0 = time.perf_counter()
+            fns[name]()
+            times[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(ts) for name, ts in times.items()}
+
+
+def batched(
+    reward: torch.Tensor, starts: torch.Tensor, horizons: torch.Tensor, discount: float
+) -> torch.Tensor:
+    """One batched value iteration to max(horizons), then one batched expected SVF."""
+    with torch.no_grad():
+        _, log_pi = mdp.soft_value_iteration(reward, int(horizons.max()), discount)
+        return mdp.expected_svf(log_pi, starts, horizons, discount)
+
+
+def torch_loop(
+    reward: torch.Tensor, starts: torch.Tensor, horizons: torch.Tensor, discount: float
+) -> torch.Tensor:
+    """The same functions, called once per sample with B = 1 (each to its own horizon)."""
+    out = []
+    with torch.no_grad():
+        for b in range(reward.shape[0]):
+            _, log_pi = mdp.soft_value_iteration(reward[b : b + 1], int(horizons[b]), discount)
+            out.append(mdp.expected_svf(log_pi, starts[b : b + 1], horizons[b : b + 1], discount))
+    return torch.cat(out)
+
+
+def _no_grad(fn: Callable[..., object], *args: object) -> object:
+    with torch.no_grad():
+        return fn(*args)
+
+
+def _next_state_index(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """(S, A) next state (the state itself where invalid) and the (S, A) validity mask."""
+    mask = mdp.valid_action_mask((h, w))
+    ii, jj = np.divmod(np.arange(h * w), w)
+    nxt = np.empty((h * w, mdp.N_ACTIONS), dtype=np.int64)
+    for a, (di, dj) in enumerate(mdp.ACTIONS):
+        nxt[:, a] = (ii + di) * w + (jj + dj)
+    return np.where(mask, nxt, np.arange(h * w)[:, None]), mask
+
+
+def numpy_loop(
+    reward: np.ndarray, starts: np.ndarray, horizons: np.ndarray, discount: float
+) -> np.ndarray:
+    """Pure numpy, one sample at a time, same conventions as irl.mdp."""
+    batch, h, w = reward.shape
+    nxt, mask = _next_state_index(h, w)
+    neg = np.where(mask, 0.0, -np.inf).astype(reward.dtype)
+    out = np.zeros_like(reward)
+    for b in range(batch):
+        r = reward[b].reshape(-1)
+        n_moves = int(horizons[b])
+        values = [r]
+        log_pis = []
+        for _ in range(n_moves):
+            q = r[:, None] + discount * values[-1][nxt] + neg
+            qmax = q.max(1)
+            v = qmax + np.log(np.exp(q - qmax[:, None]).sum(1))
+            values.append(v)
+            log_pis.append(q - v[:, None])
+        d = np.zeros(h * w, dtype=reward.dtype)
+        d[starts[b, 0] * w + starts[b, 1]] = 1.0
+        mu = d.copy()
+        for t in range(n_moves):
+            pi = np.exp(log_pis[n_moves - t - 1])  # pi_{L-t} is log_pis[L-t-1]
+            d = np.bincount(nxt.ravel(), weights=(d[:, None] * pi).ravel(), minlength=h * w)
+            mu += discount ** (t + 1) * d
+        out[b] = mu.reshape(h, w)
+    return out
+
+
+def run(
+    batch: int, grid: int, horizon: int, repeats: int, discount: float, dtype: str, seed: int
+) -> dict:
+    """Time the three implementations; returns the JSON-ready summary."""
+    torch_dtype = {"float32": torch.float32, "float64": torch.float64}[dtype]
+    gen = torch.Generator().manual_seed(seed)
+    reward = torch.randn(batch, grid, grid, generator=gen, dtype=torch_dtype)
+    starts = torch.randint(0, grid, (batch, 2), generator=gen)
+    # Demonstration-like spread of lengths: between half and all of the horizon.
+    horizons = torch.randint(max(horizon // 2, 0), horizon + 1, (batch,), generator=gen)
+    horizons[-1] = horizon
+    np_args = (reward.numpy(), starts.numpy(), horizons.numpy(), discount)
+
+    ref = batched(reward, starts, horizons, discount)
+    diff = {
+        "torch_loop": float((torch_loop(reward, starts, horizons, discount) - ref).abs().max()),
+        "numpy_loop": float(np.abs(numpy_loop(*np_args) - ref.numpy()).max()),
+    }
+    tol = 1e-3 if torch_dtype == torch.float32 else 1e-9
+    if max(diff.values()) > tol:
+        raise RuntimeError(f"implementations disagree: max abs differences {diff}")
+
+    k_max = int(horizons.max())
+    default_threads = torch.get_num_threads()
+    load_start = os.getloadavg()[0]
+    runs = []
+    try:
+        for threads in sorted({1, default_threads}):
+            torch.set_num_threads(threads)
+            with torch.no_grad():
+                _, log_pi = mdp.soft_value_iteration(reward, k_max, discount)
+            t = _median_times(
+                {
+                    "batched": lambda: batched(reward, starts, horizons, discount),
+                    "vi": lambda: _no_grad(mdp.soft_value_iteration, reward, k_max, discount),
+                    "svf": lambda lp=log_pi: _no_grad(
+                        mdp.expected_svf, lp, starts, horizons, discount
+                    ),
+                    "torch_loop": lambda: torch_loop(reward, starts, horizons, discount),
+                    "numpy_loop": lambda: numpy_loop(*np_args),
+                },
+                repeats,
+            )
+            del log_pi
+            t_batched, t_vi, t_svf = t["batched"], t["vi"], t["svf"]
+            t_loop, t_np = t["torch_loop"], t["numpy_loop"]
+            runs.append(
+                {
+                    "threads": threads,
+                    "batched_s": t_batched,
+                    "batched_vi_s": t_vi,
+                    "batched_svf_s": t_svf,
+                    "torch_loop_s": t_loop,
+                    "numpy_loop_s": t_np,
+                    "speedup_vs_torch_loop": t_loop / t_batched,
+                    "speedup_vs_numpy_loop": t_np / t_batched,
+                    "batched_per_sample_ms": 1e3 * t_batched / batch,
+                }
+            )
+    finally:
+        torch.set_num_threads(default_threads)
+    return {
+        "benchmark": "irl_speed",
+        "schema_version": SCHEMA_VERSION,
+        "config": {
+            "batch": batch,
+            "grid": grid,
+            "horizon": horizon,
+            "horizons": horizons.tolist(),
+            "discount": discount,
+            "dtype": dtype,
+            "repeats": repeats,
+            "seed": seed,
+        },
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "torch_default_threads": default_threads,
+            "loadavg_1min_start": load_start,
+            "loadavg_1min_end": os.getloadavg()[0],
+        },
+        "runs": runs,
+        "max_abs_diff": diff,
+    }
+
+
+def _write_json_atomic(path: str, payload: dict) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(payload, f, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.irl_speed",
+        description="Batched vs per-sample soft value iteration + expected SVF.",
+    )
+    parser.add_argument("--batch", type=int, default=16, help="samples per batch (16)")
+    parser.add_argument("--grid", type=int, default=40, help="grid side in cells (40)")
+    parser.add_argument("--horizon", type=int, default=60, help="largest horizon in moves (60)")
+    parser.add_argument("--repeats", type=int, default=7, help="timed repeats; median (7)")
+    parser.add_argument("--discount", type=float, default=1.0, help="gamma in (0, 1] (1.0)")
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", metavar="PATH", help="write the figures as JSON here")
+    args = parser.parse_args(argv)
+    for name in ("batch", "grid", "repeats"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.horizon < 0:
+        parser.error(f"--horizon must be >= 0, got {args.horizon}")
+    if not 0.0 < args.discount <= 1.0:
+        parser.error(f"--discount must be in (0, 1], got {args.discount}")
+
+    result = run(
+        args.batch, args.grid, args.horizon, args.repeats, args.discount, args.dtype, args.seed
+    )
+    cfg = result["config"]
+    print(
+        f"irl_speed: batch {cfg['batch']}, {cfg['grid']}x{cfg['grid']} grid, horizons "
+        f"{min(cfg['horizons'])}..{cfg['horizon']}, gamma {cfg['discount']}, {cfg['dtype']}, "
+        f"median of {cfg['repeats']}"
+    )
+    print(
+        f"{'threads':>7} {'batched':>9} {'(VI':>8} {'+ SVF)':>8} {'torch loop':>11} "
+        f"{'numpy loop':>11} {'x torch':>8} {'x numpy':>8}"
+    )
+    for r in result["runs"]:
+        print(
+            f"{r['threads']:>7} {r['batched_s'] * 1e3:>7.1f}ms {r['batched_vi_s'] * 1e3:>6.1f}ms "
+            f"{r['batched_svf_s'] * 1e3:>6.1f}ms {r['torch_loop_s'] * 1e3:>9.1f}ms "
+            f"{r['numpy_loop_s'] * 1e3:>9.1f}ms {r['speedup_vs_torch_loop']:>7.2f}x "
+            f"{r['speedup_vs_numpy_loop']:>7.2f}x"
+        )
+    mach = result["machine"]
+    print(
+        f"{mach['cpu_count']} CPUs, 1-min load average {mach['loadavg_1min_start']:.2f} at start,"
+        f" {mach['loadavg_1min_end']:.2f} at end (a loaded machine makes multi-thread times noisy)"
+    )
+    print(
+        f"max |difference| vs batched: torch loop {result['max_abs_diff']['torch_loop']:.2e}, "
+        f"numpy loop {result['max_abs_diff']['numpy_loop']:.2e}"
+    )
+    if args.json:
+        _write_json_atomic(args.json, result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,220 @@
+"""Vessel-centred feature maps and demonstrations on the grid.
+
+The grid (one place for its conventions):
+
+* **World-aligned**, centred on the vessel's position: its axes are the world's x (east) and y
+  (north), not the heading. A world-aligned grid keeps the docking geometry (bays along x,
+  their axes along y) fixed in the picture, and the NMPC can use the reward map in world
+  coordinates without a rotation. Heading enters through the kinematic channels.
+* ``size`` cells of ``resolution`` metres per side (default 40 x 40 of 0.1 m = 4 m x 4 m).
+  Cell (i, j): row i along y, column j along x; its centre is at
+  ``centre + ((j + 0.5) * res - size * res / 2, (i + 0.5) * res - size * res / 2)``.
+  :meth:`GridSpec.world_to_cell` and :meth:`GridSpec.cell_centres` are the only frame
+  conversions; everything else calls them.
+
+Channels, environment first (what :mod:`irl.network` expects):
+
+0. environment: fraction of the cell covered by obstacles (walls, piers, moored vessels);
+1. goal proximity: exp(-d / ``goal_scale``), d the distance (m) from the cell centre to the
+   docking target, so it carries the direction to the goal even when the bay is off the grid;
+2. goal region: fraction of the cell inside the goal bay;
+3. past trajectory: 1 in the cells the vessel's recent history passed through, else 0;
+4-6. kinematics: world-frame velocity vx, vy (m/s) and yaw rate r (rad/s), uniform over the grid;
+7-8. position encoding: (x - c) / c and (y - c) / c of the cell index, in [-1, 1].
+
+Normalisation statistics (per-channel mean and std) come from the training split and travel
+with the model (:class:`FeatureNormaliser`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from asv.errors import ConfigurationError
+from asv.harbour import Scenario, occupancy_grid
+
+N_ENV_CHANNELS = 4
+N_KIN_CHANNELS = 5
+CHANNEL_NAMES = (
+    "environment",
+    "goal_proximity",
+    "goal_region",
+    "past_trajectory",
+    "vx",
+    "vy",
+    "yaw_rate",
+    "pos_x",
+    "pos_y",
+)
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """The vessel-centred grid and how features are drawn on it."""
+
+    size: int = 40  # cells per side
+    resolution: float = 0.1  # m per cell
+    goal_scale: float = 2.0  # m, decay length of the goal proximity map
+    history_s: float = 5.0  # s of past trajectory drawn in the past trajectory map
+    subsamples: int = 2  # points per cell side when rasterising obstacles and the goal bay
+
+    def __post_init__(self) -> None:
+        if self.size < 8 or self.resolution <= 0 or self.goal_scale <= 0:
+            raise ConfigurationError(
+                f"grid needs size >= 8, resolution > 0, goal_scale > 0; got {self.size}, "
+                f"{self.resolution}, {self.goal_scale}"
+            )
+        if self.history_s < 0 or self.subsamples < 1:
+            raise ConfigurationError("history_s must be >= 0 and subsamples >= 1")
+
+    @property
+    def extent(self) -> float:
+        """Side length of the grid, m."""
+        return self.size * self.resolution
+
+    def offsets(self) -> np.ndarray:
+        """Cell-centre offsets from the grid centre along one axis, (size,) m."""
+        return (np.arange(self.size) + 0.5) * self.resolution - self.extent / 2
+
+    def cell_centres(self, centre: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """World x of the columns (W,) and y of the rows (H,) for a grid centred at ``centre``."""
+        off = self.offsets()
+        return centre[0] + off, centre[1] + off
+
+    def world_to_cell(self, points: np.ndarray, centre: tuple[float, float]) -> np.ndarray:
+        """Cells (row, col) holding world ``points`` (N, 2); cells off the grid are outside
+        ``[0, size)`` (check with :meth:`on_grid`)."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        rel = (points - np.asarray(centre, dtype=float)) + self.extent / 2
+        cells = np.floor(rel / self.resolution).astype(np.int64)
+        return cells[:, ::-1]  # (x, y) -> (row = y, col = x)
+
+    def on_grid(self, cells: np.ndarray) -> np.ndarray:
+        cells = np.asarray(cells)
+        return np.all((cells >= 0) & (cells < self.size), axis=-1)
+
+    def cell_to_world(self, cells: np.ndarray, centre: tuple[float, float]) -> np.ndarray:
+        """World (x, y) of cell centres for (N, 2) cells (row, col)."""
+        cells = np.asarray(cells, dtype=float).reshape(-1, 2)
+        off = (cells + 0.5) * self.resolution - self.extent / 2
+        return np.asarray(centre, dtype=float) + off[:, ::-1]
+
+
+def feature_maps(
+    scenario: Scenario,
+    state: np.ndarray,
+    history: np.ndarray | None,
+    grid: GridSpec,
+) -> np.ndarray:
+    """The feature stack for one vessel state.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    state : (6,) array
+        [x, y, psi, u, v, r] in SI units; the grid is centred on (x, y).
+    history : (K, 2) array or None
+        Past positions (m), oldest first, covering ``grid.history_s`` seconds.
+    grid : GridSpec
+
+    Returns
+    -------
+    (9, size, size) float32 array, channels as in the module docstring.
+    """
+    state = np.asarray(state, dtype=float)
+    if state.shape != (6,) or not np.all(np.isfinite(state)):
+        raise ConfigurationError(f"state must be 6 finite numbers, got {state!r}")
+    centre = (state[0], state[1])
+    xs, ys = grid.cell_centres(centre)
+    n = grid.size
+    maps = np.zeros((9, n, n), dtype=np.float32)
+    maps[0] = occupancy_grid(scenario.obstacle_union, xs, ys, grid.subsamples)
+    dist = np.hypot(xs[None, :] - scenario.target[0], ys[:, None] - scenario.target[1])
+    maps[1] = np.exp(-dist / grid.goal_scale)
+    maps[2] = occupancy_grid(scenario.goal_polygon, xs, ys, grid.subsamples)
+    if history is not None and len(history):
+        maps[3] = _trajectory_map(np.asarray(history, dtype=float), centre, grid)
+    psi, u, v, r = state[2], state[3], state[4], state[5]
+    maps[4] = math.cos(psi) * u - math.sin(psi) * v
+    maps[5] = math.sin(psi) * u + math.cos(psi) * v
+    maps[6] = r
+    enc = (np.arange(n) - (n - 1) / 2) / ((n - 1) / 2)
+    maps[7] = enc[None, :]
+    maps[8] = enc[:, None]
+    return maps
+
+
+def _trajectory_map(points: np.ndarray, centre, grid: GridSpec) -> np.ndarray:
+    cells = chain_cells(points, centre, grid, stop_at_edge=False)
+    out = np.zeros((grid.size, grid.size), dtype=np.float32)
+    cells = cells[grid.on_grid(cells)]
+    out[cells[:, 0], cells[:, 1]] = 1.0
+    return out
+
+
+def chain_cells(
+    points: np.ndarray, centre, grid: GridSpec, stop_at_edge: bool = True
+) -> np.ndarray:
+    """Cells a polyline passes through, as a gap-free chain of 8-neighbours.
+
+    Consecutive points are joined by sampling the segment at a fifth of a cell, so no cell
+    the line crosses is skipped; repeated cells are merged.
+
+    Parameters
+    ----------
+    points : (K, 2) array, world m
+    centre : (x, y) of the grid
+    stop_at_edge : bool
+        End the chain at the last cell before the polyline first leaves the grid.
+
+    Returns
+    -------
+    (L+1, 2) int64 array of (row, col); consecutive cells differ by at most 1 in each index.
+    Empty (0, 2) when the first point is off the grid and ``stop_at_edge``.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(points) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    seg_len = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    n_sub = np.maximum(1, np.ceil(seg_len / (grid.resolution / 5)).astype(int))
+    dense = [points[:1]]
+    for k, m in enumerate(n_sub):
+        f = (np.arange(1, m + 1) / m)[:, None]
+        dense.append(points[k] + f * (points[k + 1] - points[k]))
+    cells = grid.world_to_cell(np.concatenate(dense), centre)
+    if stop_at_edge:
+        on = grid.on_grid(cells)
+        first_off = int(np.argmin(on)) if not on.all() else len(cells)
+        cells = cells[:first_off]
+    if len(cells) == 0:
+        return cells.reshape(0, 2)
+    keep = np.concatenate([[True], np.any(np.diff(cells, axis=0) != 0, axis=1)])
+    cells = cells[keep]
+    # Sampling at a fifth of a cell can still step diagonally across a corner of a cell; that
+    # is an 8-neighbour move. Anything larger would be a gap, which the sampling rules out.
+    return cells
+
+
+@dataclass(frozen=True)
+class FeatureNormaliser:
+    """Per-channel affine normalisation, fitted on training features."""
+
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+
+    @classmethod
+    def fit(cls, features: np.ndarray, min_std: float = 1e-3) -> FeatureNormaliser:
+        """From a (N, C, H, W) stack; channels with (near) zero spread keep std ``min_std``."""
+        features = np.asarray(features, dtype=np.float64)
+        mean = features.mean(axis=(0, 2, 3))
+        std = np.maximum(features.std(axis=(0, 2, 3)), min_std)
+        return cls(tuple(map(float, mean)), tuple(map(float, std)))
+
+    def apply(self, features: np.ndarray) -> np.ndarray:
+        """Normalise (..., C, H, W) features (float32 out)."""
+        mean = np.asarray(self.mean, dtype=np.float32)[:, None, None]
+        std = np.asarray(self.std, dtype=np.float32)[:, None, None]
+        return ((np.asarray(features, dtype=np.float32) - mean) / std).astype(np.float32)
