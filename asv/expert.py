@@ -2,7 +2,7 @@
 
 Gain design (python-control, pole placement per degree of freedom). Each DOF i is linearised
 about rest as m_i e'' + d_i e' = tau_i, with m_i the diagonal of M (rigid body plus added mass)
-and d_i the linear damping. ``control.place`` puts the closed-loop poles of
+and d_i the linear damping. ``control.acker`` (Ackermann's pole placement) puts the closed-loop poles of
 [[0, 1], [0, -d_i/m_i]], [[0], [1/m_i]] at s = -zeta wn +- j wn sqrt(1 - zeta^2), which gives
 Kp_i = wn^2 m_i and Kd_i = 2 zeta wn m_i - d_i.
 
@@ -67,13 +67,11 @@ def design_pd_gains(vessel: VesselModel, design: PDDesign | None = None) -> PDGa
     for m, d, wn, zeta in zip(masses, damping, design.wn, design.zeta, strict=True):
         a = np.array([[0.0, 1.0], [0.0, -d / m]])
         b = np.array([[0.0], [1.0 / m]])
-        if zeta < 1:
-            wd = wn * math.sqrt(1 - zeta**2)
-            poles = [complex(-zeta * wn, wd), complex(-zeta * wn, -wd)]
-        else:  # two real poles with the same product and sum as the complex pair would have
-            root = wn * math.sqrt(zeta**2 - 1)
-            poles = [-zeta * wn + root, -zeta * wn - root]
-        k = np.asarray(control.place(a, b, poles)).ravel()
+        # The roots of s^2 + 2 zeta wn s + wn^2 (a complex pair, or real when zeta >= 1).
+        poles = np.roots([1.0, 2 * zeta * wn, wn**2])
+        # Ackermann's formula: exact for this single-input system, repeated poles included
+        # (critical damping), where control.place refuses.
+        k = np.asarray(control.acker(a, b, poles)).ravel()
         kp.append(float(k[0]))
         kd.append(float(k[1]))
     return PDGains(kp=tuple(kp), kd=tuple(kd))

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
-from shapely import affinity
 from shapely.geometry import Polygon, box
 
 from asv.errors import ConfigurationError, ScenarioError
@@ -43,7 +42,8 @@ def hull_polygon(length: float, beam: float, pose: Pose = (0.0, 0.0, 0.0)) -> Po
     length, beam : float
         Overall length and beam, m. The bow tapers over the forward quarter of the length.
     pose : (x, y, psi)
-        Position of the hull's geometric centre (m) and heading (rad).
+        Position of the hull's reference point, the middle of its length (m), and heading
+        (rad). (The polygon's centroid lies 5 L / 84 aft of it, because of the bow taper.)
 
     Returns
     -------
@@ -52,18 +52,12 @@ def hull_polygon(length: float, beam: float, pose: Pose = (0.0, 0.0, 0.0)) -> Po
     """
     half_l, half_b = 0.5 * length, 0.5 * beam
     shoulder = half_l - 0.25 * length
-    outline = Polygon(
-        [
-            (-half_l, -half_b),
-            (shoulder, -half_b),
-            (half_l, 0.0),
-            (shoulder, half_b),
-            (-half_l, half_b),
-        ]
-    )
     x, y, psi = pose
-    rotated = affinity.rotate(outline, psi, origin=(0.0, 0.0), use_radians=True)
-    return affinity.translate(rotated, x, y)
+    c, s = math.cos(psi), math.sin(psi)
+    # Rotation and translation written out: this runs at every simulation step.
+    body = ((-half_l, -half_b), (shoulder, -half_b), (half_l, 0.0), (shoulder, half_b),
+            (-half_l, half_b))
+    return Polygon([(x + c * bx - s * by, y + s * bx + c * by) for bx, by in body])
 
 
 @dataclass(frozen=True)
@@ -265,7 +259,7 @@ class Scenario:
         pos_err = math.hypot(eta[0] - self.target[0], eta[1] - self.target[1])
         heading_err = abs(wrap_angle(eta[2] - self.target[2]))
         speed = math.hypot(nu[0], nu[1])
-        return (
+        return bool(
             pos_err <= tol.position_m
             and heading_err <= tol.heading_rad
             and speed <= tol.speed_mps
@@ -300,7 +294,7 @@ def make_scenario(
     Raises
     ------
     ConfigurationError
-        The vessel does not fit a bay with its docking tolerances.
+        The vessel is longer than a bay is deep or wider than a bay is wide.
     ScenarioError
         No spawn pose with the required clearance was found in ``spawn_max_tries`` draws.
     """
@@ -331,7 +325,8 @@ def make_scenario(
             float(wrap_angle(rng.uniform(-math.pi, math.pi))),
         )
         foot = hull_polygon(vessel.length, vessel.beam, pose)
-        if not union.intersects(foot.buffer(config.spawn_clearance)):
+        # Exact distance: a polygonal buffer lies inside the true offset region.
+        if union.distance(foot) >= config.spawn_clearance and not union.intersects(foot):
             spawn = pose
             break
     if spawn is None:
@@ -386,8 +381,12 @@ def occupancy_grid(
         raise ConfigurationError("x_centres and y_centres must be non-empty 1-D arrays")
     if subsamples < 1:
         raise ConfigurationError(f"subsamples must be >= 1, got {subsamples}")
-    dx = x_centres[1] - x_centres[0] if len(x_centres) > 1 else 1.0
-    dy = y_centres[1] - y_centres[0] if len(y_centres) > 1 else 1.0
+    if len(x_centres) < 2 or len(y_centres) < 2:
+        raise ConfigurationError("occupancy_grid needs at least two cell centres per axis")
+    dx, dy = x_centres[1] - x_centres[0], y_centres[1] - y_centres[0]
+    for name, axis, step in (("x_centres", x_centres, dx), ("y_centres", y_centres, dy)):
+        if step <= 0 or not np.allclose(np.diff(axis), step, rtol=1e-6, atol=1e-9):
+            raise ConfigurationError(f"{name} must be evenly spaced and increasing")
     offsets = (np.arange(subsamples) + 0.5) / subsamples - 0.5
     xs = (x_centres[:, None] + offsets[None, :] * dx).ravel()
     ys = (y_centres[:, None] + offsets[None, :] * dy).ravel()

@@ -14,6 +14,7 @@ added to r, so the test never accepts an edge that comes closer than r to an obs
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -22,10 +23,9 @@ import shapely
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
-from shapely.geometry import box
 
 from asv.errors import AsvError, ConfigurationError
-from asv.harbour import Scenario
+from asv.harbour import HarbourConfig, Scenario, static_structure
 
 ou.setLogLevel(ou.LOG_WARN)  # OMPL's default level prints DEBUG lines from C++
 
@@ -73,8 +73,51 @@ class PlannedPath:
         return float(np.sum(np.linalg.norm(np.diff(self.points, axis=0), axis=1)))
 
 
+def _segment_distances(xx: np.ndarray, yy: np.ndarray, polygon) -> np.ndarray:
+    """Distance (m) from points to the boundary of ``polygon``: min over its edges."""
+    coords = np.asarray(polygon.exterior.coords)
+    best = np.full(xx.shape, np.inf)
+    for (ax, ay), (bx, by) in zip(coords[:-1], coords[1:], strict=True):
+        ex, ey = bx - ax, by - ay
+        f = np.clip(((xx - ax) * ex + (yy - ay) * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+        np.minimum(best, np.hypot(xx - (ax + f * ex), yy - (ay + f * ey)), out=best)
+    return best
+
+
+def _distance_to_polygons(xx: np.ndarray, yy: np.ndarray, polygons) -> np.ndarray:
+    """Exact distance (m) from points to the nearest of ``polygons``; 0 inside one."""
+    dist = np.full(xx.shape, np.inf)
+    for poly in polygons:
+        d = _segment_distances(xx, yy, poly)
+        d[shapely.contains_xy(poly, xx, yy)] = 0.0
+        np.minimum(dist, d, out=dist)
+    return dist
+
+
+@functools.lru_cache(maxsize=8)
+def _static_field(config: HarbourConfig, resolution: float):
+    """Lattice and distance to the structure every scenario shares (piers, walls, basin edge).
+
+    Cached per configuration: only the moored vessels differ between scenarios.
+    """
+    x0, y0, x1, y1 = config.bounds
+    xs = np.arange(x0, x1 + 0.5 * resolution, resolution)
+    ys = np.arange(y0, y1 + 0.5 * resolution, resolution)
+    xx, yy = np.meshgrid(xs, ys)
+    polygons = [o.polygon for o in static_structure(config)]
+    dist = _distance_to_polygons(xx, yy, polygons)
+    # The basin's outer edge: everything beyond it counts as obstacle.
+    np.minimum(dist, np.minimum.reduce([xx - x0, x1 - xx, yy - y0, y1 - yy]), out=dist)
+    for arr in (xx, yy, dist):
+        arr.setflags(write=False)
+    return xx, yy, dist
+
+
 class ClearanceField:
     """Distance (m) to the nearest obstacle, on a lattice over the basin.
+
+    Distances are exact at the lattice points (point-to-edge distances in numpy, 0 inside an
+    obstacle); the shared structure is computed once per harbour configuration.
 
     Parameters
     ----------
@@ -85,16 +128,11 @@ class ClearanceField:
     """
 
     def __init__(self, scenario: Scenario, resolution: float) -> None:
-        x0, y0, x1, y1 = scenario.config.bounds
+        x0, y0, _, _ = scenario.config.bounds
         self.x0, self.y0, self.resolution = x0, y0, resolution
-        xs = np.arange(x0, x1 + 0.5 * resolution, resolution)
-        ys = np.arange(y0, y1 + 0.5 * resolution, resolution)
-        xx, yy = np.meshgrid(xs, ys)
-        blocked = scenario.obstacle_union.union(box(x0, y0, x1, y1).exterior)
-        dist = shapely.distance(shapely.points(xx.ravel(), yy.ravel()), blocked)
-        inside = shapely.contains_xy(scenario.obstacle_union, xx.ravel(), yy.ravel())
-        dist[inside] = 0.0
-        self.values = dist.reshape(xx.shape)
+        xx, yy, static = _static_field(scenario.config, float(resolution))
+        moored = [o.polygon for o in scenario.obstacles if o.kind == "moored"]
+        self.values = np.minimum(static, _distance_to_polygons(xx, yy, moored))
         # Nested lists: scalar indexing of a list is several times faster than numpy's here,
         # and this lookup runs ~10^5 times per plan.
         self._rows = self.values.tolist()
@@ -124,16 +162,25 @@ class EdgeChecker:
 
     def edge_valid(self, ax: float, ay: float, bx: float, by: float) -> bool:
         """Walk the edge by conservative advancement (see the module docstring)."""
+        # The field lookup is inlined: this loop is the planner's hot path.
+        fld = self.field
+        rows, n_rows, n_cols = fld._rows, fld._n_rows, fld._n_cols
+        x0, y0, inv_res = fld.x0, fld.y0, 1.0 / fld.resolution
+        required, min_step = self.required, self.min_step
         length = math.hypot(bx - ax, by - ay)
         s = 0.0
         while True:
             f = s / length if length > 0 else 0.0
-            free = self.field(ax + (bx - ax) * f, ay + (by - ay) * f) - self.required
-            if free < self.min_step:
+            i = int((ay + (by - ay) * f - y0) * inv_res + 0.5)
+            j = int((ax + (bx - ax) * f - x0) * inv_res + 0.5)
+            if i < 0 or j < 0 or i >= n_rows or j >= n_cols:
+                return False
+            free = rows[i][j] - required
+            if free < min_step:
                 return False
             if s >= length:
                 return True
-            s = min(length, s + free)
+            s = s + free if s + free < length else length
 
     def polyline_valid(self, points: np.ndarray) -> bool:
         return all(

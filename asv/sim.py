@@ -56,6 +56,21 @@ class Disturbance:
     gust_period: float = 2.0  # s, a new random body-frame gust force is drawn this often
     seed: int = 0  # seeds the gusts
 
+    def __post_init__(self) -> None:
+        values = (*self.current, *self.gust_std, self.gust_period)
+        if len(self.current) != 2 or len(self.gust_std) != 3 or not all(
+            math.isfinite(v) for v in values
+        ):
+            raise ConfigurationError(
+                f"current needs 2 and gust_std 3 finite values, got {self.current}, "
+                f"{self.gust_std}"
+            )
+        if min(self.gust_std) < 0 or self.gust_period <= 0:
+            raise ConfigurationError(
+                f"gust_std must be >= 0 and gust_period > 0, got {self.gust_std}, "
+                f"{self.gust_period}"
+            )
+
     @classmethod
     def named(cls, name: str, seed: int = 0) -> Disturbance:
         """Preset by name: ``calm``, ``current`` (0.05 m/s across the waterway and 0.05 m/s
@@ -82,11 +97,16 @@ class PlantConfig:
     tolerance: DockingTolerance = field(default_factory=DockingTolerance)
 
     def __post_init__(self) -> None:
-        if self.dt <= 0 or self.substeps < 1 or self.max_time <= 0:
+        finite = math.isfinite(self.dt) and math.isfinite(self.max_time)
+        if not finite or self.dt <= 0 or self.max_time <= 0:
             raise ConfigurationError(
-                f"dt, substeps and max_time must be positive, got {self.dt}, {self.substeps}, "
-                f"{self.max_time}"
+                f"dt and max_time must be positive and finite, got {self.dt}, {self.max_time}"
             )
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ConfigurationError(f"substeps must be an integer >= 1, got {self.substeps}")
+        lag = self.thrust_time_constant
+        if lag is not None and not (math.isfinite(lag) and lag >= 0):
+            raise ConfigurationError(f"thrust_time_constant must be >= 0, got {lag}")
 
 
 @dataclass(frozen=True)
@@ -187,21 +207,34 @@ def run_episode(
                     f"act at t={t:.2f}: {type(exc).__name__}: {exc}",
                 )
                 break
-            step_times.append(time.perf_counter() - s0)
+            elapsed = time.perf_counter() - s0
             if not np.all(np.isfinite(cmd)):
                 outcome, message = "invalid_state", f"non-finite force {cmd} at t={t:.2f}"
                 break
             get_diag = getattr(controller, "step_diagnostics", None)
-            diags.append(dict(get_diag()) if get_diag else {})
+            try:
+                diags.append(dict(get_diag()) if get_diag else {})
+            except Exception as exc:  # noqa: BLE001
+                outcome = "controller_error"
+                message = f"step_diagnostics at t={t:.2f}: {type(exc).__name__}: {exc}"
+                break
+            step_times.append(elapsed)
             tau_sat = model.saturate(cmd)
-            tau_actual = lag_thrust(tau_actual, tau_sat, plant.dt, lag) if lag else tau_sat
+            if lag:
+                # The force held over the step is the mean of the exact first-order response;
+                # tau_actual becomes its value at the end of the step.
+                decay = math.exp(-plant.dt / lag)
+                applied = tau_sat + (tau_actual - tau_sat) * (lag / plant.dt) * (1 - decay)
+                tau_actual = lag_thrust(tau_actual, tau_sat, plant.dt, lag)
+            else:
+                applied = tau_actual = tau_sat
             if k % gust_every == 0 and any(dist.gust_std):
                 gust = rng.normal(0.0, dist.gust_std)
             state = model.step(
-                state, tau_actual, plant.dt, current=current, tau_ext=gust, substeps=plant.substeps
+                state, applied, plant.dt, current=current, tau_ext=gust, substeps=plant.substeps
             )
             cmds.append(cmd)
-            taus.append(tau_actual.copy())
+            taus.append(np.array(applied))
             states.append(state.copy())
             if not np.all(np.isfinite(state)):
                 outcome, message = "invalid_state", f"non-finite state at t={t + plant.dt:.2f}"

@@ -1,0 +1,249 @@
+"""Reward models behind one prediction API, and their checkpoints.
+
+``predict(scenario, state, history)`` gives, on the vessel-centred grid: the reward map, the
+soft value map ``V_K`` (time-to-go ``K = horizon``) and the expected state visitation from the
+vessel's cell over ``K`` moves, with the grid's world coordinates. The NMPC builds its cost
+field from ``reward`` and its terminal cost from ``value``.
+
+Two kinds share the API: :class:`LearnedRewardModel` (a network from :mod:`irl.network` with
+the training split's feature normalisation) and :class:`HandcraftedRewardModel` (goal distance
+plus an obstacle penalty, no learning), which is the baseline put through the same MDP.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import tempfile
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from asv.errors import ConfigurationError
+from asv.harbour import Scenario
+from irl.features import CHANNEL_NAMES, FeatureNormaliser, GridSpec, feature_maps
+from irl.mdp import expected_svf, soft_value_iteration
+from irl.network import NetworkConfig, build_network
+
+CHECKPOINT_FORMAT = "asv-docking-reward-model"
+CHECKPOINT_VERSION = 1
+DEFAULT_MODEL = "default.pt"
+
+
+@dataclass(frozen=True)
+class RewardPrediction:
+    """What a reward model says about one state."""
+
+    reward: np.ndarray  # (H, W) reward per cell (row i = y)
+    value: np.ndarray  # (H, W) soft value V_K, K = horizon moves to go
+    svf: np.ndarray | None  # (H, W) expected visitation from the vessel's cell, sums to K + 1
+    x_centres: np.ndarray  # (W,) world x of the columns, m
+    y_centres: np.ndarray  # (H,) world y of the rows, m
+    horizon: int
+
+
+class RewardModel:
+    """Common part: features, the MDP and :meth:`predict`. Subclasses give reward maps."""
+
+    def __init__(self, grid: GridSpec, horizon: int, discount: float) -> None:
+        if horizon < 1 or not 0 < discount <= 1:
+            raise ConfigurationError(f"horizon >= 1 and discount in (0, 1] needed, got "
+                                     f"{horizon}, {discount}")
+        self.grid, self.horizon, self.discount = grid, int(horizon), float(discount)
+
+    def reward_maps(self, features: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """Reward maps (N, H, W) for raw (not normalised) features (N, C, H, W)."""
+        raise NotImplementedError
+
+    def features(self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None):
+        return feature_maps(scenario, state, history, self.grid)
+
+    @torch.no_grad()
+    def predict(
+        self,
+        scenario: Scenario,
+        state: np.ndarray,
+        history: np.ndarray | None = None,
+        with_svf: bool = True,
+    ) -> RewardPrediction:
+        """Reward, soft value and (optionally) expected SVF for one state.
+
+        Parameters
+        ----------
+        scenario : Scenario
+        state : (6,) array, [x, y, psi, u, v, r]
+        history : (K, 2) array, optional
+            Past positions, oldest first (the past trajectory map).
+        with_svf : bool
+            The SVF costs one more pass over the horizon; the NMPC does not need it.
+        """
+        feats = self.features(scenario, state, history)
+        reward = self.reward_maps(feats[None]).to(torch.float64)
+        values, log_pi = soft_value_iteration(reward, self.horizon, self.discount)
+        svf = None
+        if with_svf:
+            start = torch.as_tensor(
+                self.grid.world_to_cell(np.asarray(state[:2])[None], state[:2])
+            )
+            svf = expected_svf(log_pi, start, self.horizon, self.discount)[0].numpy()
+        xs, ys = self.grid.cell_centres((state[0], state[1]))
+        return RewardPrediction(
+            reward=reward[0].numpy(),
+            value=values[0, self.horizon].numpy(),
+            svf=svf,
+            x_centres=xs,
+            y_centres=ys,
+            horizon=self.horizon,
+        )
+
+
+class LearnedRewardModel(RewardModel):
+    """A trained reward network with its feature normalisation."""
+
+    def __init__(
+        self,
+        network: torch.nn.Module,
+        normaliser: FeatureNormaliser,
+        grid: GridSpec,
+        horizon: int,
+        discount: float = 1.0,
+        info: dict | None = None,
+    ) -> None:
+        super().__init__(grid, horizon, discount)
+        self.network = network.eval()
+        self.normaliser = normaliser
+        self.info = dict(info or {})
+
+    def reward_maps(self, features):
+        x = torch.as_tensor(self.normaliser.apply(np.asarray(features)))
+        return self.network(x)
+
+
+@dataclass(frozen=True)
+class HandcraftedWeights:
+    """r = -goal * d_goal / goal_scale - obstacle * near_obstacle (see HandcraftedRewardModel)."""
+
+    goal: float = 1.0
+    obstacle: float = 5.0
+    obstacle_radius: float = 0.5  # m, how far the obstacle penalty reaches
+
+
+class HandcraftedRewardModel(RewardModel):
+    """Goal distance plus obstacle penalty, no learning.
+
+    ``d_goal`` is the distance (m) from each cell to the docking target (recovered from the
+    goal proximity channel) and ``near_obstacle`` the fraction of obstacle within
+    ``obstacle_radius`` of the cell (a box average of the environment channel).
+    """
+
+    def __init__(self, grid: GridSpec, horizon: int, discount: float = 1.0,
+                 weights: HandcraftedWeights | None = None) -> None:
+        super().__init__(grid, horizon, discount)
+        self.weights = weights or HandcraftedWeights()
+
+    def reward_maps(self, features):
+        x = torch.as_tensor(np.asarray(features, dtype=np.float32))
+        w = self.weights
+        d_goal = -torch.log(x[:, 1].clamp_min(1e-12))  # in units of goal_scale
+        k = 2 * max(1, int(round(w.obstacle_radius / self.grid.resolution))) + 1
+        near = F.avg_pool2d(x[:, :1], k, stride=1, padding=k // 2, count_include_pad=False)
+        return -w.goal * d_goal - w.obstacle * near[:, 0]
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def save_checkpoint(path: str | Path, model: LearnedRewardModel) -> None:
+    """Write ``model`` atomically: weights, configs, normalisation, versions, training info."""
+    cfg = model.network.config
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "network": dataclasses.asdict(cfg),
+        "grid": dataclasses.asdict(model.grid),
+        "channels": list(CHANNEL_NAMES),
+        "horizon": model.horizon,
+        "discount": model.discount,
+        "normaliser": {"mean": list(model.normaliser.mean), "std": list(model.normaliser.std)},
+        "state_dict": {k: v.detach().cpu() for k, v in model.network.state_dict().items()},
+        "versions": {"torch": torch.__version__, "asv-docking": _package_version()},
+        "info": model.info,
+    }
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.getvalue())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def default_model_path() -> Path:
+    """The checkpoint shipped inside the package (``irl/models/default.pt``)."""
+    return Path(str(resources.files("irl") / "models" / DEFAULT_MODEL))
+
+
+def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> LearnedRewardModel:
+    """Load a reward model checkpoint (the shipped default when ``path`` is None).
+
+    Parameters
+    ----------
+    path : path, optional
+    grid : GridSpec, optional
+        The feature configuration the caller will use; a checkpoint trained on another one is
+        rejected instead of silently giving wrong rewards.
+
+    Raises
+    ------
+    ConfigurationError
+        Missing, unreadable or foreign file, unknown version, or a feature configuration that
+        does not match (grid, channels).
+    """
+    path = Path(path) if path is not None else default_model_path()
+    if not path.is_file():
+        raise ConfigurationError(f"{path}: no such model checkpoint")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for a bad file
+        raise ConfigurationError(f"{path}: not a readable checkpoint ({exc})") from exc
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ConfigurationError(f"{path}: not an asv-docking reward model")
+    if payload.get("version") != CHECKPOINT_VERSION:
+        raise ConfigurationError(f"{path}: checkpoint version {payload.get('version')!r} unknown")
+    if tuple(payload["channels"]) != CHANNEL_NAMES:
+        raise ConfigurationError(
+            f"{path}: trained on feature channels {payload['channels']}, this code makes "
+            f"{list(CHANNEL_NAMES)}"
+        )
+    saved_grid = GridSpec(**payload["grid"])
+    if grid is not None and grid != saved_grid:
+        raise ConfigurationError(f"{path}: trained on {saved_grid}, asked to run on {grid}")
+    net_cfg = payload["network"]
+    for key in ("stage1_widths", "stage1_dilations", "stage2_widths"):
+        net_cfg[key] = tuple(net_cfg[key])
+    network = build_network(NetworkConfig(**net_cfg))
+    try:
+        network.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        raise ConfigurationError(f"{path}: weights do not fit the network ({exc})") from exc
+    norm = FeatureNormaliser(tuple(payload["normaliser"]["mean"]), tuple(payload["normaliser"]["std"]))
+    return LearnedRewardModel(network, norm, saved_grid, int(payload["horizon"]),
+                              float(payload["discount"]), payload.get("info"))
+
+
+def _package_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("asv-docking")
+    except Exception:  # noqa: BLE001
+        return "unknown"

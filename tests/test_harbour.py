@@ -1,0 +1,557 @@
+"""Tests of asv.harbour against geometry computed by hand or with shapely directly.
+
+The reference layout below is written again from the paper's description (REFERENCES.md: eight
+3 m x 3 m bays, four per side, directly opposite across an 8 m waterway, rectangular piers
+between them) and the frame conventions in the module docstring; it never calls
+``harbour_bays`` or ``static_structure``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Point, Polygon, box
+
+from asv.errors import ConfigurationError, ScenarioError
+from asv.harbour import (
+    DockingTolerance,
+    HarbourConfig,
+    Scenario,
+    harbour_bays,
+    hull_polygon,
+    make_scenario,
+    occupancy_grid,
+    scenario_from_dict,
+    scenario_to_dict,
+    static_structure,
+)
+from asv.vessel import CYBERSHIP_II, VesselParams
+
+CFG = HarbourConfig()
+L, B = CYBERSHIP_II.length, CYBERSHIP_II.beam
+
+
+# ------------------------------------------------------------------ independent references
+def ref_bay_box(index: int, cfg: HarbourConfig = CFG) -> tuple[float, float, float, float]:
+    """(xmin, ymin, xmax, ymax) of bay ``index``: north row 0..n-1, then south row, W to E."""
+    n = cfg.n_bays_per_side
+    k, north = index % n, index < n
+    x0 = cfg.pier_width + k * (cfg.bay_width + cfg.pier_width)
+    half = cfg.waterway_width / 2
+    if north:
+        return (x0, half, x0 + cfg.bay_width, half + cfg.bay_depth)
+    return (x0, -half - cfg.bay_depth, x0 + cfg.bay_width, -half)
+
+
+def ref_target(index: int, cfg: HarbourConfig = CFG) -> tuple[float, float, float]:
+    x0, y0, x1, y1 = ref_bay_box(index, cfg)
+    psi = math.pi / 2 if index < cfg.n_bays_per_side else -math.pi / 2
+    return (0.5 * (x0 + x1), 0.5 * (y0 + y1), psi)
+
+
+def ref_hull(length: float, beam: float, pose) -> Polygon:
+    """Box with a bow tapering over the forward quarter, rotated and translated by hand."""
+    x, y, psi = (float(v) for v in pose[:3])
+    body = [
+        (-length / 2, -beam / 2),
+        (length / 4, -beam / 2),
+        (length / 2, 0.0),
+        (length / 4, beam / 2),
+        (-length / 2, beam / 2),
+    ]
+    c, s = math.cos(psi), math.sin(psi)
+    return Polygon([(x + c * bx - s * by, y + s * bx + c * by) for bx, by in body])
+
+
+def ref_union(scenario: Scenario):
+    return shapely.union_all([o.polygon for o in scenario.obstacles])
+
+
+@pytest.fixture(scope="module")
+def scenarios() -> list[Scenario]:
+    return [make_scenario(seed) for seed in range(40)]
+
+
+@pytest.fixture(scope="module")
+def scenario() -> Scenario:
+    return make_scenario(0)
+
+
+# ------------------------------------------------------------------------------- layout
+def test_eight_bays_of_three_by_three_metres():
+    bays = harbour_bays(CFG)
+    assert len(bays) == 8
+    assert [b.index for b in bays] == list(range(8))
+    for bay in bays:
+        x0, y0, x1, y1 = bay.polygon.bounds
+        assert x1 - x0 == pytest.approx(3.0, abs=1e-12)
+        assert y1 - y0 == pytest.approx(3.0, abs=1e-12)
+        assert bay.polygon.area == pytest.approx(9.0, abs=1e-12)  # a rectangle
+        assert bay.polygon.bounds == pytest.approx(ref_bay_box(bay.index), abs=1e-12)
+
+
+def test_four_bays_per_side_directly_opposite_across_eight_metre_waterway():
+    bays = harbour_bays(CFG)
+    north = [b for b in bays if b.side == +1]
+    south = [b for b in bays if b.side == -1]
+    assert [b.index for b in north] == [0, 1, 2, 3]
+    assert [b.index for b in south] == [4, 5, 6, 7]
+    for b in north:
+        assert b.polygon.bounds[1] > 0
+    for b in south:
+        assert b.polygon.bounds[3] < 0
+    # Near edges of the two rows are 8 m apart, centred on y = 0.
+    north_near = min(b.polygon.bounds[1] for b in north)
+    south_near = max(b.polygon.bounds[3] for b in south)
+    assert north_near - south_near == pytest.approx(8.0, abs=1e-12)
+    assert north_near == pytest.approx(4.0) and south_near == pytest.approx(-4.0)
+    # West to east, and each north bay has its twin directly opposite (same x range).
+    xs = [b.polygon.bounds[0] for b in north]
+    assert xs == sorted(xs)
+    for bn, bs in zip(north, south, strict=True):
+        assert bn.polygon.bounds[0] == pytest.approx(bs.polygon.bounds[0], abs=1e-12)
+        assert bn.polygon.bounds[2] == pytest.approx(bs.polygon.bounds[2], abs=1e-12)
+
+
+def test_targets_are_bay_centres_bow_into_the_bay():
+    for bay in harbour_bays(CFG):
+        assert bay.target == pytest.approx(ref_target(bay.index), abs=1e-12)
+        c = bay.polygon.centroid
+        assert (c.x, c.y) == pytest.approx(bay.target[:2], abs=1e-12)
+        # The bow points away from the waterway: one metre ahead is deeper into the bay.
+        x, y, psi = bay.target
+        assert abs(y + math.sin(psi)) > abs(y)
+
+
+def test_rectangular_pier_between_each_pair_of_neighbouring_bays():
+    bays = harbour_bays(CFG)
+    piers = [o.polygon for o in static_structure(CFG) if o.kind == "pier"]
+    assert piers, "no pier obstacles"
+    for pier in piers:  # rectangles
+        x0, y0, x1, y1 = pier.bounds
+        assert pier.area == pytest.approx((x1 - x0) * (y1 - y0), rel=1e-12)
+    for side_bays in (bays[:4], bays[4:]):
+        for a, b in zip(side_bays[:-1], side_bays[1:], strict=True):
+            ax0, ay0, ax1, ay1 = a.polygon.bounds
+            bx0, _, _, _ = b.polygon.bounds
+            gap = box(ax1, ay0, bx0, ay1)  # the strip between the two bays
+            assert bx0 > ax1, "neighbouring bays must be separated"
+            matches = [p for p in piers if p.intersection(gap).area > 0.999 * gap.area]
+            assert len(matches) == 1, f"no pier fills the gap between bays {a.index}, {b.index}"
+            assert matches[0].bounds == pytest.approx(gap.bounds, abs=1e-12)
+
+
+def test_bays_do_not_overlap_obstacles(scenarios):
+    static = shapely.union_all([o.polygon for o in static_structure(CFG)])
+    for bay in harbour_bays(CFG):
+        assert bay.polygon.intersection(static).area == pytest.approx(0.0, abs=1e-12)
+    # Only the moored vessels enter a bay, and only the bays they occupy.
+    for sc in scenarios[:5]:
+        for o in sc.obstacles:
+            if o.kind == "moored":
+                continue
+            for bay in harbour_bays(sc.config):
+                assert bay.polygon.intersection(o.polygon).area == pytest.approx(0.0, abs=1e-12)
+
+
+def test_basin_is_closed(scenario):
+    union = ref_union(scenario)
+    x_lo, x_hi = -CFG.end_margin, CFG.row_length + CFG.end_margin  # waterway ends
+    for x in (x_lo - 0.01, x_hi + 0.01):
+        for y in (-3.9, 0.0, 3.9):
+            assert union.contains(Point(x, y)), (x, y)
+    # Beyond the back of the bays there is a wall too.
+    for bay in harbour_bays(CFG):
+        x0, y0, x1, y1 = bay.polygon.bounds
+        y_back = y1 + 0.01 if bay.side > 0 else y0 - 0.01
+        assert union.contains(Point(0.5 * (x0 + x1), y_back))
+    # The free water connected to the waterway stays inside the walls.
+    free = box(*CFG.bounds).difference(union)
+    parts = list(getattr(free, "geoms", [free]))
+    water = [p for p in parts if p.contains(Point(7.0, 0.0))]
+    assert len(water) == 1
+    wx0, wy0, wx1, wy1 = water[0].bounds
+    assert wx0 >= x_lo - 1e-9 and wx1 <= x_hi + 1e-9
+    assert wy0 >= -(4.0 + 3.0) - 1e-9 and wy1 <= 4.0 + 3.0 + 1e-9
+    # The outer bounds are those of the walls, no further.
+    bx0, by0, bx1, by1 = CFG.bounds
+    assert union.bounds == pytest.approx((bx0, by0, bx1, by1), abs=1e-12)
+
+
+# ---------------------------------------------------------------------------- scenarios
+def test_make_scenario_is_deterministic_for_a_seed():
+    a, b = make_scenario(7), make_scenario(7)
+    assert a == b
+    assert a.spawn == b.spawn and a.occupied == b.occupied and a.goal_bay == b.goal_bay
+
+
+def test_different_seeds_give_different_scenarios(scenarios):
+    spawns = {sc.spawn for sc in scenarios}
+    assert len(spawns) == len(scenarios)
+    assert len({sc.occupied for sc in scenarios}) > 10
+
+
+def test_exactly_n_occupied_bays_each_with_a_moored_vessel(scenarios):
+    for sc in scenarios:
+        assert len(sc.occupied) == CFG.n_occupied == 4
+        assert list(sc.occupied) == sorted(set(sc.occupied))
+        assert all(0 <= i < 8 for i in sc.occupied)
+        moored = [o.polygon for o in sc.obstacles if o.kind == "moored"]
+        assert len(moored) == 4
+        for index in range(8):
+            bay = box(*ref_bay_box(index))
+            inside = [m for m in moored if bay.contains(m)]
+            touching = [m for m in moored if m.intersection(bay).area > 0]
+            if index in sc.occupied:
+                assert len(inside) == 1 and len(touching) == 1, (sc.seed, index)
+            else:
+                assert touching == [], (sc.seed, index)
+
+
+def test_n_occupied_other_values():
+    for n in (0, 1, 7):
+        sc = make_scenario(3, HarbourConfig(n_occupied=n))
+        assert len(sc.occupied) == n
+        assert sum(o.kind == "moored" for o in sc.obstacles) == n
+        assert sc.goal_bay not in sc.occupied
+
+
+def test_goal_is_nearest_free_bay_from_spawn(scenarios):
+    for sc in scenarios:
+        free = [i for i in range(8) if i not in sc.occupied]
+        dist = [
+            math.hypot(ref_target(i)[0] - sc.spawn[0], ref_target(i)[1] - sc.spawn[1]) for i in free
+        ]
+        expected = free[int(np.argmin(dist))]  # argmin takes the first (lowest index) on ties
+        assert sc.goal_bay == expected, sc.seed
+        assert sc.goal_bay not in sc.occupied
+        assert sc.target == pytest.approx(ref_target(expected), abs=1e-12)
+        assert sc.goal_polygon.bounds == pytest.approx(ref_bay_box(expected), abs=1e-12)
+
+
+def test_target_heading_north_and_south(scenarios):
+    sides = set()
+    for sc in scenarios:
+        north = sc.goal_bay < 4
+        sides.add(north)
+        assert sc.target[2] == pytest.approx(math.pi / 2 if north else -math.pi / 2, abs=1e-15)
+        assert (sc.target[1] > 0) == north
+    assert sides == {True, False}, "the scenarios should exercise both rows"
+
+
+def test_spawn_footprint_keeps_clearance(scenarios):
+    for sc in scenarios:
+        x, y, psi = sc.spawn
+        assert -math.pi < psi <= math.pi
+        assert CFG.spawn_x_margin <= x <= CFG.row_length - CFG.spawn_x_margin
+        assert abs(y) <= CFG.spawn_y_half_width
+        foot = ref_hull(L, B, sc.spawn)
+        assert foot.distance(ref_union(sc)) >= CFG.spawn_clearance
+
+
+def test_spawn_clearance_is_exact_when_it_binds():
+    # Seed and configuration found by search: the clearance binds against the quay faces.
+    cfg = HarbourConfig(spawn_clearance=2.5, spawn_y_half_width=3.9, spawn_max_tries=20000)
+    sc = make_scenario(749, cfg)
+    assert ref_hull(L, B, sc.spawn).distance(ref_union(sc)) >= cfg.spawn_clearance
+
+
+def test_vessel_dimensions_recorded(scenario):
+    assert scenario.vessel_length == L and scenario.vessel_beam == B
+    big = VesselParams(length=2.0, beam=0.6)
+    sc = make_scenario(0, vessel=big)
+    assert (sc.vessel_length, sc.vessel_beam) == (2.0, 0.6)
+
+
+# ------------------------------------------------------------------ impossible configurations
+def test_all_bays_occupied_raises():
+    with pytest.raises(ConfigurationError, match="n_occupied=8"):
+        HarbourConfig(n_occupied=8)
+    with pytest.raises(ConfigurationError):
+        HarbourConfig(n_occupied=-1)
+
+
+def test_vessel_larger_than_bay_raises():
+    with pytest.raises(ConfigurationError, match="does not fit"):
+        make_scenario(0, vessel=VesselParams(length=3.5))
+    with pytest.raises(ConfigurationError, match="does not fit"):
+        make_scenario(0, vessel=VesselParams(beam=3.0))
+
+
+def test_moored_vessel_too_big_raises():
+    with pytest.raises(ConfigurationError, match="moored"):
+        HarbourConfig(moored_length=3.0)
+    with pytest.raises(ConfigurationError, match="moored"):
+        HarbourConfig(moored_beam=3.2)
+
+
+def test_spawn_region_without_free_pose_raises():
+    with pytest.raises(ScenarioError, match="clearance"):
+        make_scenario(0, HarbourConfig(spawn_clearance=5.0, spawn_max_tries=50))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"n_bays_per_side": 0},
+        {"bay_width": 0.0},
+        {"waterway_width": -1.0},
+        {"spawn_y_half_width": 4.0},
+        {"spawn_y_half_width": 0.0},
+        {"spawn_clearance": -0.1},
+        {"spawn_max_tries": 0},
+    ],
+)
+def test_invalid_harbour_config_raises(kwargs):
+    with pytest.raises(ConfigurationError):
+        HarbourConfig(**kwargs)
+
+
+def test_empty_spawn_x_range_raises():
+    with pytest.raises(ConfigurationError, match="spawn x range"):
+        make_scenario(0, HarbourConfig(spawn_x_margin=8.0))
+
+
+# ------------------------------------------------------------------------------ footprint
+@pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (3.0, -1.0, 0.7), (-2.0, 5.0, -2.5)])
+def test_footprint_area_centroid_and_orientation(pose):
+    length, beam = 1.6, 0.5
+    x, y, psi = pose
+    poly = hull_polygon(length, beam, pose)
+    assert poly.is_valid
+    assert poly.area == pytest.approx(0.875 * length * beam, rel=1e-12)
+    assert poly.exterior.is_ccw
+    # Centroid of a 0.75 L box (centre -L/8) and a 0.25 L triangle (centre L/3): -5 L / 84.
+    xc = -5.0 * length / 84.0
+    c = poly.centroid
+    assert (c.x, c.y) == pytest.approx((x + xc * math.cos(psi), y + xc * math.sin(psi)))
+    coords = np.asarray(poly.exterior.coords)
+    bow = (x + length / 2 * math.cos(psi), y + length / 2 * math.sin(psi))
+    assert np.min(np.hypot(coords[:, 0] - bow[0], coords[:, 1] - bow[1])) < 1e-12
+    for sb in (-1, 1):  # stern corners
+        corner = (
+            x - length / 2 * math.cos(psi) - sb * beam / 2 * math.sin(psi),
+            y - length / 2 * math.sin(psi) + sb * beam / 2 * math.cos(psi),
+        )
+        assert np.min(np.hypot(coords[:, 0] - corner[0], coords[:, 1] - corner[1])) < 1e-12
+    assert poly.symmetric_difference(ref_hull(length, beam, pose)).area < 1e-12
+
+
+def test_scenario_footprint_accepts_arrays(scenario):
+    pose = np.array([4.0, 1.0, 0.3, 0.1, 0.0, 0.0])  # a full state: the first 3 entries count
+    assert scenario.footprint(pose).symmetric_difference(ref_hull(L, B, pose)).area < 1e-12
+
+
+# --------------------------------------------------------------------- collision, clearance
+def test_in_collision_hand_placed_poses(scenario):
+    pier_x = CFG.bay_width + 1.5 * CFG.pier_width  # centre of the pier between bays 0 and 1
+    assert scenario.in_collision((pier_x, 5.5, math.pi / 2))
+    assert scenario.in_collision((pier_x, -5.5, -math.pi / 2))
+    assert not scenario.in_collision((7.6, 0.0, 0.0))
+    assert not scenario.in_collision((7.6, 0.0, 1.0))
+    # Inside the end wall, and outside the basin altogether.
+    assert scenario.in_collision((-2.15, 0.0, math.pi / 2))
+    assert scenario.in_collision((-50.0, 0.0, 0.0))
+    # Bow just touching the west end wall (face x = -2): touching counts.
+    assert scenario.in_collision((-2.0 + L / 2 - 1e-9, 0.0, math.pi))
+    assert not scenario.in_collision((-2.0 + L / 2 + 1e-3, 0.0, math.pi))
+
+
+def test_in_collision_with_moored_vessel(scenario):
+    occupied = scenario.occupied[0]
+    assert scenario.in_collision(ref_target(occupied))
+    free = scenario.goal_bay
+    assert not scenario.in_collision(ref_target(free))
+
+
+def test_clearance_against_known_wall_face(scenario):
+    # Heading west at y = 0: the bow tip is the nearest point to the end wall face x = -2.
+    x = -0.5
+    expected = (x - L / 2) - (-CFG.end_margin)
+    assert scenario.clearance((x, 0.0, math.pi)) == pytest.approx(expected, abs=1e-12)
+    # Broadside to the same face, heading north: the port side is nearest.
+    x = -1.0
+    expected = (x - B / 2) - (-CFG.end_margin)
+    assert scenario.clearance((x, 0.0, math.pi / 2)) == pytest.approx(expected, abs=1e-12)
+    assert scenario.clearance((-2.0 + L / 2 - 1e-3, 0.0, math.pi)) == 0.0
+
+
+def test_clearance_matches_shapely_at_random_poses(scenario):
+    rng = np.random.default_rng(1)
+    union = ref_union(scenario)
+    for _ in range(50):
+        pose = (rng.uniform(-2, 17), rng.uniform(-7, 7), rng.uniform(-math.pi, math.pi))
+        assert scenario.clearance(pose) == pytest.approx(
+            ref_hull(L, B, pose).distance(union), abs=1e-12
+        )
+        foot = ref_hull(L, B, pose)
+        outside = not box(*CFG.bounds).contains(foot)
+        assert scenario.in_collision(pose) == (outside or bool(foot.intersects(union)))
+
+
+# --------------------------------------------------------------------------------- docked
+def test_is_docked_at_target_at_rest(scenario):
+    eta = np.array(scenario.target)
+    assert scenario.is_docked(eta, np.zeros(3))
+    assert scenario.is_docked(eta, [0.03, 0.03, 0.04])  # |(u, v)| = 0.042 <= 0.05
+
+
+def test_is_docked_position_error(scenario):
+    x, y, psi = scenario.target
+    inward = math.sin(psi)  # +1 north, -1 south: along the bay axis, still inside the bay
+    assert scenario.is_docked(np.array([x, y + 0.19 * inward, psi]), np.zeros(3))
+    assert not scenario.is_docked(np.array([x, y + 0.25 * inward, psi]), np.zeros(3))
+    assert not scenario.is_docked(np.array([x + 0.15, y + 0.15 * inward, psi]), np.zeros(3))
+
+
+def test_is_docked_heading_error_with_wrap_around(scenario):
+    x, y, psi = scenario.target
+    small, big = math.radians(9.0), math.radians(11.0)
+    for dpsi, docked in [(small, True), (-small, True), (big, False), (-big, False)]:
+        assert bool(scenario.is_docked(np.array([x, y, psi + dpsi]), np.zeros(3))) is docked
+    # The same headings one turn away.
+    assert scenario.is_docked(np.array([x, y, psi + 2 * math.pi - 0.01]), np.zeros(3))
+    assert scenario.is_docked(np.array([x, y, psi - 2 * math.pi + 0.01]), np.zeros(3))
+    assert scenario.is_docked(np.array([x, y, psi + 4 * math.pi]), np.zeros(3))
+    assert not scenario.is_docked(np.array([x, y, psi + 2 * math.pi - big]), np.zeros(3))
+    assert not scenario.is_docked(np.array([x, y, psi + math.pi]), np.zeros(3))
+
+
+def test_is_docked_speed_and_yaw_rate(scenario):
+    eta = np.array(scenario.target)
+    assert not scenario.is_docked(eta, [0.06, 0.0, 0.0])
+    assert not scenario.is_docked(eta, [0.0, -0.06, 0.0])
+    assert not scenario.is_docked(eta, [0.04, 0.04, 0.0])  # |(u, v)| = 0.057
+    assert not scenario.is_docked(eta, [0.0, 0.0, 0.06])
+    assert not scenario.is_docked(eta, [0.0, 0.0, -0.06])
+
+
+def test_is_docked_requires_footprint_inside_goal_bay(scenario):
+    x, y, psi = scenario.target
+    inward = math.sin(psi)
+    loose = DockingTolerance(position_m=1.5)
+    # Footprint half length 0.6275 m; bay near edge 1.5 m from the centre.
+    shift_ok = 1.5 - L / 2 - 0.02
+    shift_out = 1.5 - L / 2 + 0.02
+    assert scenario.is_docked(np.array([x, y - shift_ok * inward, psi]), np.zeros(3), loose)
+    assert not scenario.is_docked(np.array([x, y - shift_out * inward, psi]), np.zeros(3), loose)
+    # Another free bay's target is not the goal.
+    others = [i for i in range(8) if i not in scenario.occupied and i != scenario.goal_bay]
+    wide = DockingTolerance(position_m=100.0, heading_rad=4.0)
+    assert not scenario.is_docked(np.array(ref_target(others[0])), np.zeros(3), wide)
+
+
+def test_target_errors(scenario):
+    x, y, psi = scenario.target
+    pos, head = scenario.target_errors(np.array([x + 0.3, y - 0.4, psi + 2 * math.pi - 0.1]))
+    assert pos == pytest.approx(0.5)
+    assert head == pytest.approx(0.1)
+
+
+# ------------------------------------------------------------------------- occupancy grid
+XC = 0.25 + 0.5 * np.arange(10)  # cells [0, 0.5], ..., [4.5, 5]
+YC = 0.25 + 0.5 * np.arange(8)  # 8 rows: H != W, so a transposed grid is caught
+
+
+def test_occupancy_grid_rectangle_cells():
+    grid = occupancy_grid(box(1.0, 2.0, 3.0, 2.5), XC, YC)
+    assert grid.shape == (8, 10)
+    expected = np.zeros((8, 10))
+    expected[4, 2:6] = 1.0  # y centre 2.25 is row 4; x centres 1.25 .. 2.75 are columns 2..5
+    np.testing.assert_array_equal(grid, expected)
+
+
+def test_occupancy_grid_rows_are_y():
+    tall = box(0.0, 0.0, 0.5, 4.0)  # first column, rows 0..7
+    grid = occupancy_grid(tall, XC, YC)
+    assert grid[:, 0].tolist() == [1.0] * 8
+    assert grid[:, 1:].sum() == 0.0
+    wide = box(0.0, 0.0, 5.0, 0.5)  # first row
+    grid = occupancy_grid(wide, XC, YC)
+    assert grid[0].tolist() == [1.0] * 10
+    assert grid[1:].sum() == 0.0
+
+
+def test_occupancy_grid_subsamples_give_covered_fraction():
+    grid = occupancy_grid(box(1.0, 2.0, 3.25, 2.5), XC, YC, subsamples=4)
+    assert grid[4, 6] == pytest.approx(0.5)  # cell [3.0, 3.5] half covered
+    assert grid[4, 2:6].tolist() == [1.0] * 4
+    assert grid[3].sum() == 0.0 and grid[5].sum() == 0.0
+    quarter = occupancy_grid(box(0.0, 0.0, 0.25, 0.25), XC, YC, subsamples=2)
+    assert quarter[0, 0] == pytest.approx(0.25)
+    # With many subsamples the covered area approaches the polygon's area.
+    tri = Polygon([(0.3, 0.2), (4.6, 0.7), (1.9, 3.8)])
+    fine = occupancy_grid(tri, XC, YC, subsamples=20)
+    assert fine.sum() * 0.25 == pytest.approx(tri.area, rel=0.01)
+    assert np.all((fine >= 0) & (fine <= 1))
+
+
+def test_occupancy_grid_of_scenario_obstacles(scenario):
+    xs = np.arange(-2.275, 17.5, 0.05)
+    ys = np.arange(-7.275, 7.3, 0.05)
+    grid = occupancy_grid(scenario.obstacle_union, xs, ys)
+    xx, yy = np.meshgrid(xs, ys)
+    expected = shapely.intersects_xy(ref_union(scenario), xx, yy).astype(float)
+    np.testing.assert_array_equal(grid, expected)
+
+
+@pytest.mark.parametrize(
+    "xs, ys, k",
+    [
+        ([], YC, 1),
+        (XC, [], 1),
+        (np.zeros((2, 2)), YC, 1),
+        (XC, YC, 0),
+        (XC, YC, -1),
+    ],
+)
+def test_occupancy_grid_bad_inputs_raise(xs, ys, k):
+    with pytest.raises(ConfigurationError):
+        occupancy_grid(box(0, 0, 1, 1), xs, ys, subsamples=k)
+
+
+def test_occupancy_grid_uneven_centres_raise():
+    with pytest.raises(ConfigurationError):
+        occupancy_grid(box(0, 0, 1, 1), np.array([0.0, 0.5, 3.0]), YC, subsamples=2)
+
+
+# ------------------------------------------------------------------------------ round trip
+@pytest.mark.parametrize("seed", [0, 5, 11])
+def test_scenario_dict_round_trip_exact(seed):
+    sc = make_scenario(seed)
+    back = scenario_from_dict(json.loads(json.dumps(scenario_to_dict(sc))))
+    assert back == sc
+    assert back.spawn == sc.spawn and back.target == sc.target
+    assert back.config == sc.config and back.occupied == sc.occupied
+    assert back.goal_bay == sc.goal_bay and back.seed == sc.seed
+    assert [o.kind for o in back.obstacles] == [o.kind for o in sc.obstacles]
+    for a, b in zip(back.obstacles, sc.obstacles, strict=True):
+        assert np.array_equal(np.asarray(a.polygon.exterior.coords), b.polygon.exterior.coords)
+    assert np.array_equal(
+        np.asarray(back.goal_polygon.exterior.coords), sc.goal_polygon.exterior.coords
+    )
+    assert back.obstacle_union.area == sc.obstacle_union.area
+    pose = (sc.target[0], sc.target[1] - 1.0, sc.target[2])
+    assert back.clearance(pose) == sc.clearance(pose)
+    assert back.is_docked(np.array(sc.target), np.zeros(3))
+
+
+def test_scenario_from_dict_malformed_raises():
+    data = scenario_to_dict(make_scenario(0))
+    broken = dict(data)
+    del broken["spawn"]
+    with pytest.raises(KeyError):
+        scenario_from_dict(broken)
+    bad_config = dict(data, config=dict(data["config"], n_occupied=8))
+    with pytest.raises(ConfigurationError):
+        scenario_from_dict(bad_config)
+
+
+def test_scenario_is_frozen(scenario):
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        scenario.seed = 3  # type: ignore[misc]
