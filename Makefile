@@ -20,8 +20,11 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# The main job on a built-in default. Until the closed-loop benchmark lands, the closest thing:
+# a small expert dataset and a figure of one of its episodes.
 bench: $(STAMP)
-	$(BIN)/asvdock bench
+	$(BIN)/asvdock generate --out out/bench/data --n-train 8 --n-test 2 --workers 2 --json out/bench/manifest.json
+	$(BIN)/asvdock plot --data out/bench/data --split test --index 0 --out out/bench/episode.png
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

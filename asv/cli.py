@@ -7,14 +7,20 @@ produces results can write a JSON summary (``--json PATH``).
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
 
 from asv.errors import AsvError
 
+# Modules that add subcommands: each has ``register(subparsers)``, which only declares its
+# arguments (heavy imports such as torch happen when a command runs, not when parsing).
+COMMAND_MODULES: tuple[str, ...] = ("irl.cli",)
 
-def _write_json(path: str | None, data: dict) -> None:
+
+def write_json(path: str | None, data: dict) -> None:
+    """Write a JSON summary (``--json PATH``) with sorted keys; no-op when ``path`` is None."""
     if path:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
@@ -31,7 +37,7 @@ def _generate(args: argparse.Namespace) -> int:
             f"{info['planner_failures']} planner failures resampled"
         )
     print(f"wrote {args.out} in {manifest['wall_time_s']:.1f} s")
-    _write_json(args.json, manifest)
+    write_json(args.json, manifest)
     return 0
 
 
@@ -46,7 +52,6 @@ def _plot(args: argparse.Namespace) -> int:
             raise AsvError(f"--index {args.index} out of range: {args.split} has {len(demos)}")
         demo = demos[args.index]
         scenario, eta, path, outcome = demo.scenario, demo.eta, demo.path, demo.outcome
-        dt = float(demo.t[1] - demo.t[0]) if len(demo.t) > 1 else 0.1
         duration = float(demo.t[-1])
     else:
         from asv.expert import RrtStarPdExpert
@@ -55,15 +60,15 @@ def _plot(args: argparse.Namespace) -> int:
 
         scenario = make_scenario(args.seed)
         episode = run_episode(scenario, RrtStarPdExpert())
-        eta, path, outcome, dt = episode.eta, episode.path, episode.outcome, 0.1
+        eta, path, outcome = episode.eta, episode.path, episode.outcome
         duration = episode.duration
     title = (
         f"seed {scenario.seed}: bays {list(scenario.occupied)} occupied (red), goal bay "
         f"{scenario.goal_bay} (green); expert {outcome} after {duration:.1f} s"
     )
-    out = plot_episode(scenario, eta, path, args.out, title=title, dt=dt)
+    out = plot_episode(scenario, eta, path, args.out, title=title)
     print(f"wrote {out}")
-    _write_json(
+    write_json(
         args.json,
         {"figure": str(out), "outcome": outcome, "seed": scenario.seed, "duration_s": duration},
     )
@@ -93,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--out", required=True, help="PNG file to write")
     plot.add_argument("--json", help="write a summary here")
     plot.set_defaults(func=_plot)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
     return parser
 
 

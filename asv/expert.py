@@ -2,9 +2,9 @@
 
 Gain design (python-control, pole placement per degree of freedom). Each DOF i is linearised
 about rest as m_i e'' + d_i e' = tau_i, with m_i the diagonal of M (rigid body plus added mass)
-and d_i the linear damping. ``control.acker`` (Ackermann's pole placement) puts the closed-loop poles of
-[[0, 1], [0, -d_i/m_i]], [[0], [1/m_i]] at s = -zeta wn +- j wn sqrt(1 - zeta^2), which gives
-Kp_i = wn^2 m_i and Kd_i = 2 zeta wn m_i - d_i.
+and d_i the linear damping. ``control.acker`` (Ackermann's pole placement) puts the
+closed-loop poles of [[0, 1], [0, -d_i/m_i]], [[0], [1/m_i]] at the roots of
+s^2 + 2 zeta wn s + wn^2, which gives Kp_i = wn^2 m_i and Kd_i = 2 zeta wn m_i - d_i.
 
 Choices, and why:
 
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from asv.controllers import register
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
 from asv.planner import PlannedPath, PlannerConfig, make_edge_checker, plan_path
@@ -166,3 +167,10 @@ class RrtStarPdExpert:
         if ref is None:
             raise RuntimeError("act() before reset()")
         return self.tracker.force(ref, t, state)
+
+
+@register("expert")
+def _build_expert(**options) -> RrtStarPdExpert:
+    """The registry's ``expert``: RRT*+PD with default settings (options go to the class)."""
+    options.pop("model", None)  # the expert needs no reward model
+    return RrtStarPdExpert(**options)

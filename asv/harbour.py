@@ -55,8 +55,13 @@ def hull_polygon(length: float, beam: float, pose: Pose = (0.0, 0.0, 0.0)) -> Po
     x, y, psi = pose
     c, s = math.cos(psi), math.sin(psi)
     # Rotation and translation written out: this runs at every simulation step.
-    body = ((-half_l, -half_b), (shoulder, -half_b), (half_l, 0.0), (shoulder, half_b),
-            (-half_l, half_b))
+    body = (
+        (-half_l, -half_b),
+        (shoulder, -half_b),
+        (half_l, 0.0),
+        (shoulder, half_b),
+        (-half_l, half_b),
+    )
     return Polygon([(x + c * bx - s * by, y + s * bx + c * by) for bx, by in body])
 
 

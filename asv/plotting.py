@@ -66,20 +66,42 @@ def draw_trajectory(
     scenario: Scenario,
     eta: np.ndarray,
     path: np.ndarray | None = None,
-    outline_every_s: float = 6.0,
-    dt: float = 0.1,
+    outline_every_m: float = 1.0,
     colour: str = "#1f77b4",
     label: str = "executed",
 ) -> None:
-    """Planned path (dashed), executed trajectory and hull outlines every few seconds."""
+    """Planned path (dashed), executed trajectory and hull outlines about every metre."""
     if path is not None and len(path):
-        ax.plot(path[:, 0], path[:, 1], "--", color="#ff7f0e", lw=1.2, label="RRT* path", zorder=2)
-        ax.plot(path[:, 0], path[:, 1], "o", color="#ff7f0e", ms=2.5, zorder=2)
+        ax.plot(
+            path[:, 0],
+            path[:, 1],
+            "--o",
+            color="#ff7f0e",
+            lw=1.2,
+            ms=2.5,
+            label="RRT* path",
+            zorder=2,
+        )
     ax.plot(eta[:, 0], eta[:, 1], "-", color=colour, lw=1.5, label=label, zorder=3)
-    step = max(1, int(round(outline_every_s / dt)))
-    for pose in [*eta[::step], eta[-1]]:
+    # Outlines spaced by distance travelled, not time: turns on the spot would pile them up.
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(eta[:, :2], axis=0).T))])
+    marks = np.searchsorted(travelled, np.arange(0.0, travelled[-1], outline_every_m))
+    for pose in [*eta[marks], eta[-1]]:
         hull = hull_polygon(scenario.vessel_length, scenario.vessel_beam, tuple(pose))
         _patch(ax, hull, facecolor="none", edgecolor=colour, lw=0.6, alpha=0.8, zorder=3)
+
+
+def _legend_handles():
+    from matplotlib.patches import Patch
+
+    return [
+        Patch(facecolor="#f4cccc", edgecolor="#9fb3c8", label="occupied bay"),
+        Patch(facecolor="#c44e52", label="moored vessel"),
+        Patch(facecolor="#d9ead3", edgecolor="#9fb3c8", label="goal bay (nearest free)"),
+        Patch(facecolor="#7f7f7f", label="pier"),
+        Patch(facecolor="#1f77b4", edgecolor="k", label="vessel at spawn"),
+        Patch(facecolor="none", edgecolor="#2ca02c", ls="--", label="docking target"),
+    ]
 
 
 def plot_episode(
@@ -88,13 +110,19 @@ def plot_episode(
     path: np.ndarray | None,
     out: str | Path,
     title: str = "",
-    dt: float = 0.1,
 ) -> Path:
     """Write a PNG of one scenario and its executed trajectory; returns the path."""
-    fig, ax = plt.subplots(figsize=(9, 6.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(11, 6.5), constrained_layout=True)
     draw_scenario(ax, scenario)
-    draw_trajectory(ax, scenario, eta, path, dt=dt)
-    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    draw_trajectory(ax, scenario, eta, path)
+    handles, _ = ax.get_legend_handles_labels()
+    ax.legend(
+        handles=handles + _legend_handles(),
+        loc="center left",
+        bbox_to_anchor=(1.01, 0.5),
+        fontsize=8,
+        framealpha=0.9,
+    )
     ax.set_title(
         title
         or f"scenario seed {scenario.seed}: occupied {list(scenario.occupied)}, "

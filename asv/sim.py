@@ -58,12 +58,13 @@ class Disturbance:
 
     def __post_init__(self) -> None:
         values = (*self.current, *self.gust_std, self.gust_period)
-        if len(self.current) != 2 or len(self.gust_std) != 3 or not all(
-            math.isfinite(v) for v in values
+        if (
+            len(self.current) != 2
+            or len(self.gust_std) != 3
+            or not all(math.isfinite(v) for v in values)
         ):
             raise ConfigurationError(
-                f"current needs 2 and gust_std 3 finite values, got {self.current}, "
-                f"{self.gust_std}"
+                f"current needs 2 and gust_std 3 finite values, got {self.current}, {self.gust_std}"
             )
         if min(self.gust_std) < 0 or self.gust_period <= 0:
             raise ConfigurationError(

@@ -1,1 +1,1 @@
-"""benchmarks: scripts that measure speed and closed-loop quality (``python -m benchmarks.<name>``)."""
+"""benchmarks: scripts that measure speed and quality (``python -m benchmarks.<name>``)."""

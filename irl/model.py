@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import os
 import tempfile
 from dataclasses import dataclass
@@ -52,8 +53,9 @@ class RewardModel:
 
     def __init__(self, grid: GridSpec, horizon: int, discount: float) -> None:
         if horizon < 1 or not 0 < discount <= 1:
-            raise ConfigurationError(f"horizon >= 1 and discount in (0, 1] needed, got "
-                                     f"{horizon}, {discount}")
+            raise ConfigurationError(
+                f"horizon >= 1 and discount in (0, 1] needed, got {horizon}, {discount}"
+            )
         self.grid, self.horizon, self.discount = grid, int(horizon), float(discount)
 
     def reward_maps(self, features: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -87,9 +89,7 @@ class RewardModel:
         values, log_pi = soft_value_iteration(reward, self.horizon, self.discount)
         svf = None
         if with_svf:
-            start = torch.as_tensor(
-                self.grid.world_to_cell(np.asarray(state[:2])[None], state[:2])
-            )
+            start = torch.as_tensor(self.grid.world_to_cell(np.asarray(state[:2])[None], state[:2]))
             svf = expected_svf(log_pi, start, self.horizon, self.discount)[0].numpy()
         xs, ys = self.grid.cell_centres((state[0], state[1]))
         return RewardPrediction(
@@ -141,8 +141,13 @@ class HandcraftedRewardModel(RewardModel):
     ``obstacle_radius`` of the cell (a box average of the environment channel).
     """
 
-    def __init__(self, grid: GridSpec, horizon: int, discount: float = 1.0,
-                 weights: HandcraftedWeights | None = None) -> None:
+    def __init__(
+        self,
+        grid: GridSpec,
+        horizon: int,
+        discount: float = 1.0,
+        weights: HandcraftedWeights | None = None,
+    ) -> None:
         super().__init__(grid, horizon, discount)
         self.weights = weights or HandcraftedWeights()
 
@@ -169,8 +174,9 @@ def save_checkpoint(path: str | Path, model: LearnedRewardModel) -> None:
         "discount": model.discount,
         "normaliser": {"mean": list(model.normaliser.mean), "std": list(model.normaliser.std)},
         "state_dict": {k: v.detach().cpu() for k, v in model.network.state_dict().items()},
-        "versions": {"torch": torch.__version__, "asv-docking": _package_version()},
-        "info": model.info,
+        "versions": {"torch": str(torch.__version__), "asv-docking": _package_version()},
+        # Plain JSON types only, so the file loads with weights_only=True (no pickled objects).
+        "info": json.loads(json.dumps(model.info, default=_json_default)),
     }
     buf = io.BytesIO()
     torch.save(payload, buf)
@@ -235,9 +241,24 @@ def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> 
         network.load_state_dict(payload["state_dict"])
     except RuntimeError as exc:
         raise ConfigurationError(f"{path}: weights do not fit the network ({exc})") from exc
-    norm = FeatureNormaliser(tuple(payload["normaliser"]["mean"]), tuple(payload["normaliser"]["std"]))
-    return LearnedRewardModel(network, norm, saved_grid, int(payload["horizon"]),
-                              float(payload["discount"]), payload.get("info"))
+    stats = payload["normaliser"]
+    norm = FeatureNormaliser(tuple(stats["mean"]), tuple(stats["std"]))
+    return LearnedRewardModel(
+        network,
+        norm,
+        saved_grid,
+        int(payload["horizon"]),
+        float(payload["discount"]),
+        payload.get("info"),
+    )
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, tuple | set):
+        return list(value)
+    raise TypeError(f"not JSON-serialisable in a checkpoint's info: {type(value).__name__}")
 
 
 def _package_version() -> str:

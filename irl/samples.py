@@ -66,9 +66,7 @@ def history_window(eta: np.ndarray, k: int, dt: float, grid: GridSpec) -> np.nda
     return eta[max(0, k - n_back) : k + 1, :2]
 
 
-def future_chain(
-    eta: np.ndarray, k: int, grid: GridSpec, config: SampleConfig
-) -> np.ndarray:
+def future_chain(eta: np.ndarray, k: int, grid: GridSpec, config: SampleConfig) -> np.ndarray:
     """Cells of the path from step k until it leaves the grid (see the module docstring)."""
     centre = (eta[k, 0], eta[k, 1])
     chain = chain_cells(eta[k:, :2], centre, grid, stop_at_edge=True)

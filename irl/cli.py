@@ -1,0 +1,164 @@
+"""``asvdock train``, ``asvdock evaluate`` and ``asvdock reward-figure``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+from asv.cli import write_json
+from asv.errors import ConfigurationError
+from irl.network import NETWORKS
+
+
+def register(sub) -> None:
+    tr = sub.add_parser("train", help="train a reward network by MEDIRL on a dataset")
+    tr.add_argument("--data", required=True, help="dataset directory (asvdock generate)")
+    tr.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    tr.add_argument("--variant", default="two-stage", choices=sorted(NETWORKS))
+    tr.add_argument("--epochs", type=int, default=None, help="default: TrainConfig's")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    tr.add_argument("--json", help="write the training summary here")
+    tr.add_argument("--no-progress", action="store_true")
+    tr.set_defaults(func=_train)
+
+    ev = sub.add_parser("evaluate", help="NLL and Hausdorff distances on the test split")
+    ev.add_argument("--data", required=True, help="dataset directory")
+    ev.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    ev.add_argument(
+        "--baselines",
+        default="",
+        help="comma-separated NAME=CHECKPOINT pairs of other trained models (ablations)",
+    )
+    ev.add_argument("--rollouts", type=int, default=20, help="policy rollouts per sample")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the validation split")
+    ev.add_argument("--threads", type=int, default=2)
+    ev.add_argument("--json", help="write the table here")
+    ev.set_defaults(func=_evaluate)
+
+    fig = sub.add_parser(
+        "reward-figure", help="environment map, reward map and SVF for chosen states"
+    )
+    fig.add_argument("--seed", type=int, default=None, help="scenario seed (default: a preset)")
+    fig.add_argument(
+        "--case",
+        default="all",
+        choices=("front", "between", "inside", "all"),
+        help="state in front of the free goal bay, between an occupied and a free bay, "
+        "inside the bay, or all three",
+    )
+    fig.add_argument("--state", default=None, help="x,y,psi[,u,v,r] instead of a case")
+    fig.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    fig.add_argument("--out", required=True, help="PNG file")
+    fig.add_argument("--json", help="write a summary here")
+    fig.set_defaults(func=_figure)
+
+
+def _train(args: argparse.Namespace) -> int:
+    import torch
+
+    from asv.dataset import load, load_manifest
+    from irl.model import save_checkpoint
+    from irl.samples import samples_from_demos
+    from irl.train import TrainConfig, split_by_demo, train
+
+    torch.set_num_threads(args.threads)
+    base = TrainConfig()
+    config = dataclasses.replace(
+        base,
+        network=dataclasses.replace(base.network, variant=args.variant),
+        epochs=args.epochs or base.epochs,
+        seed=args.seed,
+    )
+    manifest = load_manifest(args.data)
+    t0 = time.perf_counter()
+    samples = samples_from_demos(load(args.data, "train"), config.grid, config.samples)
+    fit, val = split_by_demo(samples, config.val_fraction, config.seed)
+    feature_s = time.perf_counter() - t0
+    model, info = train(fit, val, config, progress=not args.no_progress)
+    info.update(
+        {
+            "dataset": str(args.data),
+            "dataset_seed": manifest["seed"],
+            "feature_seconds": feature_s,
+            "total_seconds": time.perf_counter() - t0,
+            "command": f"asvdock train --data DATA --out {args.out} --variant {args.variant}"
+            f" --seed {args.seed}" + (f" --epochs {args.epochs}" if args.epochs else ""),
+        }
+    )
+    model.info = info
+    save_checkpoint(args.out, model)
+    print(
+        f"{args.variant}: best validation NLL/step {info['best_val_nll']:.4f} "
+        f"({len(fit)} fit, {len(val)} validation samples) in {info['total_seconds']:.0f} s "
+        f"-> {args.out}"
+    )
+    write_json(
+        args.json, {k: v for k, v in info.items() if k != "history"} | {"history": info["history"]}
+    )
+    return 0
+
+
+def _parse_baselines(text: str) -> dict[str, str]:
+    out = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        if "=" not in item:
+            raise ConfigurationError(f"--baselines wants NAME=CHECKPOINT pairs, got {item!r}")
+        name, path = item.split("=", 1)
+        out[name] = path
+    return out
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    from asv.dataset import load
+    from irl.model import load_model
+    from irl.samples import samples_from_demos
+    from irl.train import EvalConfig, TrainConfig, evaluate_model, split_by_demo, tune_handcrafted
+
+    torch.set_num_threads(args.threads)
+    main = load_model(args.model)
+    models = {"two-stage (this model)": main}
+    for name, path in _parse_baselines(args.baselines).items():
+        models[name] = load_model(path, grid=main.grid)
+    cfg = TrainConfig(seed=args.seed)
+    # The hand-crafted baseline picks its weights on the same validation demonstrations the
+    # learned models were selected on: never on the test split.
+    train_samples = samples_from_demos(load(args.data, "train"), main.grid, cfg.samples)
+    _, val = split_by_demo(train_samples, cfg.val_fraction, cfg.seed)
+    handcrafted, tuning = tune_handcrafted(val, main.grid, main.horizon, main.discount)
+    models["hand-crafted"] = handcrafted
+    test = samples_from_demos(load(args.data, "test"), main.grid, cfg.samples)
+    table = {}
+    for name, model in models.items():
+        table[name] = evaluate_model(model, test, EvalConfig(rollouts=args.rollouts))
+    print(f"{'model':24s} {'NLL/step':>9s} {'Hausdorff m':>12s} {'mod. Hausdorff m':>17s}")
+    for name, row in table.items():
+        print(
+            f"{name:24s} {row['nll_per_step']:9.4f} {row['hausdorff_m']:12.3f} "
+            f"{row['modified_hausdorff_m']:17.3f}"
+        )
+    write_json(
+        args.json,
+        {
+            "table": table,
+            "handcrafted_weights": dataclasses.asdict(handcrafted.weights),
+            "handcrafted_tuning": tuning,
+            "n_test_samples": len(test),
+            "rollouts": args.rollouts,
+        },
+    )
+    return 0
+
+
+def _figure(args: argparse.Namespace) -> int:
+    from irl.figures import reward_figure
+
+    summary = reward_figure(
+        args.out, seed=args.seed, case=args.case, state=args.state, model_path=args.model
+    )
+    print(f"wrote {args.out}")
+    write_json(args.json, summary)
+    return 0

@@ -1,0 +1,274 @@
+"""MEDIRL training and evaluation of reward models on the demonstration dataset.
+
+Training (Wulfmeier et al. 2015; Zhang et al. 2018): for a batch of samples the network gives
+reward maps r; soft value iteration gives the maximum-entropy policy; the expected state
+visitation E[mu] from each sample's start cell over its demonstration's horizon is compared
+with the demonstration's own visitation mu_D, and ``r.backward(-(mu_D - E[mu]))`` sends the
+MEDIRL gradient into the network (the gradient of the demonstrations' negative
+log-likelihood). Adam with weight decay. The training demonstrations are split by
+demonstration into a fitting part and a validation part; the checkpoint kept is the one with
+the best validation NLL per step. The test split is only ever used by :func:`evaluate`.
+
+Evaluation: NLL per step of the held-out chains under each model's policy, and the Hausdorff
+and modified Hausdorff distances (m) between policy rollouts from the start cell and the
+demonstration chain, averaged over rollouts and samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from asv.errors import ConfigurationError
+from irl.features import FeatureNormaliser, GridSpec
+from irl.mdp import (
+    demo_log_likelihood,
+    demo_svf,
+    expected_svf,
+    pad_paths,
+    sample_rollouts,
+    soft_value_iteration,
+)
+from irl.metrics import hausdorff, modified_hausdorff
+from irl.model import HandcraftedRewardModel, HandcraftedWeights, LearnedRewardModel, RewardModel
+from irl.network import NetworkConfig, build_network, drop_environment
+from irl.samples import SampleConfig, SampleSet
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """MEDIRL training settings (defaults: the shipped model)."""
+
+    network: NetworkConfig = NetworkConfig(
+        stage1_widths=(32, 32, 32, 16), stage2_widths=(32, 32)
+    )  # half Zhang's widths: 3x faster on a 2-core CPU (see docs/irl.md)
+    grid: GridSpec = GridSpec()
+    samples: SampleConfig = SampleConfig(every_s=3.0)
+    epochs: int = 4
+    batch_size: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    drop_env_p: float = 0.3  # Zhang's augmentation: environment channels replaced by constants
+    val_fraction: float = 0.1  # of the training demonstrations, held out for model selection
+    discount: float = 1.0
+    seed: int = 0
+    val_every: int = 0  # batches between validations; 0 = once per epoch
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.weight_decay < 0:
+            raise ConfigurationError(
+                f"epochs, batch_size, lr must be positive and weight_decay >= 0; got "
+                f"{self.epochs}, {self.batch_size}, {self.lr}, {self.weight_decay}"
+            )
+        if not 0 < self.val_fraction < 1 or not 0 <= self.drop_env_p <= 1:
+            raise ConfigurationError("val_fraction must be in (0, 1) and drop_env_p in [0, 1]")
+
+
+@dataclass(frozen=True)
+class Batch:
+    features: torch.Tensor  # (B, C, H, W) normalised
+    paths: torch.Tensor  # (B, Lmax + 1, 2) long
+    lengths: torch.Tensor  # (B,) long
+
+
+def split_by_demo(samples: SampleSet, fraction: float, seed: int) -> tuple[SampleSet, SampleSet]:
+    """(fit, validation) parts holding whole demonstrations, drawn with ``seed``."""
+    demos = np.unique(samples.demo_index)
+    rng = np.random.default_rng(seed)
+    n_val = max(1, int(round(fraction * len(demos))))
+    val_demos = set(rng.choice(demos, n_val, replace=False).tolist())
+    is_val = np.array([d in val_demos for d in samples.demo_index])
+    return samples.subset(~is_val), samples.subset(is_val)
+
+
+def make_batches(
+    samples: SampleSet, normaliser: FeatureNormaliser, batch_size: int, order: np.ndarray
+):
+    """Yield :class:`Batch` objects over ``samples`` in ``order``."""
+    for start in range(0, len(order), batch_size):
+        idx = order[start : start + batch_size]
+        paths, lengths = pad_paths([samples.paths[i] for i in idx])
+        feats = torch.from_numpy(normaliser.apply(samples.features[idx]))
+        yield Batch(feats, paths, lengths)
+
+
+def _policy(reward: torch.Tensor, lengths: torch.Tensor, discount: float):
+    _, log_pi = soft_value_iteration(reward, int(lengths.max()), discount)
+    return log_pi
+
+
+def batch_nll(reward: torch.Tensor, batch: Batch, discount: float) -> torch.Tensor:
+    """NLL per step of each sample's chain, (B,)."""
+    log_pi = _policy(reward, batch.lengths, discount)
+    ll = demo_log_likelihood(log_pi, batch.paths, batch.lengths)
+    return -ll / batch.lengths.clamp_min(1)
+
+
+def train(
+    fit: SampleSet,
+    val: SampleSet,
+    config: TrainConfig,
+    progress: bool = True,
+) -> tuple[LearnedRewardModel, dict]:
+    """Train a reward network by MEDIRL; returns the best-on-validation model and a history.
+
+    Parameters
+    ----------
+    fit, val : SampleSet
+        Samples to fit on and to select the checkpoint by (whole demonstrations apart).
+    config : TrainConfig
+    progress : bool
+        Show a tqdm bar over batches.
+    """
+    from tqdm import tqdm
+
+    torch.manual_seed(config.seed)
+    gen = torch.Generator().manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    normaliser = FeatureNormaliser.fit(fit.features)
+    network = build_network(config.network)
+    opt = torch.optim.Adam(network.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    horizon = config.samples.max_horizon
+    history: dict[str, list] = {"epoch": [], "batch": [], "train_nll": [], "val_nll": []}
+    best = (math.inf, None, -1)
+    n_batches = math.ceil(len(fit) / config.batch_size)
+    val_every = config.val_every or n_batches
+    start = time.perf_counter()
+    bar = tqdm(
+        total=config.epochs * n_batches,
+        desc=f"MEDIRL {config.network.variant}",
+        unit="batch",
+        disable=not progress,
+    )
+    step = 0
+    running = []
+    for epoch in range(config.epochs):
+        network.train()
+        order = rng.permutation(len(fit))
+        for batch in make_batches(fit, normaliser, config.batch_size, order):
+            x = batch.features
+            if config.drop_env_p > 0:
+                x = drop_environment(x, config.network.n_env_channels, config.drop_env_p, gen)
+            reward = network(x)
+            with torch.no_grad():
+                log_pi = _policy(reward.detach(), batch.lengths, config.discount)
+                start_cells = batch.paths[:, 0]
+                mu_e = expected_svf(log_pi, start_cells, batch.lengths, config.discount)
+                mu_d = demo_svf(batch.paths, reward.shape[1:], config.discount, batch.lengths)
+                nll = -demo_log_likelihood(log_pi, batch.paths, batch.lengths)
+                running.append(float((nll / batch.lengths).mean()))
+            opt.zero_grad()
+            reward.backward(-(mu_d - mu_e) / len(batch.lengths))
+            opt.step()
+            step += 1
+            bar.update()
+            if step % val_every == 0 or step == config.epochs * n_batches:
+                val_nll = mean_nll(network, normaliser, val, config)
+                history["epoch"].append(epoch)
+                history["batch"].append(step)
+                history["train_nll"].append(float(np.mean(running)))
+                history["val_nll"].append(val_nll)
+                running = []
+                bar.set_postfix(val_nll=f"{val_nll:.3f}")
+                if val_nll < best[0]:
+                    state = {k: v.detach().clone() for k, v in network.state_dict().items()}
+                    best = (val_nll, state, step)
+                network.train()
+    bar.close()
+    network.load_state_dict(best[1])
+    info = {
+        "train_config": _config_dict(config),
+        "best_val_nll": best[0],
+        "best_batch": best[2],
+        "history": history,
+        "train_seconds": time.perf_counter() - start,
+        "n_fit_samples": len(fit),
+        "n_val_samples": len(val),
+    }
+    model = LearnedRewardModel(network, normaliser, config.grid, horizon, config.discount, info)
+    return model, info
+
+
+@torch.no_grad()
+def mean_nll(network, normaliser, samples: SampleSet, config: TrainConfig) -> float:
+    """Mean NLL per step of ``samples`` under the network's policy."""
+    network.eval()
+    total, count = 0.0, 0
+    order = np.arange(len(samples))
+    for batch in make_batches(samples, normaliser, 64, order):
+        nll = batch_nll(network(batch.features), batch, config.discount)
+        total += float(nll.sum())
+        count += len(nll)
+    return total / max(count, 1)
+
+
+def _config_dict(config: TrainConfig) -> dict:
+    return dataclasses.asdict(config)
+
+
+# ---------------------------------------------------------------------------- evaluation
+@dataclass(frozen=True)
+class EvalConfig:
+    rollouts: int = 20  # policy rollouts per sample for the Hausdorff distances
+    batch_size: int = 64
+    seed: int = 0
+
+
+@torch.no_grad()
+def evaluate_model(
+    model: RewardModel, samples: SampleSet, config: EvalConfig | None = None
+) -> dict[str, float]:
+    """NLL per step, Hausdorff and modified Hausdorff distance (m) on ``samples``.
+
+    Distances compare each sampled rollout (same start cell and horizon as the demonstration)
+    with the demonstration chain, using cell centres; reported as means over rollouts, then
+    samples.
+    """
+    config = config or EvalConfig()
+    gen = torch.Generator().manual_seed(config.seed)
+    res = model.grid.resolution
+    nll_all, hd_all, mhd_all = [], [], []
+    for start in range(0, len(samples), config.batch_size):
+        idx = np.arange(start, min(start + config.batch_size, len(samples)))
+        paths, lengths = pad_paths([samples.paths[i] for i in idx])
+        reward = model.reward_maps(samples.features[idx]).to(torch.float64)
+        _, log_pi = soft_value_iteration(reward, int(lengths.max()), model.discount)
+        ll = demo_log_likelihood(log_pi, paths, lengths)
+        nll_all.append((-ll / lengths).numpy())
+        rollouts = sample_rollouts(log_pi, paths[:, 0], lengths, config.rollouts, gen)
+        demo_pts = (paths.to(torch.float64) * res)[:, None]  # (B, 1, L+1, 2), metres
+        roll_pts = rollouts.to(torch.float64) * res  # (B, n, L+1, 2)
+        hd_all.append(hausdorff(roll_pts, demo_pts).mean(-1).numpy())
+        mhd_all.append(modified_hausdorff(roll_pts, demo_pts).mean(-1).numpy())
+    nll, hd, mhd = (np.concatenate(v) for v in (nll_all, hd_all, mhd_all))
+    return {
+        "nll_per_step": float(nll.mean()),
+        "hausdorff_m": float(hd.mean()),
+        "modified_hausdorff_m": float(mhd.mean()),
+        "n_samples": len(samples),
+    }
+
+
+def tune_handcrafted(
+    samples: SampleSet, grid: GridSpec, horizon: int, discount: float = 1.0
+) -> tuple[HandcraftedRewardModel, dict]:
+    """Pick the hand-crafted reward's weights by NLL on ``samples`` (a validation part).
+
+    A coarse grid over the goal and obstacle weights; the same selection rule the learned
+    models get (best validation NLL), so the comparison is fair.
+    """
+    best = (math.inf, None)
+    table = []
+    for goal, obstacle in itertools.product((1.0, 3.0, 10.0, 30.0), (0.0, 3.0, 10.0, 30.0)):
+        model = HandcraftedRewardModel(grid, horizon, discount, HandcraftedWeights(goal, obstacle))
+        nll = evaluate_model(model, samples, EvalConfig(rollouts=1))["nll_per_step"]
+        table.append({"goal": goal, "obstacle": obstacle, "val_nll": nll})
+        if nll < best[0]:
+            best = (nll, model)
+    return best[1], {"grid_search": table, "best_val_nll": best[0]}

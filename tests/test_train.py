@@ -1,0 +1,117 @@
+"""MEDIRL training on a synthetic task with a known answer, checkpoints and evaluation."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from irl.features import GridSpec
+from irl.mdp import valid_action_mask
+from irl.model import HandcraftedRewardModel, load_model, save_checkpoint
+from irl.network import NetworkConfig
+from irl.samples import SampleConfig, SampleSet
+from irl.train import EvalConfig, TrainConfig, evaluate_model, split_by_demo, train
+
+GRID = GridSpec(size=12, resolution=0.1)
+
+
+def _synthetic(n: int, seed: int) -> SampleSet:
+    """Chains that walk straight towards a goal cell marked by the goal-proximity channel."""
+    rng = np.random.default_rng(seed)
+    size = GRID.size
+    feats = np.zeros((n, 9, size, size), dtype=np.float32)
+    paths = []
+    ii, jj = np.mgrid[0:size, 0:size]
+    for k in range(n):
+        goal = rng.integers(0, size, 2)
+        start = rng.integers(0, size, 2)
+        d = np.hypot(ii - goal[0], jj - goal[1]) * GRID.resolution
+        feats[k, 1] = np.exp(-d / GRID.goal_scale)
+        cells = [start.copy()]
+        while not np.array_equal(cells[-1], goal):
+            cells.append(cells[-1] + np.sign(goal - cells[-1]))
+        cells += [goal] * 3  # stays at the goal, like a docked vessel
+        paths.append(np.array(cells, dtype=np.int64))
+    return SampleSet(feats, paths, np.arange(n) // 4, np.zeros(n, int), np.zeros((n, 2)))
+
+
+CONFIG = TrainConfig(
+    network=NetworkConfig(variant="linear"),
+    grid=GRID,
+    samples=SampleConfig(max_horizon=40),
+    epochs=6,
+    batch_size=8,
+    lr=0.05,
+    drop_env_p=0.0,
+)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    torch.manual_seed(0)
+    samples = _synthetic(160, 0)
+    fit, val = split_by_demo(samples, 0.2, 0)
+    model, info = train(fit, val, CONFIG, progress=False)
+    return model, info, _synthetic(60, 1)
+
+
+def _uniform_nll(samples: SampleSet) -> float:
+    """NLL per step of a policy uniform over the valid moves, computed independently."""
+    mask = valid_action_mask((GRID.size, GRID.size)).reshape(GRID.size, GRID.size, 9)
+    total = []
+    for path in samples.paths:
+        steps = [math.log(mask[i, j].sum()) for i, j in path[:-1]]
+        total.append(np.mean(steps))
+    return float(np.mean(total))
+
+
+def test_training_learns_the_goal_channel(trained):
+    model, info, test = trained
+    result = evaluate_model(model, test, EvalConfig(rollouts=4))
+    # The answer is known: reward grows with goal proximity. A uniform policy scores
+    # log(#valid moves) per step; the learned one must be far better.
+    assert result["nll_per_step"] < 0.6 * _uniform_nll(test)
+    weight = model.network.linear.weight.detach()[0, :, 0, 0]
+    normalised = weight / torch.tensor(model.normaliser.std, dtype=weight.dtype)
+    assert normalised[1] > 0 and normalised[1] == normalised.abs().max()
+    assert info["best_val_nll"] == min(info["history"]["val_nll"])
+
+
+def test_validation_selects_the_best_checkpoint(trained):
+    _, info, _ = trained
+    hist = info["history"]
+    assert len(hist["val_nll"]) == CONFIG.epochs
+    assert hist["val_nll"][-1] <= hist["val_nll"][0]
+
+
+def test_split_keeps_demonstrations_whole():
+    samples = _synthetic(40, 3)
+    fit, val = split_by_demo(samples, 0.3, 0)
+    assert not set(fit.demo_index) & set(val.demo_index)
+    assert len(fit) + len(val) == len(samples)
+
+
+def test_checkpoint_round_trip_and_feature_mismatch(trained, tmp_path):
+    model, _, test = trained
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, model)
+    again = load_model(path)
+    x = test.features[:4]
+    assert torch.equal(model.reward_maps(x), again.reward_maps(x))
+    from asv.errors import ConfigurationError
+
+    with pytest.raises(ConfigurationError, match="trained on"):
+        load_model(path, grid=dataclasses.replace(GRID, size=16))
+
+
+def test_evaluation_keys_and_handcrafted_baseline(trained):
+    _, _, test = trained
+    hc = HandcraftedRewardModel(GRID, 40)
+    result = evaluate_model(hc, test, EvalConfig(rollouts=2))
+    assert set(result) == {"nll_per_step", "hausdorff_m", "modified_hausdorff_m", "n_samples"}
+    assert result["n_samples"] == len(test)
+    assert 0 <= result["modified_hausdorff_m"] <= result["hausdorff_m"]
