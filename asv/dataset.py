@@ -23,8 +23,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import os
-import tempfile
 import time
 import zipfile
 from collections import Counter
@@ -33,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from asv.atomic import atomic_write
 from asv.errors import DatasetError
 from asv.expert import RrtStarPdExpert
 from asv.harbour import HarbourConfig, Scenario, make_scenario, scenario_from_dict, scenario_to_dict
@@ -126,22 +125,6 @@ def _pack(episode: Episode, scenario: Scenario, index: int, attempt: int) -> dic
     }
 
 
-def _atomic_write(path: Path, write) -> None:
-    """Write through a temporary file in the same directory, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _write_split(path: Path, split: str, records: list[dict], config: GenerationConfig) -> None:
     arrays: dict[str, np.ndarray] = {}
     for key in (*_ARRAYS, "path"):
@@ -172,7 +155,7 @@ def _write_split(path: Path, split: str, records: list[dict], config: Generation
                 info.compress_type = zipfile.ZIP_DEFLATED
                 zf.writestr(info, buf.getvalue())
 
-    _atomic_write(path, write)
+    atomic_write(path, write)
 
 
 def generate(
@@ -244,7 +227,7 @@ def generate(
         "workers": workers,
         "wall_time_s": round(time.perf_counter() - start, 3),
     }
-    _atomic_write(
+    atomic_write(
         out / "manifest.json",
         lambda f: f.write(json.dumps(manifest, indent=2, sort_keys=True).encode()),
     )

@@ -32,8 +32,9 @@ On a shared machine under load, torch's default OpenMP busy-waiting can make the
 multi-thread figures collapse (seen here: 5 s instead of 0.15 s per batch at load 4 on 2
 cores); ``OMP_WAIT_POLICY=PASSIVE`` in the environment, or one thread, avoids it.
 
-A later step may add further keys (for example the time of a full training run) to the same
-file; existing keys keep their meaning.
+With ``--train-data DIR`` it also times a full training run (``asvdock train`` with its
+defaults on that dataset) and adds ``"training": {"total_s", "feature_s", "train_s",
+"n_fit_samples", "epochs", "threads"}``.
 """
 
 from __future__ import annotations
@@ -250,6 +251,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON here")
+    parser.add_argument(
+        "--train-data",
+        metavar="DIR",
+        help="also time a full training run (asvdock train) on this dataset (about 15 min)",
+    )
     args = parser.parse_args(argv)
     for name in ("batch", "grid", "repeats"):
         if getattr(args, name) < 1:
@@ -288,9 +294,38 @@ def main(argv: list[str] | None = None) -> int:
         f"max |difference| vs batched: torch loop {result['max_abs_diff']['torch_loop']:.2e}, "
         f"numpy loop {result['max_abs_diff']['numpy_loop']:.2e}"
     )
+    if args.train_data:
+        result["training"] = _time_training(args.train_data)
+        tr = result["training"]
+        print(
+            f"full training run: {tr['total_s']:.0f} s ({tr['feature_s']:.0f} s features, "
+            f"{tr['train_s']:.0f} s MEDIRL, {tr['n_fit_samples']} samples x {tr['epochs']} epochs)"
+        )
     if args.json:
         _write_json_atomic(args.json, result)
     return 0
+
+
+def _time_training(data_dir: str) -> dict:
+    """Run ``asvdock train`` with its defaults on ``data_dir`` and report its wall time."""
+    from asv.cli import main as cli_main
+
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = os.path.join(tmp, "train.json")
+        t0 = time.perf_counter()
+        cli_main(["train", "--data", data_dir, "--out", os.path.join(tmp, "m.pt"), "--json",
+                  summary, "--no-progress"])
+        total = time.perf_counter() - t0
+        with open(summary) as f:
+            info = json.load(f)
+    return {
+        "total_s": total,
+        "feature_s": info["feature_seconds"],
+        "train_s": info["train_seconds"],
+        "n_fit_samples": info["n_fit_samples"],
+        "epochs": info["train_config"]["epochs"],
+        "threads": torch.get_num_threads(),
+    }
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario, occupancy_grid
@@ -62,7 +63,10 @@ class GridSpec:
     subsamples: int = 2  # points per cell side when rasterising obstacles and the goal bay
 
     def __post_init__(self) -> None:
-        if self.size < 8 or self.resolution <= 0 or self.goal_scale <= 0:
+        if not isinstance(self.size, int) or isinstance(self.size, bool):
+            raise ConfigurationError(f"grid size must be an integer, got {self.size!r}")
+        finite = all(math.isfinite(v) for v in (self.resolution, self.goal_scale, self.history_s))
+        if not finite or self.size < 8 or self.resolution <= 0 or self.goal_scale <= 0:
             raise ConfigurationError(
                 f"grid needs size >= 8, resolution > 0, goal_scale > 0; got {self.size}, "
                 f"{self.resolution}, {self.goal_scale}"
@@ -90,7 +94,7 @@ class GridSpec:
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         rel = (points - np.asarray(centre, dtype=float)) + self.extent / 2
         cells = np.floor(rel / self.resolution).astype(np.int64)
-        return cells[:, ::-1]  # (x, y) -> (row = y, col = x)
+        return np.ascontiguousarray(cells[:, ::-1])  # (x, y) -> (row = y, col = x)
 
     def on_grid(self, cells: np.ndarray) -> np.ndarray:
         cells = np.asarray(cells)
@@ -131,7 +135,12 @@ def feature_maps(
     xs, ys = grid.cell_centres(centre)
     n = grid.size
     maps = np.zeros((9, n, n), dtype=np.float32)
-    maps[0] = occupancy_grid(scenario.obstacle_union, xs, ys, grid.subsamples)
+    # Clip to the window first: rasterising against the few nearby edges is twice as fast.
+    pad = grid.resolution
+    near = shapely.clip_by_rect(
+        scenario.obstacle_union, xs[0] - pad, ys[0] - pad, xs[-1] + pad, ys[-1] + pad
+    )
+    maps[0] = occupancy_grid(near, xs, ys, grid.subsamples)
     dist = np.hypot(xs[None, :] - scenario.target[0], ys[:, None] - scenario.target[1])
     maps[1] = np.exp(-dist / grid.goal_scale)
     maps[2] = occupancy_grid(scenario.goal_polygon, xs, ys, grid.subsamples)

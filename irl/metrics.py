@@ -34,8 +34,9 @@ def modified_hausdorff(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Modified Hausdorff distance of Dubuisson and Jain (1994):
     max(mean_a min_b d, mean_b min_a d).
 
-    Means are over the *distinct* points of each padded chain, so the padding does not weigh
-    the last cell more than the others.
+    A trailing run of repeats of a chain's last point (padding, or stays at the end) counts
+    once in the means, so padding does not weigh the last cell more than the others; repeats
+    elsewhere in a chain count as often as they occur.
     """
     d = _pairwise(a, b)
     return torch.maximum(
@@ -47,9 +48,10 @@ def modified_hausdorff(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def _mean_over_distinct(values: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     # A padded tail repeats the last point: count each of those once.
     repeat = torch.zeros(values.shape, dtype=torch.bool)
-    tail = torch.all(points[..., 1:, :] == points[..., -1:, :], dim=-1)
-    # Walk back from the end: a run of points equal to the last one is padding, except one.
-    run = torch.flip(torch.cumprod(torch.flip(tail.to(torch.int64), [-1]), -1), [-1]).bool()
-    repeat[..., 1:] = run
+    # equal[k]: point k equals the last point, for k = 0..N-2. The trailing run of those (read
+    # backwards from the end) repeats the last point; the last point itself always counts.
+    equal = torch.all(points[..., :-1, :] == points[..., -1:, :], dim=-1)
+    run = torch.flip(torch.cumprod(torch.flip(equal.to(torch.int64), [-1]), -1), [-1]).bool()
+    repeat[..., :-1] = run
     weights = (~repeat).to(values.dtype)
     return (values * weights).sum(-1) / weights.sum(-1)

@@ -13,10 +13,7 @@ plus an obstacle penalty, no learning), which is the baseline put through the sa
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -25,6 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from asv.atomic import atomic_write
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
 from irl.features import CHANNEL_NAMES, FeatureNormaliser, GridSpec, feature_maps
@@ -42,7 +40,7 @@ class RewardPrediction:
 
     reward: np.ndarray  # (H, W) reward per cell (row i = y)
     value: np.ndarray  # (H, W) soft value V_K, K = horizon moves to go
-    svf: np.ndarray | None  # (H, W) expected visitation from the vessel's cell, sums to K + 1
+    svf: np.ndarray | None  # (H, W) expected visitation from the vessel's cell (sum of gamma^t)
     x_centres: np.ndarray  # (W,) world x of the columns, m
     y_centres: np.ndarray  # (H,) world y of the rows, m
     horizon: int
@@ -176,21 +174,9 @@ def save_checkpoint(path: str | Path, model: LearnedRewardModel) -> None:
         "state_dict": {k: v.detach().cpu() for k, v in model.network.state_dict().items()},
         "versions": {"torch": str(torch.__version__), "asv-docking": _package_version()},
         # Plain JSON types only, so the file loads with weights_only=True (no pickled objects).
-        "info": json.loads(json.dumps(model.info, default=_json_default)),
+        "info": _plain(model.info),
     }
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: torch.save(payload, f))
 
 
 def default_model_path() -> Path:
@@ -225,6 +211,17 @@ def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> 
         raise ConfigurationError(f"{path}: not an asv-docking reward model")
     if payload.get("version") != CHECKPOINT_VERSION:
         raise ConfigurationError(f"{path}: checkpoint version {payload.get('version')!r} unknown")
+    try:
+        return _from_payload(payload, path, grid)
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ConfigurationError):
+            raise
+        raise ConfigurationError(
+            f"{path}: malformed checkpoint ({type(exc).__name__}: {exc})"
+        ) from exc
+
+
+def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRewardModel:
     if tuple(payload["channels"]) != CHANNEL_NAMES:
         raise ConfigurationError(
             f"{path}: trained on feature channels {payload['channels']}, this code makes "
@@ -251,6 +248,13 @@ def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> 
         float(payload["discount"]),
         payload.get("info"),
     )
+
+
+def _plain(info: dict) -> dict:
+    try:
+        return json.loads(json.dumps(info, default=_json_default))
+    except TypeError as exc:
+        raise ConfigurationError(f"checkpoint info must be plain data: {exc}") from exc
 
 
 def _json_default(value):

@@ -50,6 +50,10 @@ class SampleSet:
         return len(self.paths)
 
     def subset(self, mask: np.ndarray) -> SampleSet:
+        """Samples where the boolean ``mask`` (N,) is True."""
+        mask = np.asarray(mask)
+        if mask.dtype != bool or mask.shape != (len(self),):
+            raise ConfigurationError(f"subset wants a boolean mask of shape ({len(self)},)")
         idx = np.flatnonzero(mask)
         return SampleSet(
             self.features[idx],
@@ -70,7 +74,9 @@ def future_chain(eta: np.ndarray, k: int, grid: GridSpec, config: SampleConfig) 
     """Cells of the path from step k until it leaves the grid (see the module docstring)."""
     centre = (eta[k, 0], eta[k, 1])
     chain = chain_cells(eta[k:, :2], centre, grid, stop_at_edge=True)
-    ends_on_grid = bool(grid.on_grid(grid.world_to_cell(eta[-1:, :2], centre))[0])
+    # Docked on the grid only if the whole rest of the path stays on it: a path that leaves and
+    # comes back was cut at the edge, where the vessel is not docked.
+    ends_on_grid = bool(grid.on_grid(grid.world_to_cell(eta[k:, :2], centre)).all())
     if ends_on_grid and len(chain) and config.dock_stay:
         chain = np.concatenate([chain, np.repeat(chain[-1:], config.dock_stay, axis=0)])
     return chain[: config.max_horizon + 1]

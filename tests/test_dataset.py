@@ -161,7 +161,7 @@ def test_bad_generation_config():
 
 def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     """An interrupted write leaves the previous file intact and no temporary behind."""
-    from asv import dataset
+    from asv.atomic import atomic_write
 
     target = tmp_path / "manifest.json"
     target.write_text("old")
@@ -171,6 +171,6 @@ def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        dataset._atomic_write(target, boom)
+        atomic_write(target, boom)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["manifest.json"]
