@@ -1,0 +1,99 @@
+"""``asvdock bench``: the closed-loop docking benchmark (see docs/benchmark.md)."""
+
+from __future__ import annotations
+
+import argparse
+
+DEFAULT_SCENARIOS = 10  # fits `make bench` in under 10 minutes on 2 cores; the full split is 50
+DEFAULT_WORKERS = 2
+
+
+def _controllers(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("--controllers needs at least one name")
+    return names
+
+
+def register(subparsers) -> None:
+    """Declare ``asvdock bench`` (heavy imports happen when it runs)."""
+    from benchmarks.docking import DEFAULT_CONTROLLERS, DISTURBANCES
+
+    p = subparsers.add_parser(
+        "bench",
+        help="closed-loop docking benchmark: learned-cost NMPC against the RRT*+PD expert",
+        description=(
+            "Run every controller on the same scenarios (the dataset split's, rebuilt from the "
+            "seed), plant and disturbance; the expert always runs (it is the similarity "
+            "reference), the oracle unless --no-oracle. Results are appended per episode to "
+            "OUT/episodes.jsonl, so a rerun with the same settings resumes."
+        ),
+    )
+    p.add_argument(
+        "--scenarios", type=int, default=DEFAULT_SCENARIOS, help="first N scenarios of the split"
+    )
+    p.add_argument("--seed", type=int, default=0, help="dataset seed the scenarios come from")
+    p.add_argument("--split", default="test", choices=("train", "test"))
+    p.add_argument(
+        "--controllers",
+        type=_controllers,
+        default=",".join(DEFAULT_CONTROLLERS),
+        help="comma-separated controller names besides the expert (default: %(default)s); "
+        "'expert' and 'oracle' are accepted and change nothing",
+    )
+    p.add_argument("--disturbance", default="calm", choices=DISTURBANCES)
+    p.add_argument("--model", help="reward model checkpoint (default: the shipped model)")
+    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="worker processes")
+    p.add_argument("--out", default="out/bench", help="result directory (default: %(default)s)")
+    p.add_argument("--json", help="write the summary here too")
+    p.add_argument("--no-oracle", action="store_true", help="skip the oracle row")
+    p.add_argument("--max-time", type=float, default=150.0, help="episode time limit, s")
+    p.add_argument(
+        "--provider",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import MODULE (which registers controllers) in every process; repeatable",
+    )
+    p.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("--no-gif", action="store_true", help="write no animation")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_bench)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from asv.cli import write_json
+    from benchmarks.docking import EXPERT, ORACLE, BenchConfig, run_benchmark
+    from benchmarks.report import markdown_table
+
+    config = BenchConfig(
+        scenarios=args.scenarios,
+        seed=args.seed,
+        split=args.split,
+        controllers=tuple(c for c in args.controllers if c not in (EXPERT, ORACLE)),
+        oracle=not args.no_oracle,
+        disturbance=args.disturbance,
+        model=args.model,
+        max_time=args.max_time,
+        providers=tuple(args.provider),
+    )
+    summary = run_benchmark(
+        config,
+        args.out,
+        workers=args.workers,
+        progress=not args.no_progress,
+        fresh=args.fresh,
+        figures=not args.no_figures,
+        gif=not args.no_gif,
+    )
+    run = summary["run"]
+    if run["moved_stale_results_to"]:
+        print(f"results of other code moved to {run['moved_stale_results_to']}; ran afresh")
+    print(markdown_table(summary))
+    print(
+        f"{run['episodes_run']} episodes run, {run['episodes_resumed']} resumed, in "
+        f"{run['episodes_wall_time_s']:.0f} s; report {summary['files']['report_md']}"
+    )
+    write_json(args.json, summary)
+    return 0

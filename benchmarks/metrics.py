@@ -1,0 +1,132 @@
+"""Per-episode metrics of the docking benchmark: pure functions of arrays (SI units).
+
+Trajectory similarity (discrete Frechet distance, dynamic time warping) comes from the
+maintained ``similaritymeasures`` library; everything else is a few lines of numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import similaritymeasures
+
+from asv.harbour import Scenario
+
+#: Per-step diagnostics keys that report a solver failure, and the test that flags a failed step.
+#: Controllers report one of them from ``step_diagnostics()`` (asv.sim records every key).
+SOLVER_FAILURE_KEYS: dict[str, object] = {
+    "solver_success": lambda v: v == 0,  # 1 when the solver converged, 0 when it did not
+    "success": lambda v: v == 0,
+    "solver_failed": lambda v: v != 0,  # 1 when the solver failed
+    "failed": lambda v: v != 0,
+    "fallback": lambda v: v != 0,  # non-zero when a fallback force replaced a failed solve
+}
+
+
+def path_length(xy: np.ndarray) -> float:
+    """Length (m) of the polyline through the points ``xy`` (N, 2); 0 for fewer than two."""
+    xy = np.asarray(xy, dtype=float)
+    if len(xy) < 2:
+        return 0.0
+    return float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
+
+
+def control_energy(tau: np.ndarray, dt: float) -> float:
+    """Integral of |tau|^2 dt for a force held constant over each step.
+
+    Parameters
+    ----------
+    tau : (N, 3) array
+        Applied generalised force per step, [X N, Y N, N N m].
+    dt : float
+        Step length, s.
+
+    Returns
+    -------
+    float
+        sum_k |tau_k|^2 dt, in N^2 s (the moment counted as if in N: the components are summed
+        as they are, which is what an effort cost on tau does).
+    """
+    tau = np.asarray(tau, dtype=float).reshape(-1, 3)
+    return float(np.sum(tau * tau) * dt)
+
+
+def subsample(t: np.ndarray, values: np.ndarray, every: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every sample at least ``every`` seconds after the previous kept one, plus the last.
+
+    Parameters
+    ----------
+    t : (N,) array
+        Sample times, s, increasing and evenly spaced.
+    values : (N, ...) array
+    every : float
+        Spacing, s (>= the sample spacing).
+
+    Returns
+    -------
+    t_sub : (M,) array, values_sub : (M, ...) array
+    """
+    t = np.asarray(t, dtype=float)
+    values = np.asarray(values)
+    if len(t) < 2:
+        return t.copy(), values.copy()
+    stride = max(1, int(round(every / (t[1] - t[0]))))
+    idx = np.arange(0, len(t), stride)
+    if idx[-1] != len(t) - 1:
+        idx = np.append(idx, len(t) - 1)
+    return t[idx], values[idx]
+
+
+def frechet_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Discrete Frechet distance (m) between two curves (N, 2) and (M, 2) (similaritymeasures)."""
+    return float(similaritymeasures.frechet_dist(np.asarray(a, float), np.asarray(b, float)))
+
+
+def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean distance (m) between matched samples on the optimal dynamic-time-warping path.
+
+    ``similaritymeasures.dtw`` returns the summed distance along the warping path; dividing by
+    the path's number of matched pairs makes curves of different lengths comparable.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    total, cumulative = similaritymeasures.dtw(a, b)
+    path = similaritymeasures.dtw_path(cumulative)
+    return float(total) / len(path)
+
+
+def min_clearance(scenario: Scenario, eta: np.ndarray) -> float:
+    """Least footprint-to-obstacle distance (m) over the poses ``eta`` (N, 3); 0 when touching."""
+    return float(min(scenario.clearance(pose) for pose in np.asarray(eta)))
+
+
+def percentiles(values: np.ndarray) -> tuple[float | None, float | None, float | None]:
+    """(median, 95th percentile, max) of ``values``; Nones when empty or all NaN."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return None, None, None
+    return (
+        float(np.median(values)),
+        float(np.percentile(values, 95)),
+        float(np.max(values)),
+    )
+
+
+def count_solver_failures(diagnostics: dict[str, np.ndarray]) -> int:
+    """Steps whose diagnostics flag a solver failure (see :data:`SOLVER_FAILURE_KEYS`).
+
+    The first key of :data:`SOLVER_FAILURE_KEYS` that the controller reports is used; a
+    controller that reports none of them (the PD expert) has no solver and no failures.
+    """
+    for key, failed in SOLVER_FAILURE_KEYS.items():
+        if key in diagnostics:
+            values = np.asarray(diagnostics[key], dtype=float)
+            return int(np.sum([bool(failed(v)) for v in values if math.isfinite(v)]))
+    return 0
+
+
+def median_or_none(values) -> float | None:
+    """Median of the finite values, or None when there are none."""
+    finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return float(np.median(finite)) if finite else None

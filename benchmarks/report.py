@@ -1,0 +1,579 @@
+"""Summary, table, CSV, markdown report and figures of a docking benchmark run.
+
+The summary's keys are the contract documented in ``docs/benchmark.md``. Rates are over all
+episodes of a controller; medians over its docked episodes (``time_ratio_to_oracle_median``
+over those whose scenario's oracle docked too); per-step compute is pooled over every step of
+every episode.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import platform
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks import metrics
+from benchmarks.docking import (
+    EXPERT,
+    ORACLE,
+    SCHEMA_VERSION,
+    BenchConfig,
+    EpisodeRecord,
+    scenario_of,
+)
+
+#: Per-controller summary keys, in the table's order (docs/benchmark.md explains each).
+CONTROLLER_KEYS = (
+    "episodes",
+    "docked",
+    "success_rate",
+    "collision_rate",
+    "timeout_rate",
+    "error_rate",
+    "time_to_dock_s_median",
+    "time_ratio_to_oracle_median",
+    "time_ratio_episodes",
+    "path_length_m_median",
+    "energy_median",
+    "final_pos_err_m_median",
+    "final_heading_err_deg_median",
+    "min_clearance_m_median",
+    "min_clearance_m_min",
+    "solve_ms_median",
+    "solve_ms_p95",
+    "solve_ms_max",
+    "step_ms_median",
+    "step_ms_p95",
+    "solver_failures",
+    "frechet_to_expert_m_median",
+    "dtw_to_expert_m_median",
+    "reset_s_median",
+)
+
+#: Per-episode row keys of the summary and columns of episodes.csv, in order.
+EPISODE_COLUMNS = (
+    "scenario",
+    "controller",
+    "scenario_seed",
+    "goal_bay",
+    "outcome",
+    "status",
+    "time_to_dock_s",
+    "time_ratio_to_oracle",
+    "duration_s",
+    "n_steps",
+    "path_length_m",
+    "energy",
+    "final_pos_err_m",
+    "final_heading_err_deg",
+    "min_clearance_m",
+    "solver_failures",
+    "frechet_to_expert_m",
+    "dtw_to_expert_m",
+    "step_ms_median",
+    "step_ms_p95",
+    "step_ms_max",
+    "solve_ms_median",
+    "solve_ms_p95",
+    "solve_ms_max",
+    "reset_s",
+    "ocp_time_s",
+    "ocp_solve_s",
+    "ocp_iterations",
+    "ocp_status",
+    "wall_s",
+    "message",
+)
+
+# One colour per table row, stable across figures (matplotlib's tab10 order).
+_COLOURS = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf")
+
+
+def machine_info() -> dict:
+    """Date and machine of this run (for the report and the README's table)."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "date": time.strftime("%Y-%m-%d %H:%M %Z"),
+        "cpu": cpu,
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+    }
+
+
+def _rate(records: Sequence[EpisodeRecord], status: str) -> float | None:
+    return sum(r.status == status for r in records) / len(records) if records else None
+
+
+def _oracle_times(records: Sequence[EpisodeRecord]) -> dict[int, float]:
+    return {
+        r.scenario: r.time_to_dock_s
+        for r in records
+        if r.controller == ORACLE and r.time_to_dock_s is not None
+    }
+
+
+def time_ratios(records: Sequence[EpisodeRecord]) -> dict[tuple[int, str], float | None]:
+    """time_to_dock / the oracle's time_to_dock on the same scenario (None when either failed)."""
+    oracle = _oracle_times(records)
+    out = {}
+    for r in records:
+        t_o = oracle.get(r.scenario)
+        ok = r.time_to_dock_s is not None and t_o is not None and t_o > 0
+        out[r.key] = r.time_to_dock_s / t_o if ok else None
+    return out
+
+
+def _pooled(records: Sequence[EpisodeRecord], attr: str, fallback: str | None = None):
+    parts = []
+    for r in records:
+        values = getattr(r, attr)
+        if values is None and fallback:
+            values = getattr(r, fallback)
+        if values is not None and len(values):
+            parts.append(np.asarray(values, dtype=float))
+    return metrics.percentiles(np.concatenate(parts) if parts else np.zeros(0))
+
+
+def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
+    """The per-controller block of the summary (keys :data:`CONTROLLER_KEYS`)."""
+    docked = [r for r in records if r.status == "docked"]
+    med = lambda attr: metrics.median_or_none(getattr(r, attr) for r in docked)  # noqa: E731
+    ratio_values = [ratios[r.key] for r in docked if ratios.get(r.key) is not None]
+    solve = _pooled(records, "solve_ms", fallback="step_ms")
+    step = _pooled(records, "step_ms")
+    clearances = [r.min_clearance_m for r in records if r.min_clearance_m is not None]
+    out = {
+        "episodes": len(records),
+        "docked": len(docked),
+        "success_rate": _rate(records, "docked"),
+        "collision_rate": _rate(records, "collision"),
+        "timeout_rate": _rate(records, "timeout"),
+        "error_rate": _rate(records, "error"),
+        "time_to_dock_s_median": med("time_to_dock_s"),
+        "time_ratio_to_oracle_median": metrics.median_or_none(ratio_values),
+        "time_ratio_episodes": len(ratio_values),
+        "path_length_m_median": med("path_length_m"),
+        "energy_median": med("energy"),
+        "final_pos_err_m_median": med("final_pos_err_m"),
+        "final_heading_err_deg_median": med("final_heading_err_deg"),
+        "min_clearance_m_median": med("min_clearance_m"),
+        "min_clearance_m_min": min(clearances) if clearances else None,
+        "solve_ms_median": solve[0],
+        "solve_ms_p95": solve[1],
+        "solve_ms_max": solve[2],
+        "step_ms_median": step[0],
+        "step_ms_p95": step[1],
+        "solver_failures": int(sum(r.solver_failures for r in records)),
+        "frechet_to_expert_m_median": med("frechet_to_expert_m"),
+        "dtw_to_expert_m_median": med("dtw_to_expert_m"),
+        "reset_s_median": metrics.median_or_none(r.reset_s for r in records),
+    }
+    return out
+
+
+def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
+    """The benchmark summary (``summary.json``, ``--json``): see docs/benchmark.md."""
+    ratios = time_ratios(records)
+    rows = list(config.rows)
+    controllers = {
+        name: controller_summary([r for r in records if r.controller == name], ratios)
+        for name in rows
+    }
+    oracle_rows = [r for r in records if r.controller == ORACLE]
+    oracle = {
+        "enabled": config.oracle,
+        "docked": sum(r.status == "docked" for r in oracle_rows),
+        "failed": sum(r.status != "docked" for r in oracle_rows),
+        "ocp_time_s_median": metrics.median_or_none(r.ocp_time_s for r in oracle_rows),
+        "ocp_solve_s_median": metrics.median_or_none(r.ocp_solve_s for r in oracle_rows),
+        "ocp_solve_s_max": max(
+            (r.ocp_solve_s for r in oracle_rows if r.ocp_solve_s is not None), default=None
+        ),
+        "failures": [
+            {"scenario": r.scenario, "outcome": r.outcome, "message": r.message}
+            for r in oracle_rows
+            if r.status != "docked"
+        ],
+    }
+    episodes = []
+    for r in records:
+        row = r.scalars()
+        row["time_ratio_to_oracle"] = ratios.get(r.key)
+        episodes.append({k: row.get(k) for k in EPISODE_COLUMNS})
+    failures = [
+        {
+            "controller": r.controller,
+            "scenario": r.scenario,
+            "outcome": r.outcome,
+            "message": r.message,
+        }
+        for r in records
+        if r.status != "docked"
+    ]
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "settings": {
+            "scenarios": config.scenarios,
+            "seed": config.seed,
+            "split": config.split,
+            "disturbance": config.disturbance,
+            "model": config.model,
+            "max_time": config.max_time,
+            "dt": config.dt,
+            "sample_dt": config.sample_dt,
+            "oracle": config.oracle,
+        },
+        "rows": rows,
+        "controllers": controllers,
+        "oracle": oracle,
+        "episodes": episodes,
+        "failures": failures,
+    }
+
+
+# ------------------------------------------------------------------------------- table
+def _fmt(value, digits: int = 2, percent: bool = False) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    if percent:
+        return f"{100 * value:.0f} %"
+    return f"{value:.{digits}f}"
+
+
+def markdown_table(summary: dict) -> str:
+    """The per-controller table in markdown (what ``asvdock bench`` prints)."""
+    head = (
+        "| controller | episodes | success | collision | timeout | error | time to dock (s) "
+        "| ratio to oracle | path (m) | energy (N^2 s) | pos err (m) | heading err (deg) "
+        "| min clearance (m) | solve ms median | solve ms p95 | solver failures "
+        "| Frechet to expert (m) |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for name in summary["rows"]:
+        s = summary["controllers"][name]
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    name,
+                    str(s["episodes"]),
+                    _fmt(s["success_rate"], percent=True),
+                    _fmt(s["collision_rate"], percent=True),
+                    _fmt(s["timeout_rate"], percent=True),
+                    _fmt(s["error_rate"], percent=True),
+                    _fmt(s["time_to_dock_s_median"], 1),
+                    _fmt(s["time_ratio_to_oracle_median"], 2),
+                    _fmt(s["path_length_m_median"], 2),
+                    _fmt(s["energy_median"], 1),
+                    _fmt(s["final_pos_err_m_median"], 3),
+                    _fmt(s["final_heading_err_deg_median"], 2),
+                    _fmt(s["min_clearance_m_median"], 2),
+                    _fmt(s["solve_ms_median"], 2),
+                    _fmt(s["solve_ms_p95"], 2),
+                    str(s["solver_failures"]),
+                    _fmt(s["frechet_to_expert_m_median"], 2),
+                ]
+            )
+            + " |"
+        )
+    return "\n".join(lines)
+
+
+def write_csv(path: Path, summary: dict) -> None:
+    """episodes.csv: one row per episode, columns :data:`EPISODE_COLUMNS` (empty = None)."""
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=EPISODE_COLUMNS)
+        writer.writeheader()
+        for row in summary["episodes"]:
+            writer.writerow({k: "" if row[k] is None else row[k] for k in EPISODE_COLUMNS})
+
+
+def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
+    """report.md: settings, the table, the oracle, every failure with its reason, figures."""
+    s, run = summary["settings"], summary.get("run", {})
+    oracle = summary["oracle"]
+    lines = [
+        "# Docking benchmark",
+        "",
+        f"{run.get('date', '')} on {run.get('cpu', '?')} ({run.get('cpus', '?')} CPUs), "
+        f"{run.get('workers', '?')} worker(s); {s['scenarios']} scenarios of the {s['split']} "
+        f"split (seed {s['seed']}), disturbance {s['disturbance']}, model "
+        f"{s['model'] or 'shipped default'}, time limit {s['max_time']:g} s. "
+        f"{run.get('episodes_run', '?')} episodes run now, {run.get('episodes_resumed', 0)} "
+        f"resumed; episodes took {run.get('episodes_wall_time_s', float('nan')):.0f} s.",
+        "",
+        "Rates over all episodes; medians over docked episodes; time ratio against the oracle "
+        "on the same scenario; solve ms pooled over all steps (the controller's reported solve "
+        "time, else its act() time).",
+        "",
+        markdown_table(summary),
+        "",
+    ]
+    if oracle["enabled"]:
+        lines += [
+            "## Oracle",
+            "",
+            "Minimum-time OCP from the spawn to the docking pose (IPOPT, multiple shooting on "
+            "the vessel model, waterway and bay-column corridor, warm-started from the expert), "
+            "tracked by the expert's PD tracker in the same simulator (see docs/benchmark.md). "
+            f"OCP duration median {_fmt(oracle['ocp_time_s_median'], 1)} s; solve time median "
+            f"{_fmt(oracle['ocp_solve_s_median'], 2)} s, max {_fmt(oracle['ocp_solve_s_max'], 2)}"
+            f" s; {oracle['failed']} scenario(s) without an oracle time (excluded from ratios).",
+            "",
+        ]
+    lines += ["## Episodes that did not dock", ""]
+    if summary["failures"]:
+        lines += [
+            f"- {f['controller']} on scenario {f['scenario']}: {f['outcome']}"
+            + (f" ({f['message']})" if f["message"] else "")
+            for f in summary["failures"]
+        ]
+    else:
+        lines.append("None.")
+    if figures:
+        lines += ["", "## Figures", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in figures]
+    path.write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ figures
+def _colours(rows: Sequence[str]) -> dict[str, str]:
+    return {name: _COLOURS[i % len(_COLOURS)] for i, name in enumerate(rows)}
+
+
+def plot_trajectories(out: Path, records: Sequence[EpisodeRecord], config: BenchConfig) -> list:
+    """trajectories_<scenario>.png: every controller's trajectory on the scenario's harbour."""
+    import matplotlib.pyplot as plt
+
+    from asv.plotting import draw_scenario, draw_trajectory
+
+    colours = _colours(config.rows)
+    written = []
+    for index in range(config.scenarios):
+        rows = [r for r in records if r.scenario == index and r.trace is not None]
+        if not rows:
+            continue
+        scenario = scenario_of(config, index)
+        fig, ax = plt.subplots(figsize=(9, 6.5), constrained_layout=True)
+        draw_scenario(ax, scenario)
+        for r in rows:
+            path = r.path if r.controller == EXPERT else None
+            draw_trajectory(
+                ax,
+                scenario,
+                r.trace[:, 1:4],
+                path,
+                outline_every_m=2.0,
+                colour=colours[r.controller],
+                label=f"{r.controller}: {r.outcome}"
+                + (f" {r.time_to_dock_s:.1f} s" if r.time_to_dock_s is not None else ""),
+            )
+        ax.legend(loc="upper right", fontsize=7, framealpha=0.9)
+        ax.set_title(
+            f"scenario {index} (seed {scenario.seed}), goal bay {scenario.goal_bay}, "
+            f"disturbance {config.disturbance}",
+            fontsize=9,
+        )
+        path = out / f"trajectories_{index:02d}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def plot_success_and_ratio(out: Path, summary: dict, ratios_by_row: dict) -> Path:
+    """success_and_time_ratio.png: outcome rates (stacked) and time ratio to the oracle."""
+    import matplotlib.pyplot as plt
+
+    rows = summary["rows"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    x = np.arange(len(rows))
+    bottom = np.zeros(len(rows))
+    for status, colour in (
+        ("success_rate", "#2ca02c"),
+        ("collision_rate", "#d62728"),
+        ("timeout_rate", "#ff7f0e"),
+        ("error_rate", "#7f7f7f"),
+    ):
+        values = np.array([summary["controllers"][n][status] or 0.0 for n in rows])
+        a1.bar(x, values, bottom=bottom, color=colour, label=status.replace("_rate", ""))
+        bottom += values
+    a1.set_xticks(x, rows, rotation=20, ha="right")
+    a1.set_ylim(0, 1.05)
+    a1.set_ylabel("fraction of episodes")
+    a1.legend(fontsize=8, loc="lower right")
+    a1.set_title("outcomes", fontsize=9)
+    medians = [summary["controllers"][n]["time_ratio_to_oracle_median"] for n in rows]
+    a2.bar(x, [m or 0.0 for m in medians], color="#1f77b4", alpha=0.6, label="median")
+    for i, name in enumerate(rows):
+        values = ratios_by_row.get(name, [])
+        if values:
+            jitter = np.linspace(-0.15, 0.15, len(values)) if len(values) > 1 else [0.0]
+            a2.plot(i + np.asarray(jitter), values, "k.", ms=3)
+    a2.axhline(1.0, color="k", lw=0.8, ls="--")
+    a2.set_xticks(x, rows, rotation=20, ha="right")
+    a2.set_ylabel("time to dock / oracle's")
+    a2.set_title("time ratio to the oracle (docked episodes; dots: episodes)", fontsize=9)
+    path = out / "success_and_time_ratio.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_compute_hist(out: Path, records: Sequence[EpisodeRecord], rows: Sequence[str]) -> Path:
+    """compute_hist.png: per-step compute (act() wall time) of every controller, log axis."""
+    import matplotlib.pyplot as plt
+
+    colours = _colours(rows)
+    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    samples = {}
+    for name in rows:
+        parts = [r.step_ms for r in records if r.controller == name and r.step_ms is not None]
+        values = np.concatenate(parts) if parts else np.zeros(0)
+        values = values[np.isfinite(values) & (values > 0)]
+        if values.size:
+            samples[name] = values
+    if samples:
+        lo = min(v.min() for v in samples.values())
+        hi = max(v.max() for v in samples.values())
+        bins = np.geomspace(lo, max(hi, lo * 1.01), 60)
+        for name, values in samples.items():
+            # Fractions, not counts: episodes of different lengths would weigh differently.
+            weights = np.full(values.size, 1.0 / values.size)
+            ax.hist(
+                values,
+                bins=bins,
+                weights=weights,
+                histtype="step",
+                lw=1.4,
+                color=colours[name],
+                label=name,
+            )
+        ax.set_xscale("log")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("compute per control step (ms, act() wall time)")
+    ax.set_ylabel("fraction of steps")
+    path = out / "compute_hist.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def animate_episode(
+    out: Path, records: Sequence[EpisodeRecord], config: BenchConfig, max_frames: int = 100
+) -> Path | None:
+    """episode.gif: the first scenario with every controller's hull moving at once.
+
+    The harbour is rendered once and each frame redraws only the hulls and trails on top
+    (matplotlib's blitting), then Pillow writes the GIF: a full redraw per frame through
+    matplotlib.animation costs ~50x more.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon as PolygonPatch
+    from PIL import Image
+
+    from asv.plotting import draw_scenario
+
+    index = min((r.scenario for r in records), default=None)
+    rows = [r for r in records if r.scenario == index and r.trace is not None and len(r.trace)]
+    if not rows:
+        return None
+    scenario = scenario_of(config, index)
+    colours = _colours(config.rows)
+    end = max(float(r.trace[-1, 0]) for r in rows)
+    times = np.linspace(0.0, end, max(2, min(max_frames, int(end / config.sample_dt) + 1)))
+    fig, ax = plt.subplots(figsize=(7, 5), dpi=80)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.1, top=0.93)
+    draw_scenario(ax, scenario, label_bays=False)
+    hulls, trails = {}, {}
+    for r in rows:
+        c = colours[r.controller]
+        hulls[r.controller] = ax.add_patch(
+            PolygonPatch(np.zeros((5, 2)), closed=True, fc=c, ec="k", lw=0.5, zorder=6)
+        )
+        (trails[r.controller],) = ax.plot([], [], "-", color=c, lw=1.2, label=r.controller)
+    ax.legend(loc="upper right", fontsize=7)
+    clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, fontsize=9, va="top")
+    ax.set_title(f"scenario {index} (seed {scenario.seed}), {config.disturbance}", fontsize=9)
+    animated = [*hulls.values(), *trails.values(), clock]
+    for artist in animated:
+        artist.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = []
+    for t in times:
+        canvas.restore_region(background)
+        for r in rows:
+            k = int(np.searchsorted(r.trace[:, 0], t, side="right")) - 1
+            k = max(0, min(k, len(r.trace) - 1))
+            hulls[r.controller].set_xy(
+                np.asarray(scenario.footprint(r.trace[k, 1:4]).exterior.coords)
+            )
+            trails[r.controller].set_data(r.trace[: k + 1, 1], r.trace[: k + 1, 2])
+        clock.set_text(f"t = {t:5.1f} s")
+        for artist in animated:
+            ax.draw_artist(artist)
+        rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+        frames.append(Image.fromarray(rgb.copy()).quantize(colors=64))
+    plt.close(fig)
+    path = out / "episode.gif"
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=100, loop=0)
+    return path
+
+
+def write_outputs(
+    out: Path,
+    summary: dict,
+    records: Sequence[EpisodeRecord],
+    config: BenchConfig,
+    figures: bool = True,
+    gif: bool = True,
+) -> list[Path]:
+    """Write summary.json, episodes.csv, report.md and (optionally) the figures into ``out``."""
+    from asv.cli import write_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    if figures:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        ratios = time_ratios(records)
+        by_row: dict[str, list[float]] = {}
+        for r in records:
+            if ratios.get(r.key) is not None:
+                by_row.setdefault(r.controller, []).append(ratios[r.key])
+        written += plot_trajectories(out, records, config)
+        written.append(plot_success_and_ratio(out, summary, by_row))
+        written.append(plot_compute_hist(out, records, config.rows))
+        if gif:
+            animated = animate_episode(out, records, config)
+            if animated is not None:
+                written.append(animated)
+    summary["files"] = {
+        "episodes_jsonl": str(out / "episodes.jsonl"),
+        "episodes_csv": str(out / "episodes.csv"),
+        "summary_json": str(out / "summary.json"),
+        "report_md": str(out / "report.md"),
+        "figures": [str(p) for p in written],
+    }
+    write_csv(out / "episodes.csv", summary)
+    # Figures first in the report: the summary table, then the overview figures, then scenarios.
+    order = sorted(written, key=lambda p: (p.name.startswith("trajectories_"), p.name))
+    write_report(out / "report.md", summary, [str(p) for p in order])
+    write_json(str(out / "summary.json"), summary)
+    return written

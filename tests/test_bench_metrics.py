@@ -1,0 +1,136 @@
+"""Benchmark metrics against hand-computed values and shapely geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from asv.harbour import make_scenario
+from benchmarks import metrics
+from benchmarks.docking import EpisodeRecord
+from benchmarks.report import CONTROLLER_KEYS, controller_summary, time_ratios
+
+
+def test_frechet_of_parallel_lines_is_their_distance():
+    x = np.linspace(0.0, 5.0, 11)
+    a = np.column_stack([x, np.zeros_like(x)])
+    b = np.column_stack([x, np.full_like(x, 0.7)])
+    assert metrics.frechet_distance(a, b) == pytest.approx(0.7)
+
+
+def test_frechet_sees_order_not_only_shape():
+    # The same points walked backwards: the leash must span the whole segment.
+    x = np.linspace(0.0, 4.0, 9)
+    a = np.column_stack([x, np.zeros_like(x)])
+    assert metrics.frechet_distance(a, a[::-1]) == pytest.approx(4.0)
+
+
+def test_dtw_is_mean_matched_distance():
+    x = np.linspace(0.0, 3.0, 4)
+    a = np.column_stack([x, np.zeros_like(x)])
+    b = np.column_stack([x, np.full_like(x, 0.5)])
+    assert metrics.dtw_distance(a, b) == pytest.approx(0.5)
+    # Against a 4x denser copy of the line, each dense sample matches its nearest coarse one:
+    # per metre 0, 0.25, 0.5, 0.25 (3 m) plus the final 0, over 13 matched pairs.
+    dense = np.column_stack([np.linspace(0.0, 3.0, 13), np.zeros(13)])
+    assert metrics.dtw_distance(a, dense) == pytest.approx(3.0 / 13)
+
+
+def test_path_length_of_known_polyline():
+    xy = np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 0.0], [0.0, 0.0]])  # 5 + 4 + 3
+    assert metrics.path_length(xy) == pytest.approx(12.0)
+    assert metrics.path_length(xy[:1]) == 0.0
+
+
+def test_energy_of_constant_force():
+    tau = np.tile([1.0, -2.0, 0.5], (50, 1))  # |tau|^2 = 5.25, held 50 x 0.1 s
+    assert metrics.control_energy(tau, 0.1) == pytest.approx(5.25 * 5.0)
+
+
+def test_subsample_keeps_spacing_and_last_sample():
+    t = np.arange(0.0, 2.05, 0.1)  # 21 samples, last at 2.0 s
+    values = np.arange(len(t))
+    ts, vs = metrics.subsample(t, values, 0.5)
+    assert ts == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
+    assert list(vs) == [0, 5, 10, 15, 20]
+    ts, _ = metrics.subsample(t[:-1], values[:-1], 0.5)  # last sample off the grid is kept
+    assert ts[-1] == pytest.approx(1.9)
+
+
+def test_percentiles_ignore_nan_and_handle_empty():
+    assert metrics.percentiles(np.array([])) == (None, None, None)
+    med, p95, mx = metrics.percentiles(np.array([1.0, 2.0, np.nan, 3.0, 4.0, 100.0]))
+    assert med == 3.0 and mx == 100.0
+    assert p95 == pytest.approx(np.percentile([1, 2, 3, 4, 100], 95))
+
+
+def test_solver_failures_from_either_convention():
+    assert metrics.count_solver_failures({"solver_success": np.array([1, 0, 1, 0, 0])}) == 3
+    assert metrics.count_solver_failures({"solver_failed": np.array([0, 1, 0])}) == 1
+    assert metrics.count_solver_failures({"solve_ms": np.array([1.0, 2.0])}) == 0
+
+
+def test_min_clearance_matches_shapely():
+    scenario = make_scenario(7)
+    x0, y0, x1, y1 = scenario.config.bounds
+    poses = np.array([[6.0, 0.0, 0.0], [6.0, 3.0, 0.0], [6.0, -2.0, math.pi / 2]])
+    expected = []
+    for x, y, psi in poses:  # independent footprint: the hull drawn by hand
+        c, s = math.cos(psi), math.sin(psi)
+        half_l, half_b = scenario.vessel_length / 2, scenario.vessel_beam / 2
+        body = [(-half_l, -half_b), (half_l / 2, -half_b), (half_l, 0), (half_l / 2, half_b)]
+        body.append((-half_l, half_b))
+        hull = Polygon([(x + c * bx - s * by, y + s * bx + c * by) for bx, by in body])
+        expected.append(hull.distance(scenario.obstacle_union))
+    assert metrics.min_clearance(scenario, poses) == pytest.approx(min(expected))
+
+
+def _record(scenario, controller, time_to_dock, status="docked", **kw):
+    base = dict(
+        scenario=scenario,
+        controller=controller,
+        scenario_seed=scenario,
+        goal_bay=0,
+        outcome=status,
+        status=status,
+        message="",
+        n_steps=10,
+        duration_s=time_to_dock or 150.0,
+        time_to_dock_s=time_to_dock,
+        path_length_m=10.0,
+        energy=1.0,
+        final_pos_err_m=0.1,
+        final_heading_err_deg=1.0,
+        min_clearance_m=0.5,
+        solver_failures=0,
+        frechet_to_expert_m=0.2,
+        dtw_to_expert_m=0.1,
+        step_ms=np.array([1.0, 2.0, 3.0]),
+    )
+    base.update(kw)
+    return EpisodeRecord(**base)
+
+
+def test_time_ratio_and_summary_by_hand():
+    records = [
+        _record(0, "oracle", 10.0),
+        _record(1, "oracle", None, status="error"),  # no oracle time: excluded from ratios
+        _record(0, "mpc", 30.0, path_length_m=12.0),
+        _record(1, "mpc", 40.0, path_length_m=14.0),
+        _record(2, "mpc", None, status="collision"),
+    ]
+    ratios = time_ratios(records)
+    assert ratios[(0, "mpc")] == pytest.approx(3.0)
+    assert ratios[(1, "mpc")] is None and ratios[(2, "mpc")] is None
+    summary = controller_summary([r for r in records if r.controller == "mpc"], ratios)
+    assert tuple(summary) == CONTROLLER_KEYS
+    assert summary["success_rate"] == pytest.approx(2 / 3)
+    assert summary["collision_rate"] == pytest.approx(1 / 3)
+    assert summary["time_to_dock_s_median"] == pytest.approx(35.0)  # docked only
+    assert summary["path_length_m_median"] == pytest.approx(13.0)
+    assert summary["time_ratio_to_oracle_median"] == pytest.approx(3.0)
+    assert summary["time_ratio_episodes"] == 1
+    assert summary["solve_ms_median"] == pytest.approx(2.0)  # pooled act() times
