@@ -16,7 +16,7 @@ from asv.errors import AsvError
 
 # Modules that add subcommands: each has ``register(subparsers)``, which only declares its
 # arguments (heavy imports such as torch happen when a command runs, not when parsing).
-COMMAND_MODULES: tuple[str, ...] = ("irl.cli", "benchmarks.cli")
+COMMAND_MODULES: tuple[str, ...] = ("irl.cli", "benchmarks.cli", "mpc.cli")
 
 
 def write_json(path: str | None, data: dict) -> None:

@@ -1,0 +1,261 @@
+"""Per-step time of the NMPC variants, split into its parts, and what the solver options do.
+
+Run as ``python -m benchmarks.mpc_speed [--model M] [--sweep] [--json PATH]``.
+
+Each configuration runs closed-loop episodes (``asv.sim.run_episode``, calm water) from the
+spawn of the first ``--scenarios`` test-split scenarios for ``--seconds`` each, so every solve
+is warm-started as in use, and reports the median and 95th percentile (ms) of:
+
+* ``features``: the feature maps (:func:`irl.features.feature_maps`);
+* ``network``: the reward network;
+* ``value``: the soft value ``V_K`` (:func:`mpc.controller.soft_value_last`);
+* ``fit``: map normalisation and the two B-spline fits;
+* ``solve``: the NLP solve;
+* ``step``: the whole ``act`` call as the simulator times it (all of the above plus parameter
+  assembly, warm start and bookkeeping);
+* ``step_cpu``: the CPU time of the same call (process time): what the step costs when the
+  machine is not shared; wall-clock figures above it mean other processes took the core.
+
+PyTorch runs on one thread (``torch.set_num_threads(1)``); CasADi and IPOPT are
+single-threaded. ``--sweep`` adds the option variants documented in docs/mpc.md (warm start,
+barrier parameter, slack form, Hessian approximation, field size, value horizon, solvers);
+``--jit`` adds a JIT-compiled variant (slow to build). Timings on a shared machine are noisy:
+compare configurations from the same run, and read the load average printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+PARTS = ("features", "network", "value", "fit", "solve", "step", "step_cpu")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One configuration to time: a variant and a change to its spec."""
+
+    label: str
+    variant: str
+    change: Callable | None = None  # spec -> spec
+    steps_factor: float = 1.0  # fraction of --seconds to run (slow solvers run shorter)
+
+
+def _mpc(**changes):
+    def apply(spec):
+        mpc = spec.mpc
+        solver = dataclasses.replace(mpc.solver, **changes.pop("solver", {}))
+        cons = dataclasses.replace(mpc.constraints, **changes.pop("constraints", {}))
+        return dataclasses.replace(
+            spec, mpc=dataclasses.replace(mpc, solver=solver, constraints=cons, **changes)
+        )
+
+    return apply
+
+
+def _drop(*names):
+    def apply(spec):
+        return dataclasses.replace(spec, terms=tuple(t for t in spec.terms if t.name not in names))
+
+    return apply
+
+
+def _both(*fns):
+    def apply(spec):
+        for f in fns:
+            spec = f(spec)
+        return spec
+
+    return apply
+
+
+BASE = [Case("mpc-handcrafted", "mpc-handcrafted"), Case("mpc-learned", "mpc-learned")]
+
+SWEEP = [
+    Case("learned: cold start (no warm start)", "mpc-learned", _mpc(solver={"warm_start": False})),
+    Case("learned: warm start, mu_init 1e-2", "mpc-learned", _mpc(solver={"mu_init": 1e-2})),
+    Case(
+        "learned: L1 slack with bound s >= 0",
+        "mpc-learned",
+        _mpc(constraints={"slack_l1": 1e3}),
+    ),
+    Case("learned: hard collision", "mpc-learned", _mpc(constraints={"collision": "hard"})),
+    Case("learned: no collision constraint", "mpc-learned", _mpc(constraints={"collision": "off"})),
+    Case("learned: n_boxes 3", "mpc-learned", _mpc(constraints={"n_boxes": 3})),
+    Case(
+        "learned: limited-memory Hessian",
+        "mpc-learned",
+        _mpc(solver={"hessian": "limited-memory"}),
+        0.3,
+    ),
+    Case("learned: reward field 12 x 12", "mpc-learned", _mpc(reward_field=(12, 12))),
+    Case("learned: value horizon K = 30", "mpc-learned", _mpc(value_horizon=30)),
+    Case("learned: horizon N = 30", "mpc-learned", _mpc(horizon=30)),
+    Case(
+        "learned: warm solves capped at 2 iterations",
+        "mpc-learned",
+        _mpc(solver={"warm_max_iter": 2}),
+    ),
+    Case(
+        "handcrafted: sqpmethod + qrqp", "mpc-handcrafted", _mpc(solver={"name": "sqpmethod"}), 0.1
+    ),
+    Case(
+        "handcrafted: fatrop (hard collision, no smoothness)",
+        "mpc-handcrafted",
+        _both(
+            _drop("smoothness"), _mpc(solver={"name": "fatrop"}, constraints={"collision": "hard"})
+        ),
+        0.3,
+    ),
+    Case(
+        "handcrafted: ipopt (hard collision, no smoothness)",
+        "mpc-handcrafted",
+        _both(_drop("smoothness"), _mpc(constraints={"collision": "hard"})),
+    ),
+]
+
+JIT = [
+    Case("handcrafted: jit", "mpc-handcrafted", _mpc(solver={"jit": True})),
+    Case("learned: jit", "mpc-learned", _mpc(solver={"jit": True})),
+]
+
+
+def _stats(values: np.ndarray) -> dict[str, float]:
+    if len(values) == 0:
+        return {"median": float("nan"), "p95": float("nan")}
+    return {"median": float(np.median(values)), "p95": float(np.percentile(values, 95))}
+
+
+def run_case(case: Case, model: str, scenarios: list, seconds: float) -> dict:
+    """Time one configuration over the scenarios; returns the figures."""
+    from asv.sim import PlantConfig, run_episode  # noqa: PLC0415
+    from mpc.controller import VARIANTS, make_controller  # noqa: PLC0415
+
+    spec = VARIANTS[case.variant]
+    if case.change is not None:
+        spec = case.change(spec)
+    t0 = time.perf_counter()
+    ctl = make_controller(spec, model=model)
+    build_s = time.perf_counter() - t0
+    parts: dict[str, list] = {p: [] for p in PARTS}
+    iters, failures, max_iter, outcomes = [], 0, 0, []
+    plant = PlantConfig(max_time=max(0.5, seconds * case.steps_factor))
+    for scenario in scenarios:
+        ep = run_episode(scenario, ctl, plant)
+        d = ep.diagnostics
+        for p in PARTS:
+            if p != "step":
+                parts[p].extend(d.get(f"{p}_ms", []))
+        parts["step"].extend(1e3 * ep.step_seconds)
+        iters.extend(d.get("iterations", []))
+        failures += ctl.failures
+        max_iter += int(np.sum(d.get("status", np.zeros(0)) == 1))
+        outcomes.append(ep.outcome)
+    cfg = spec.mpc
+    return {
+        "label": case.label,
+        "variant": case.variant,
+        "build_s": build_s,
+        "steps": len(parts["step"]),
+        "ms": {p: _stats(np.asarray(v, float)) for p, v in parts.items()},
+        "iterations_median": float(np.median(iters)) if iters else float("nan"),
+        "solver_failures": failures,
+        "max_iter_steps": max_iter,
+        "outcomes": outcomes,
+        "horizon": cfg.horizon,
+        "dt": cfg.dt,
+        "integrator": f"RK4, {cfg.substeps} substep(s) per step",
+        "solver": dataclasses.asdict(cfg.solver),
+        "constraints": dataclasses.asdict(cfg.constraints),
+        "reward_field": list(cfg.reward_field),
+        "value_field": list(cfg.value_field),
+        "value_horizon": cfg.value_horizon,
+        "n_variables": ctl.nlp.layout.size,
+        "n_constraints": len(ctl.nlp.lbg),
+    }
+
+
+def table(results: list[dict]) -> str:
+    """A Markdown table of the results (median / p95 in ms)."""
+    head = (
+        "| configuration | features | network | value | fit | solve | whole step | step CPU |"
+        " iters | failures | build s |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    rows = [head]
+    for r in results:
+        cells = []
+        for p in PARTS:
+            s = r["ms"][p]
+            cells.append("-" if not s["median"] > 0 else f"{s['median']:.1f} / {s['p95']:.1f}")
+        rows.append(
+            f"| {r['label']} | " + " | ".join(cells) + f" | {r['iterations_median']:.0f} | "
+            f"{r['solver_failures']} | {r['build_s']:.1f} |"
+        )
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--model", default="default", help="reward model: default, handcrafted, random or a path"
+    )
+    parser.add_argument("--scenarios", type=int, default=2, help="test-split scenarios")
+    parser.add_argument("--seconds", type=float, default=12.0, help="simulated s per episode")
+    parser.add_argument("--sweep", action="store_true", help="also time the option variants")
+    parser.add_argument("--jit", action="store_true", help="also time JIT-compiled variants")
+    parser.add_argument("--only", help="run only cases whose label contains this text")
+    parser.add_argument("--json", help="write the results here")
+    args = parser.parse_args(argv)
+
+    import casadi  # noqa: PLC0415
+    import torch  # noqa: PLC0415
+
+    from asv.dataset import scenario_seed  # noqa: PLC0415
+    from asv.harbour import make_scenario  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(args.scenarios)]
+    cases = BASE + (SWEEP if args.sweep else []) + (JIT if args.jit else [])
+    if args.only:
+        cases = [c for c in cases if args.only in c.label]
+    results = []
+    for case in cases:
+        r = run_case(case, args.model, scenarios, args.seconds)
+        results.append(r)
+        s = r["ms"]
+        print(
+            f"{r['label']}: step {s['step']['median']:.1f} / {s['step']['p95']:.1f} ms, "
+            f"solve {s['solve']['median']:.1f} / {s['solve']['p95']:.1f} ms, "
+            f"{r['iterations_median']:.0f} iterations, {r['solver_failures']} failures",
+            flush=True,
+        )
+    machine = {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "load_average": list(os.getloadavg()),
+        "torch_threads": torch.get_num_threads(),
+        "casadi": casadi.__version__,
+        "torch": torch.__version__,
+    }
+    print()
+    print(table(results))
+    print(f"\nmachine: {machine}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        payload = {"machine": machine, "args": vars(args), "results": results}
+        Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

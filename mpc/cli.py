@@ -1,0 +1,224 @@
+"""``asvdock dock``: one closed-loop docking episode with any registered controller.
+
+::
+
+    asvdock dock --seed S --controller NAME [--model M] [--out DIR] [--json PATH]
+
+``NAME`` is a registered controller (``mpc-learned``, ``mpc-handcrafted``, ``expert``, ...) or
+the path of a ``.toml``/``.yaml`` NMPC config (see :mod:`mpc.config`). ``--index I`` instead of
+``--seed`` takes scenario ``I`` of a dataset split (``--split``, default ``test``; dataset seed
+``--dataset-seed``, default 0). The figure (``DIR/dock_<controller>_<seed>.png``) shows the
+trajectory over the harbour with the reward map at a few instants; the JSON summary has these
+keys (SI units; ``null`` where undefined):
+
+``outcome``, ``docked``, ``time_to_dock_s`` (null unless docked), ``duration_s``,
+``final_pos_err_m``, ``final_heading_err_deg``, ``final_speed_mps``, ``energy`` (integral of
+``|tau|^2 dt`` of the applied force, N^2 s), ``steps``, ``solver_failures``, ``max_iter_steps``,
+``fallback_plan_steps``, ``fallback_brake_steps``, ``solve_ms_median``, ``solve_ms_p95`` (the
+whole ``act`` call: features, network, soft value, field fit, solve), ``parts_ms_median``
+(per part), ``min_clearance_m``, ``max_abs_tau`` (3,), ``tau_limits_ok``, ``slack_max_m``,
+``controller``, ``seed``, ``goal_bay``, ``figure``, ``message``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+__all__ = ["episode_summary", "plot_dock_episode", "register"]
+
+MAP_SNAPSHOT_EVERY_S = 1.0  # s between reward maps kept for the figure
+MAP_PANELS = 4  # reward maps drawn
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``dock`` subcommand (argument declarations only; imports happen on run)."""
+    dock = subparsers.add_parser("dock", help="run one closed-loop docking episode")
+    which = dock.add_mutually_exclusive_group(required=True)
+    which.add_argument("--seed", type=int, help="scenario seed (asv.harbour.make_scenario)")
+    which.add_argument("--index", type=int, help="scenario index in a dataset split")
+    dock.add_argument("--split", default="test", choices=("train", "test"))
+    dock.add_argument("--dataset-seed", type=int, default=0, help="dataset seed for --index")
+    dock.add_argument(
+        "--controller", required=True, help="registered controller name or NMPC config file"
+    )
+    dock.add_argument("--model", help="reward model checkpoint (default: the shipped one)")
+    dock.add_argument("--out", help="directory for the figure")
+    dock.add_argument("--json", help="write the summary here")
+    dock.add_argument("--max-time", type=float, default=150.0, help="episode time limit, s")
+    dock.add_argument(
+        "--disturbance", default="calm", help="plant disturbance: calm, current or gusts"
+    )
+    dock.set_defaults(func=run_dock)
+
+
+def _build(name: str, model: str | None, record: bool) -> Any:
+    from asv import controllers  # noqa: PLC0415
+
+    if name.endswith((".toml", ".yaml", ".yml")):
+        from mpc.controller import make_controller  # noqa: PLC0415
+
+        options = {"record_maps_every": MAP_SNAPSHOT_EVERY_S} if record else {}
+        return make_controller(Path(name), model=model, **options)
+    if name.startswith("mpc") and record:
+        return controllers.build(name, model=model, record_maps_every=MAP_SNAPSHOT_EVERY_S)
+    return controllers.build(name, model=model)
+
+
+def run_dock(args: argparse.Namespace) -> int:
+    """Run the episode, write the figure and the summary; 0 whatever the outcome."""
+    from asv.cli import write_json  # noqa: PLC0415
+    from asv.dataset import scenario_seed  # noqa: PLC0415
+    from asv.errors import ConfigurationError  # noqa: PLC0415
+    from asv.harbour import make_scenario  # noqa: PLC0415
+    from asv.sim import Disturbance, PlantConfig, run_episode  # noqa: PLC0415
+
+    if args.index is not None:
+        if args.index < 0:
+            raise ConfigurationError(f"--index must be >= 0, got {args.index}")
+        seed = scenario_seed(args.dataset_seed, args.split, args.index)
+    else:
+        seed = args.seed
+    if seed < 0:
+        raise ConfigurationError(f"--seed must be >= 0, got {seed}")
+    if not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise ConfigurationError(f"--max-time must be > 0 s, got {args.max_time}")
+    scenario = make_scenario(seed)
+    controller = _build(args.controller, args.model, record=bool(args.out))
+    plant = PlantConfig(max_time=args.max_time, disturbance=Disturbance.named(args.disturbance))
+    episode = run_episode(scenario, controller, plant)
+    label = getattr(controller, "name", args.controller)
+    summary = episode_summary(scenario, episode, controller, plant)
+    summary.update({"controller": str(label), "seed": int(seed)})
+    if args.out:
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in Path(str(label)).stem)
+        fig = Path(args.out) / f"dock_{safe}_{seed}.png"
+        plot_dock_episode(scenario, episode, controller, fig, title=_title(summary))
+        summary["figure"] = str(fig)
+    print(_title(summary))
+    write_json(args.json, summary)
+    return 0
+
+
+def _title(s: dict) -> str:
+    t = f"{s['controller']} seed {s['seed']}: {s['outcome']} after {s['duration_s']:.1f} s"
+    return (
+        f"{t}, final error {s['final_pos_err_m']:.3f} m / {s['final_heading_err_deg']:.1f} deg, "
+        f"step {s['solve_ms_median']:.1f} ms median, {s['solver_failures']} solver failures"
+    )
+
+
+def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) -> dict:
+    """The documented summary of one episode (see the module docstring)."""
+    import numpy as np  # noqa: PLC0415
+
+    from asv.vessel import CYBERSHIP_II  # noqa: PLC0415
+
+    eta, nu, tau = episode.eta, episode.nu, episode.tau
+    pos_err, head_err = scenario.target_errors(eta[-1])
+    step_ms = 1e3 * np.asarray(episode.step_seconds, dtype=float)
+    diag = episode.diagnostics
+
+    def count(key: str, value: float) -> int:
+        return int(np.sum(diag[key] == value)) if key in diag else 0
+
+    parts = {}
+    for key in ("features_ms", "network_ms", "value_ms", "fit_ms", "solve_ms"):
+        if key in diag and len(diag[key]):
+            parts[key.removesuffix("_ms")] = float(np.median(diag[key]))
+    tau_max = np.asarray(CYBERSHIP_II.tau_max)
+    max_abs = np.abs(tau).max(axis=0) if len(tau) else np.zeros(3)
+    stride = max(1, len(eta) // 300)
+    clear = [scenario.clearance(p) for p in eta[::stride]] + [scenario.clearance(eta[-1])]
+    failures = getattr(controller, "failures", None)
+    if failures is None:
+        failures = int(diag["solver_failures"][-1]) if len(diag.get("solver_failures", [])) else 0
+    return {
+        "outcome": episode.outcome,
+        "docked": episode.outcome == "docked",
+        "time_to_dock_s": float(episode.duration) if episode.outcome == "docked" else None,
+        "duration_s": float(episode.duration),
+        "final_pos_err_m": float(pos_err),
+        "final_heading_err_deg": float(math.degrees(head_err)),
+        "final_speed_mps": float(math.hypot(nu[-1, 0], nu[-1, 1])),
+        "energy": float(np.sum(tau * tau) * plant.dt),
+        "steps": int(len(tau)),
+        "solver_failures": int(failures),
+        "max_iter_steps": count("status", 1.0),
+        "fallback_plan_steps": count("fallback", 1.0),
+        "fallback_brake_steps": count("fallback", 2.0),
+        "solve_ms_median": float(np.median(step_ms)) if len(step_ms) else 0.0,
+        "solve_ms_p95": float(np.percentile(step_ms, 95)) if len(step_ms) else 0.0,
+        "parts_ms_median": parts,
+        "min_clearance_m": float(min(clear)),
+        "max_abs_tau": [float(v) for v in max_abs],
+        "tau_limits_ok": bool(np.all(max_abs <= tau_max + 1e-12)),
+        "slack_max_m": float(np.max(diag["slack_max_m"])) if "slack_max_m" in diag else 0.0,
+        "goal_bay": int(scenario.goal_bay),
+        "message": episode.message,
+    }
+
+
+def plot_dock_episode(
+    scenario: Any, episode: Any, controller: Any, out: str | Path, title: str = ""
+) -> Path:
+    """Harbour, trajectory and reward maps at a few instants (PNG).
+
+    The top panel draws the maps translucently where they were (4 m squares on the vessel's
+    path); the bottom row shows each map with the vessel's hull at that instant. Controllers
+    without a reward map get the top panel only.
+    """
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from asv.harbour import hull_polygon  # noqa: PLC0415
+    from asv.plotting import draw_scenario, draw_trajectory  # noqa: PLC0415
+
+    snaps = list(getattr(controller, "map_snapshots", []) or [])
+    if len(snaps) > MAP_PANELS:
+        pick = np.linspace(0, len(snaps) - 1, MAP_PANELS).round().astype(int)
+        snaps = [snaps[i] for i in pick]
+    fig = plt.figure(figsize=(10, 9 if snaps else 6.5), constrained_layout=True)
+    grid = fig.add_gridspec(
+        2 if snaps else 1, max(1, len(snaps)), height_ratios=[2.2, 1][: 1 + bool(snaps)]
+    )
+    ax = fig.add_subplot(grid[0, :])
+    draw_scenario(ax, scenario)
+    for _, m in snaps:
+        ext = _extent(m)
+        ax.imshow(m.reward, origin="lower", extent=ext, cmap="viridis", alpha=0.45, zorder=2)
+    draw_trajectory(ax, scenario, episode.eta, None, label=str(getattr(controller, "name", "")))
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    ax.set_title(title, fontsize=9)
+    t = episode.t
+    for i, (t_snap, m) in enumerate(snaps):
+        sub = fig.add_subplot(grid[1, i])
+        im = sub.imshow(m.reward, origin="lower", extent=_extent(m), cmap="viridis")
+        k = int(np.argmin(np.abs(t - t_snap)))
+        hull = hull_polygon(scenario.vessel_length, scenario.vessel_beam, tuple(episode.eta[k]))
+        sub.plot(*hull.exterior.xy, color="w", lw=1.0)
+        ext = _extent(m)
+        tx, ty, _ = scenario.target
+        if ext[0] <= tx <= ext[1] and ext[2] <= ty <= ext[3]:
+            sub.plot([tx], [ty], "r+", ms=8)
+        sub.set_xlim(ext[0], ext[1])
+        sub.set_ylim(ext[2], ext[3])
+        sub.set_title(f"reward map, t = {t[k]:.1f} s", fontsize=8)
+        sub.tick_params(labelsize=6)
+        fig.colorbar(im, ax=sub, shrink=0.8).ax.tick_params(labelsize=6)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def _extent(m: Any) -> tuple[float, float, float, float]:
+    hx = 0.5 * (m.x_centres[1] - m.x_centres[0])
+    hy = 0.5 * (m.y_centres[1] - m.y_centres[0])
+    return (m.x_centres[0] - hx, m.x_centres[-1] + hx, m.y_centres[0] - hy, m.y_centres[-1] + hy)

@@ -1,0 +1,354 @@
+"""Constraints of the NMPC and the harbour geometry they use.
+
+* **Thrust limits** are hard bounds on every ``u_k`` (always; applied by the controller from
+  the vessel's ``tau_max``, so the plan never asks for more than the plant can give).
+* :class:`RateLimits` (optional): ``|tau_k - tau_{k-1}| <= rate * dt`` per component, with
+  ``tau_{-1}`` the previous command (linear constraints).
+* :class:`SpeedLimits`: bounds on u, v, r of the predicted states. If the measured state
+  already exceeds a limit (a gust, model mismatch), that component's bound is widened to the
+  measured value for this solve, so the bounds never make the problem infeasible by
+  themselves; the cost and the dynamics bring the speed back down.
+* :class:`CollisionAvoidance`: the hull is covered by ``n`` discs along its centre line
+  (:func:`hull_discs`), and every disc of every predicted state x_1..x_N stays on the free
+  side of a *separating half-plane* for each of the ``n_boxes`` obstacle boxes nearest to the
+  vessel's reference trajectory (:func:`separating_halfplanes`). ``mode="soft"`` adds one
+  slack per predicted state (the largest violation at that stage, m) with an exact L1 plus a
+  quadratic penalty; the slack is reported in the controller's diagnostics. ``mode="hard"``
+  has no slack.
+
+Why discs, boxes and half-planes: every obstacle of the harbour is an axis-aligned rectangle
+(piers, walls) or a moored hull lying along a bay axis, whose bounding rectangle is a tight,
+conservative box. Outside the solver, at each control step, the reference trajectory (the
+previous plan shifted by one control period) gives each disc a position at each stage; the
+half-plane through the box point nearest to it, normal to the box, contains the whole
+(convex) box on its far side, so keeping the disc ``radius + margin`` on the near side is
+sufficient for clearance. Inside the solver each constraint is then
+``n . c_j(x_k) >= n . q + radius + margin`` with ``c_j`` the disc centre, which is linear in
+position and needs only ``cos psi``/``sin psi``: a few operations instead of a smooth
+distance (measured: the smooth disc-to-box distance made the Hessian 2-3 times dearer, see
+docs/mpc.md). The planes move with the plan at every step, so the vessel slides round pier
+corners over successive solves. A convex safe corridor (bay or waterway rectangle) would
+need a region switch inside the horizon at the bay entrance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import casadi as ca
+import numpy as np
+
+from asv.errors import ConfigurationError
+from mpc.model import BuildContext, Param, StageSymbols, StepInputs
+
+__all__ = [
+    "CollisionAvoidance",
+    "ConstraintTerm",
+    "RateLimits",
+    "SpeedLimits",
+    "disc_centres_expr",
+    "disc_centres_numpy",
+    "halfplane_param",
+    "halfplane_rows",
+    "hull_discs",
+    "nearest_boxes",
+    "obstacle_boxes",
+    "separating_halfplanes",
+]
+
+#: A box that takes an unused slot: far away, so its constraint is inactive.
+FAR_BOX = np.array([1.0e4, 1.0e4, 1.0, 1.0])
+
+
+# ------------------------------------------------------------------------------- geometry
+
+
+def hull_discs(length: float, beam: float, n: int = 3) -> tuple[tuple[float, ...], float]:
+    """Discs that cover a ``length x beam`` rectangle (and so the hull inside it).
+
+    The rectangle is cut into ``n`` equal pieces along its length; each disc is centred on a
+    piece and passes through its corners.
+
+    Returns
+    -------
+    offsets : tuple of n floats
+        Body-x positions of the disc centres, m (bow positive).
+    radius : float
+        Disc radius, m: ``sqrt((length / 2n)^2 + (beam / 2)^2)``.
+    """
+    if int(n) != n or n < 1:
+        raise ConfigurationError(f"the hull needs an integer number of discs >= 1, got {n!r}")
+    if not (length > 0 and beam > 0):
+        raise ConfigurationError(f"hull length and beam must be > 0, got {length}, {beam}")
+    half_piece = length / (2 * n)
+    offsets = tuple(-length / 2 + half_piece * (2 * i + 1) for i in range(int(n)))
+    return offsets, math.hypot(half_piece, beam / 2)
+
+
+def disc_centres_expr(x: Any, offsets: tuple[float, ...]) -> list[tuple[Any, Any]]:
+    """World positions of the disc centres for a state ``x`` (SX), as (cx, cy) pairs."""
+    c, s = ca.cos(x[2]), ca.sin(x[2])
+    return [(x[0] + a * c, x[1] + a * s) for a in offsets]
+
+
+def obstacle_boxes(scenario: Any) -> np.ndarray:
+    """Every obstacle of a scenario as an axis-aligned box ``[cx, cy, hx, hy]`` (M, 4), m.
+
+    Piers and walls are rectangles, so their bounds are exact; a moored hull lies along its
+    bay's axis and its bounds are a slightly conservative box.
+    """
+    rows = []
+    for obstacle in scenario.obstacles:
+        x0, y0, x1, y1 = obstacle.polygon.bounds
+        rows.append([(x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2])
+    return np.array(rows, dtype=float).reshape(-1, 4)
+
+
+def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: float) -> np.ndarray:
+    """Half-planes that separate reference disc positions from obstacle boxes.
+
+    For a disc centre ``c`` and a box, ``q`` is the box point nearest to ``c`` and
+    ``n = (c - q) / |c - q|`` (if ``c`` lies inside the box: the normal of the box face it is
+    nearest to, ``q`` on that face). Every point of the box satisfies ``n . z <= n . q``, so a
+    disc of radius ``rho`` whose centre satisfies ``n . z >= n . q + rho`` misses the box.
+
+    Parameters
+    ----------
+    boxes : (K, 4) array
+        ``[cx, cy, hx, hy]`` rows, m.
+    centres : (..., 2) array
+        Reference disc centres, m.
+    clearance : float
+        Required distance of a disc centre from the box, m (disc radius plus margin).
+
+    Returns
+    -------
+    (..., K, 3) array
+        ``[nx, ny, b]`` per box: the constraint is ``nx * cx + ny * cy >= b`` with
+        ``b = n . q + clearance``.
+    """
+    boxes = np.asarray(boxes, float).reshape(-1, 4)
+    c = np.asarray(centres, float)[..., None, :]  # (..., 1, 2)
+    lo = boxes[:, :2] - boxes[:, 2:]
+    hi = boxes[:, :2] + boxes[:, 2:]
+    q = np.clip(c, lo, hi)  # (..., K, 2)
+    d = c - q
+    dist = np.linalg.norm(d, axis=-1, keepdims=True)
+    n = np.divide(d, dist, out=np.zeros_like(d), where=dist > 1e-9)
+    inside = dist[..., 0] <= 1e-9
+    if np.any(inside):
+        # Penetration depth to each of the four faces; push out through the nearest one.
+        rel = np.broadcast_to(c, q.shape) - boxes[:, :2]
+        depth = boxes[:, 2:] - np.abs(rel)  # (..., K, 2) >= 0 inside
+        axis = np.argmin(depth, axis=-1)  # 0: x face, 1: y face
+        sign = np.where(np.take_along_axis(rel, axis[..., None], -1)[..., 0] >= 0, 1.0, -1.0)
+        n_in = np.zeros_like(d)
+        np.put_along_axis(n_in, axis[..., None], sign[..., None], -1)
+        face = boxes[:, :2] + n_in * boxes[:, 2:]
+        q_in = np.where(n_in != 0, face, np.broadcast_to(c, q.shape))
+        n = np.where(inside[..., None], n_in, n)
+        q = np.where(inside[..., None], q_in, q)
+    b = np.sum(n * q, axis=-1) + clearance
+    return np.concatenate([n, b[..., None]], axis=-1)
+
+
+def disc_centres_numpy(xs: np.ndarray, offsets: tuple[float, ...]) -> np.ndarray:
+    """Disc centres (P, n_discs, 2) of poses ``xs`` (P, >=3), m."""
+    xs = np.asarray(xs, float).reshape(-1, xs.shape[-1])
+    a = np.asarray(offsets, float)[None, :]
+    cx = xs[:, :1] + a * np.cos(xs[:, 2:3])
+    cy = xs[:, 1:2] + a * np.sin(xs[:, 2:3])
+    return np.stack([cx, cy], axis=-1)
+
+
+def halfplane_rows(params: Any, k: int, context: BuildContext) -> Any:
+    """The (n_discs * n_boxes, 3) SX block of the ``halfplanes`` parameter for stage k >= 1.
+
+    The parameter holds ``[nx, ny, b]`` for stages 1..N, discs and boxes, row-major
+    (stage, disc, box, component) as :func:`separating_halfplanes` lays it out.
+    """
+    per_stage = len(context.disc_offsets) * context.n_boxes * 3
+    block = params[(k - 1) * per_stage : k * per_stage]
+    return ca.reshape(block, 3, per_stage // 3).T  # column-major reshape of row-major triples
+
+
+def nearest_boxes(boxes: np.ndarray, points: np.ndarray, n: int) -> np.ndarray:
+    """The ``n`` boxes nearest to a set of points (e.g. the previous plan), padded far away.
+
+    Parameters
+    ----------
+    boxes : (M, 4) array
+    points : (P, 2) array, m
+    n : int
+
+    Returns
+    -------
+    (n, 4) array, ordered by distance; unused rows are :data:`FAR_BOX`.
+    """
+    boxes = np.asarray(boxes, float).reshape(-1, 4)
+    points = np.asarray(points, float).reshape(-1, 2)
+    out = np.tile(FAR_BOX, (n, 1))
+    if len(boxes) == 0 or n == 0:
+        return out
+    # Exact distance from each point to each box; the smooth form is not needed here.
+    dx = np.maximum(np.abs(points[:, None, 0] - boxes[None, :, 0]) - boxes[None, :, 2], 0.0)
+    dy = np.maximum(np.abs(points[:, None, 1] - boxes[None, :, 1]) - boxes[None, :, 3], 0.0)
+    dist = np.hypot(dx, dy).min(axis=0)
+    order = np.argsort(dist, kind="stable")[:n]
+    out[: len(order)] = boxes[order]
+    return out
+
+
+# ---------------------------------------------------------------------------- constraints
+
+
+class ConstraintTerm:
+    """Base of constraints: expressions per stage, numeric bounds per solve.
+
+    ``stage(s, slack)`` is called once per stage k = 0..N while the NLP is built (``s.u`` is
+    None at k = N; ``slack`` is None at k = 0 and when ``n_slack`` is 0) and returns a column
+    of expressions or None; ``bounds(k, n)`` gives the lower and upper bounds of the ``n``
+    rows of stage k (fixed once the NLP is built). ``variable_bounds`` may tighten the state
+    bounds of one solve in place.
+    """
+
+    name: ClassVar[str] = ""
+
+    def parameters(self, context: BuildContext) -> tuple[Param, ...]:
+        return ()
+
+    def n_slack(self, context: BuildContext) -> int:
+        """Slack variables this constraint adds per predicted state x_1..x_N."""
+        return 0
+
+    def stage(self, s: StageSymbols, slack: Any) -> Any:
+        return None
+
+    def bounds(self, k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(n), np.full(n, np.inf)
+
+    def slack_cost(self, slack: Any) -> Any:
+        return 0
+
+    def variable_bounds(self, inputs: StepInputs, lbx: np.ndarray, ubx: np.ndarray) -> None:
+        """Adjust the state bounds (N+1, 6) in place (index 0 is the fixed initial state)."""
+
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        return {}
+
+
+@dataclass
+class RateLimits(ConstraintTerm):
+    """``|tau_k - tau_{k-1}|_i <= rate_i * dt`` for k = 0..N-1, ``tau_{-1}`` = previous command.
+
+    Parameters
+    ----------
+    rate : (3,) floats
+        N/s, N/s, N m/s.
+    """
+
+    rate: tuple[float, float, float]
+    name: ClassVar[str] = "rate_limits"
+
+    def __post_init__(self) -> None:
+        if len(self.rate) != 3 or not all(math.isfinite(r) and r > 0 for r in self.rate):
+            raise ConfigurationError(f"tau_rate_max must be 3 positive numbers, got {self.rate}")
+
+    def parameters(self, context: BuildContext) -> tuple[Param, ...]:
+        return (Param("tau_prev", 3),)
+
+    def stage(self, s: StageSymbols, slack: Any) -> Any:
+        if s.u is None:
+            return None
+        # Scaled by dt here, so the bounds are the rates themselves.
+        return (s.u - s.u_prev) / s.context.dt
+
+    def bounds(self, k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        hi = np.asarray(self.rate, dtype=float)
+        return -hi, hi
+
+
+@dataclass
+class SpeedLimits(ConstraintTerm):
+    """Bounds on the predicted body velocities: |u| <= u_max (backwards: u_back_max),
+    |v| <= v_max, |r| <= r_max; widened to the measured value where that exceeds them."""
+
+    u_max: float = 0.4  # m/s ahead
+    u_back_max: float = 0.2  # m/s astern
+    v_max: float = 0.2  # m/s sideways
+    r_max: float = 0.15  # rad/s
+    name: ClassVar[str] = "speed_limits"
+
+    def __post_init__(self) -> None:
+        for key in ("u_max", "u_back_max", "v_max", "r_max"):
+            value = getattr(self, key)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigurationError(f"speed limit {key} must be > 0, got {value!r}")
+
+    def variable_bounds(self, inputs: StepInputs, lbx: np.ndarray, ubx: np.ndarray) -> None:
+        u, v, r = (float(a) for a in inputs.state[3:6])
+        hi = np.array([max(self.u_max, u), max(self.v_max, v), max(self.r_max, r)])
+        lo = np.array([min(-self.u_back_max, u), min(-self.v_max, v), min(-self.r_max, r)])
+        lbx[1:, 3:6] = np.maximum(lbx[1:, 3:6], lo)
+        ubx[1:, 3:6] = np.minimum(ubx[1:, 3:6], hi)
+
+
+@dataclass
+class CollisionAvoidance(ConstraintTerm):
+    """Hull discs stay on the free side of separating half-planes at x_1..x_N.
+
+    The half-planes (parameter ``halfplanes``, see :func:`separating_halfplanes`) already
+    include the disc radius and the margin; the controller computes them every step from the
+    reference trajectory and the ``n_boxes`` nearest obstacle boxes.
+
+    Parameters
+    ----------
+    mode : "soft" or "hard"
+    slack_l1, slack_l2 : float
+        Penalty on the slack (m): ``slack_l1 * s + slack_l2 * s^2`` per stage. An L1 weight
+        above the largest multiplier makes the soft form exact whenever the hard one is
+        feasible; with ``slack_l1 = 0`` the controller leaves the slack unbounded (see
+        :class:`mpc.config.ConstraintConfig`).
+    """
+
+    mode: str = "soft"
+    slack_l1: float = 0.0
+    slack_l2: float = 1.0e4
+    name: ClassVar[str] = "collision"
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("soft", "hard"):
+            raise ConfigurationError(f"collision mode must be 'soft' or 'hard', got {self.mode!r}")
+        for key in ("slack_l1", "slack_l2"):
+            value = getattr(self, key)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ConfigurationError(f"collision {key} must be >= 0, got {value!r}")
+
+    def parameters(self, context: BuildContext) -> tuple[Param, ...]:
+        return (halfplane_param(context),)
+
+    def n_slack(self, context: BuildContext) -> int:
+        return 1 if self.mode == "soft" else 0
+
+    def stage(self, s: StageSymbols, slack: Any) -> Any:
+        if s.k == 0:
+            return None  # x_0 is measured, not decided
+        ctx = s.context
+        planes = halfplane_rows(s.params["halfplanes"], s.k, ctx)
+        rows = []
+        for j, (cx, cy) in enumerate(disc_centres_expr(s.x, ctx.disc_offsets)):
+            for b in range(ctx.n_boxes):
+                r = j * ctx.n_boxes + b
+                g = planes[r, 0] * cx + planes[r, 1] * cy - planes[r, 2]
+                rows.append(g + slack[0] if slack is not None else g)
+        return ca.vertcat(*rows)
+
+    def slack_cost(self, slack: Any) -> Any:
+        return self.slack_l1 * slack[0] + self.slack_l2 * slack[0] ** 2
+
+
+def halfplane_param(context: BuildContext) -> Param:
+    """The ``halfplanes`` parameter: [nx, ny, b] per stage 1..N, disc and box."""
+    return Param("halfplanes", 3 * context.horizon * len(context.disc_offsets) * context.n_boxes)
