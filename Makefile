@@ -20,11 +20,11 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# The main job on a built-in default. Until the closed-loop benchmark lands, the closest thing:
-# a small expert dataset and a figure of one of its episodes.
+# The main job on its built-in default: the closed-loop docking benchmark (expert, oracle,
+# mpc-learned with the shipped model, mpc-handcrafted) on the first 10 test-split scenarios.
+# Prints the table; writes the report, figures and JSON to out/bench.
 bench: $(STAMP)
-	$(BIN)/asvdock generate --out out/bench/data --n-train 8 --n-test 2 --workers 2 --json out/bench/manifest.json
-	$(BIN)/asvdock plot --data out/bench/data --split test --index 0 --out out/bench/episode.png
+	$(BIN)/asvdock bench --out out/bench --json out/bench/summary.json
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

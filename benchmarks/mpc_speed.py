@@ -78,7 +78,11 @@ def _both(*fns):
     return apply
 
 
-BASE = [Case("mpc-handcrafted", "mpc-handcrafted"), Case("mpc-learned", "mpc-learned")]
+BASE = [
+    Case("mpc-handcrafted", "mpc-handcrafted"),
+    Case("mpc-learned", "mpc-learned"),
+    Case("mpc-learned-fast", "mpc-learned-fast"),  # compiles its NLP on the first run
+]
 
 SWEEP = [
     Case("learned: cold start (no warm start)", "mpc-learned", _mpc(solver={"warm_start": False})),

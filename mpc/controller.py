@@ -723,6 +723,25 @@ VARIANTS: dict[str, ControllerSpec] = {
         ),
         reward_model="handcrafted",
     ),
+    "mpc-learned-fast": ControllerSpec(
+        name="mpc-learned-fast",
+        description="mpc-learned's terms on a cheaper problem: 12 x 12 reward field, 3 "
+        "obstacle boxes, NLP derivatives compiled to C (first build compiles, then cached)",
+        terms=_terms(
+            ("learned_reward", 1.0, {}),
+            ("soft_value", 2.0, {}),
+            ("effort", 0.05, {}),
+            ("smoothness", 0.5, {}),
+            ("heading_alignment", 0.5, {}),
+            ("clearance", 0.5, {}),
+            *_DOCKING_TERMS,
+        ),
+        mpc=MpcConfig(
+            reward_field=(12, 12),
+            solver=SolverConfig(jit=True),
+            constraints=ConstraintConfig(n_boxes=3),
+        ),
+    ),
     "mpc-learned-map-only": ControllerSpec(
         name="mpc-learned-map-only",
         description="learned reward field + soft-value terminal + effort/smoothness/clearance "
