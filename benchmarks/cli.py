@@ -17,7 +17,7 @@ def _controllers(text: str) -> tuple[str, ...]:
 
 def register(subparsers) -> None:
     """Declare ``asvdock bench`` (heavy imports happen when it runs)."""
-    from benchmarks.docking import DEFAULT_CONTROLLERS, DISTURBANCES
+    from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES
 
     p = subparsers.add_parser(
         "bench",

@@ -39,13 +39,12 @@ import numpy as np
 from asv.errors import ConfigurationError
 from benchmarks import metrics
 from benchmarks.oracle import OracleConfig
+from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES  # noqa: F401 (re-exported)
 
 SCHEMA_VERSION = 1
 MAGIC = "asv-docking-benchmark"
 EXPERT = "expert"
 ORACLE = "oracle"
-DISTURBANCES = ("calm", "current", "gusts")
-DEFAULT_CONTROLLERS = ("mpc-learned", "mpc-handcrafted")
 
 #: Outcome of a row -> status category used for the rates. Rows add two outcomes to the
 #: simulator's: ``oracle_failed`` (the oracle's OCP did not converge) and ``runner_error``

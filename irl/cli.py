@@ -8,14 +8,17 @@ import time
 
 from asv.cli import write_json
 from asv.errors import ConfigurationError
-from irl.network import NETWORKS
 
 
 def register(sub) -> None:
     tr = sub.add_parser("train", help="train a reward network by MEDIRL on a dataset")
     tr.add_argument("--data", required=True, help="dataset directory (asvdock generate)")
     tr.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
-    tr.add_argument("--variant", default="two-stage", choices=sorted(NETWORKS))
+    # No `choices`: listing them would import torch just to parse; NetworkConfig rejects an
+    # unknown name with the list of known ones.
+    tr.add_argument(
+        "--variant", default="two-stage", help="two-stage, env-only, one-stage or linear"
+    )
     tr.add_argument("--epochs", type=int, default=None, help="default: TrainConfig's")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--threads", type=int, default=2, help="torch CPU threads")
