@@ -691,20 +691,23 @@ _DOCKING_TERMS = (
     ),
 )
 
+# mpc-learned's terms, shared by its cheaper compiled twin.
+_LEARNED_TERMS = _terms(
+    ("learned_reward", 1.0, {}),
+    ("soft_value", 2.0, {}),
+    ("effort", 0.05, {}),
+    ("smoothness", 0.5, {}),
+    ("heading_alignment", 0.5, {}),
+    ("clearance", 0.5, {}),
+    *_DOCKING_TERMS,
+)
+
 VARIANTS: dict[str, ControllerSpec] = {
     "mpc-learned": ControllerSpec(
         name="mpc-learned",
         description="learned reward field + soft-value terminal + effort/smoothness, with goal "
         "pose and terminal velocity near the target, heading alignment and clearance",
-        terms=_terms(
-            ("learned_reward", 1.0, {}),
-            ("soft_value", 2.0, {}),
-            ("effort", 0.05, {}),
-            ("smoothness", 0.5, {}),
-            ("heading_alignment", 0.5, {}),
-            ("clearance", 0.5, {}),
-            *_DOCKING_TERMS,
-        ),
+        terms=_LEARNED_TERMS,
     ),
     "mpc-handcrafted": ControllerSpec(
         name="mpc-handcrafted",
@@ -727,15 +730,7 @@ VARIANTS: dict[str, ControllerSpec] = {
         name="mpc-learned-fast",
         description="mpc-learned's terms on a cheaper problem: 12 x 12 reward field, 3 "
         "obstacle boxes, NLP derivatives compiled to C (first build compiles, then cached)",
-        terms=_terms(
-            ("learned_reward", 1.0, {}),
-            ("soft_value", 2.0, {}),
-            ("effort", 0.05, {}),
-            ("smoothness", 0.5, {}),
-            ("heading_alignment", 0.5, {}),
-            ("clearance", 0.5, {}),
-            *_DOCKING_TERMS,
-        ),
+        terms=_LEARNED_TERMS,
         mpc=MpcConfig(
             reward_field=(12, 12),
             solver=SolverConfig(jit=True),
