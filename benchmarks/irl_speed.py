@@ -313,8 +313,18 @@ def _time_training(data_dir: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         summary = os.path.join(tmp, "train.json")
         t0 = time.perf_counter()
-        cli_main(["train", "--data", data_dir, "--out", os.path.join(tmp, "m.pt"), "--json",
-                  summary, "--no-progress"])
+        cli_main(
+            [
+                "train",
+                "--data",
+                data_dir,
+                "--out",
+                os.path.join(tmp, "m.pt"),
+                "--json",
+                summary,
+                "--no-progress",
+            ]
+        )
         total = time.perf_counter() - t0
         with open(summary) as f:
             info = json.load(f)
