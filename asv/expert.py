@@ -35,7 +35,7 @@ from asv.errors import ConfigurationError
 from asv.harbour import Scenario
 from asv.planner import PlannedPath, PlannerConfig, make_edge_checker, plan_path
 from asv.reference import Reference, ReferenceConfig, build_reference
-from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, wrap_angle
+from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, vessel_model, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ class RrtStarPdExpert:
         design: PDDesign | None = None,
         feedforward: bool = True,
     ) -> None:
-        self.model = VesselModel(vessel)
+        self.model = vessel_model(vessel)
         self.planner_config = planner or PlannerConfig()
         self.reference_config = reference or ReferenceConfig()
         self.gains = design_pd_gains(self.model, design)

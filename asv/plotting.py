@@ -104,6 +104,15 @@ def _legend_handles():
     ]
 
 
+def save_figure(fig, out: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` to ``out`` (parent directories created) and close it; returns the path."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
+
+
 def plot_episode(
     scenario: Scenario,
     eta: np.ndarray,
@@ -129,8 +138,4 @@ def plot_episode(
         f"goal bay {scenario.goal_bay}",
         fontsize=9,
     )
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=130)

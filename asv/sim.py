@@ -26,7 +26,7 @@ import numpy as np
 from asv.errors import ConfigurationError
 from asv.harbour import DockingTolerance, Scenario
 from asv.planner import PlanningFailure
-from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, lag_thrust, wrap_angle
+from asv.vessel import CYBERSHIP_II, VesselParams, lag_thrust, vessel_model, wrap_angle
 
 OUTCOMES = (
     "docked",
@@ -163,7 +163,7 @@ def run_episode(
     ``controller_error`` (``planner_failure`` when its planner gave up), never propagated.
     """
     plant = plant or PlantConfig()
-    model = VesselModel(vessel)
+    model = vessel_model(vessel)
     lag = (
         vessel.thrust_time_constant
         if plant.thrust_time_constant is None

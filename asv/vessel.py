@@ -20,6 +20,7 @@ Fossen 2004; Fossen 2011, Table 9.2); see ``/work/shared/REFERENCES.md`` section
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Any
@@ -632,3 +633,14 @@ class VesselModel:
         if arr.shape != (3,):
             raise ConfigurationError(f"nu must have 3 entries [u, v, r], got shape {arr.shape}")
         return arr
+
+
+@functools.lru_cache(maxsize=16)
+def vessel_model(params: VesselParams = CYBERSHIP_II) -> VesselModel:
+    """The :class:`VesselModel` of ``params``, built once per process and shared.
+
+    Building one costs about 35 ms (CasADi Functions and the numeric stepper); the simulator
+    and the expert ask for one every episode, so they share this instance instead. Not for
+    use from several threads at once (see :meth:`VesselModel.step`).
+    """
+    return VesselModel(params)

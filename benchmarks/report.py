@@ -358,7 +358,7 @@ def plot_trajectories(out: Path, records: Sequence[EpisodeRecord], config: Bench
     """trajectories_<scenario>.png: every controller's trajectory on the scenario's harbour."""
     import matplotlib.pyplot as plt
 
-    from asv.plotting import draw_scenario, draw_trajectory
+    from asv.plotting import draw_scenario, draw_trajectory, save_figure
 
     colours = _colours(config.rows)
     written = []
@@ -388,8 +388,7 @@ def plot_trajectories(out: Path, records: Sequence[EpisodeRecord], config: Bench
             fontsize=9,
         )
         path = out / f"trajectories_{index:02d}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        save_figure(fig, path, dpi=110)
         written.append(path)
     return written
 
@@ -397,6 +396,8 @@ def plot_trajectories(out: Path, records: Sequence[EpisodeRecord], config: Bench
 def plot_success_and_ratio(out: Path, summary: dict, ratios_by_row: dict) -> Path:
     """success_and_time_ratio.png: outcome rates (stacked) and time ratio to the oracle."""
     import matplotlib.pyplot as plt
+
+    from asv.plotting import save_figure
 
     rows = summary["rows"]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
@@ -428,14 +429,15 @@ def plot_success_and_ratio(out: Path, summary: dict, ratios_by_row: dict) -> Pat
     a2.set_ylabel("time to dock / oracle's")
     a2.set_title("time ratio to the oracle (docked episodes; dots: episodes)", fontsize=9)
     path = out / "success_and_time_ratio.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
 def plot_compute_hist(out: Path, records: Sequence[EpisodeRecord], rows: Sequence[str]) -> Path:
     """compute_hist.png: per-step compute (act() wall time) of every controller, log axis."""
     import matplotlib.pyplot as plt
+
+    from asv.plotting import save_figure
 
     colours = _colours(rows)
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
@@ -467,8 +469,7 @@ def plot_compute_hist(out: Path, records: Sequence[EpisodeRecord], rows: Sequenc
     ax.set_xlabel("compute per control step (ms, act() wall time)")
     ax.set_ylabel("fraction of steps")
     path = out / "compute_hist.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 

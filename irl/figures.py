@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from asv.errors import ConfigurationError  # noqa: E402
 from asv.harbour import Scenario, make_scenario  # noqa: E402
+from asv.plotting import save_figure  # noqa: E402
 from irl.model import RewardModel, load_model  # noqa: E402
 
 CASES = ("front", "between", "inside")
@@ -146,8 +147,5 @@ def reward_figure(
         f"{scenario.goal_bay}",
         fontsize=9,
     )
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
+    save_figure(fig, out, dpi=120)
     return summary

@@ -177,7 +177,7 @@ def plot_dock_episode(
     import numpy as np  # noqa: PLC0415
 
     from asv.harbour import hull_polygon  # noqa: PLC0415
-    from asv.plotting import draw_scenario, draw_trajectory  # noqa: PLC0415
+    from asv.plotting import draw_scenario, draw_trajectory, save_figure  # noqa: PLC0415
 
     snaps = list(getattr(controller, "map_snapshots", []) or [])
     if len(snaps) > MAP_PANELS:
@@ -211,11 +211,7 @@ def plot_dock_episode(
         sub.set_title(f"reward map, t = {t[k]:.1f} s", fontsize=8)
         sub.tick_params(labelsize=6)
         fig.colorbar(im, ax=sub, shrink=0.8).ax.tick_params(labelsize=6)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=120)
 
 
 def _extent(m: Any) -> tuple[float, float, float, float]:
