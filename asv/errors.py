@@ -22,3 +22,19 @@ class ScenarioError(AsvError):
 
 class DatasetError(AsvError):
     """A dataset file is missing, truncated, foreign or of an unknown schema version."""
+
+
+class PlanningFailure(AsvError):
+    """The planner found no path (a counted outcome, not a crash)."""
+
+
+class OracleFailure(AsvError):
+    """The oracle's OCP did not converge (a recorded outcome of the oracle row, not a crash)."""
+
+
+class SolverFailure(AsvError):
+    """A controller's optimiser gave no usable control and no fallback is left.
+
+    Raised by a controller's ``act`` (never for a bug in its own code, which surfaces as
+    whatever it is); :func:`asv.sim.run_episode` records it as the outcome ``solver_failure``.
+    """

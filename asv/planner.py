@@ -24,14 +24,10 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from asv.errors import AsvError, ConfigurationError
+from asv.errors import ConfigurationError, PlanningFailure
 from asv.harbour import HarbourConfig, Scenario, static_structure
 
 ou.setLogLevel(ou.LOG_WARN)  # OMPL's default level prints DEBUG lines from C++
-
-
-class PlanningFailure(AsvError):
-    """The planner found no path (a counted outcome, not a crash)."""
 
 
 @dataclass(frozen=True)

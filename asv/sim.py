@@ -10,8 +10,10 @@ The controller protocol is deliberately tiny (like Gymnasium's ``Env``, the othe
 The plant integrates the vessel model generated from the one symbolic definition in
 :mod:`asv.vessel`, with what a controller does not know: actuator saturation (always), optional
 first-order thruster lag, a constant current and random force gusts (seeded). Outcomes are kept
-apart: ``docked``, ``collision``, ``timeout``, ``planner_failure``, ``controller_error`` and
-``invalid_state`` (NaN or infinite state or force).
+apart: ``docked``, ``collision``, ``timeout``, ``planner_failure``, ``solver_failure`` (the
+controller's optimiser left it without a usable control: :class:`asv.errors.SolverFailure`),
+``controller_error`` (any other exception, a bug included) and ``invalid_state`` (NaN or
+infinite state or force).
 """
 
 from __future__ import annotations
@@ -23,9 +25,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from asv.errors import ConfigurationError
+from asv.errors import ConfigurationError, PlanningFailure, SolverFailure
 from asv.harbour import DockingTolerance, Scenario
-from asv.planner import PlanningFailure
 from asv.vessel import CYBERSHIP_II, VesselParams, lag_thrust, vessel_model, wrap_angle
 
 OUTCOMES = (
@@ -33,6 +34,7 @@ OUTCOMES = (
     "collision",
     "timeout",
     "planner_failure",
+    "solver_failure",
     "controller_error",
     "invalid_state",
 )
@@ -160,7 +162,8 @@ def run_episode(
 
     Terminates on docked (the harbour's docked predicate), collision (footprint against the
     obstacles at every step), timeout, or an error. A controller that raises is recorded as
-    ``controller_error`` (``planner_failure`` when its planner gave up), never propagated.
+    ``controller_error`` (``planner_failure`` when its planner gave up, ``solver_failure`` when
+    its optimiser did), never propagated; ``KeyboardInterrupt`` always propagates.
     """
     plant = plant or PlantConfig()
     model = vessel_model(vessel)
@@ -202,6 +205,9 @@ def run_episode(
             s0 = time.perf_counter()
             try:
                 cmd = np.asarray(controller.act(t, state.copy()), dtype=float).reshape(3)
+            except SolverFailure as exc:
+                outcome, message = "solver_failure", f"act at t={t:.2f}: {exc}"
+                break
             except Exception as exc:  # noqa: BLE001
                 outcome, message = (
                     "controller_error",

@@ -54,6 +54,7 @@ STATUS_OF_OUTCOME = {
     "collision": "collision",
     "timeout": "timeout",
     "planner_failure": "error",
+    "solver_failure": "error",
     "controller_error": "error",
     "invalid_state": "error",
     "oracle_failed": "error",

@@ -55,7 +55,7 @@ import casadi as ca
 import numpy as np
 
 from asv.controllers import register
-from asv.errors import AsvError, ConfigurationError
+from asv.errors import ConfigurationError, OracleFailure
 from asv.expert import PDTracker, design_pd_gains
 from asv.harbour import Scenario, hull_polygon
 from asv.planner import PlannerConfig, make_edge_checker, plan_path
@@ -63,10 +63,6 @@ from asv.reference import Reference, ReferenceConfig, build_reference
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
 
 Box = tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax), m
-
-
-class OracleFailure(AsvError):
-    """The oracle's OCP did not converge (a recorded outcome of the oracle row, not a crash)."""
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,8 @@ import pytest
 import shapely
 from shapely.geometry import Polygon
 
-from asv.errors import ConfigurationError
+from asv.errors import ConfigurationError, PlanningFailure, SolverFailure
 from asv.harbour import Scenario, make_scenario
-from asv.planner import PlanningFailure
 from asv.sim import OUTCOMES, Controller, Disturbance, Episode, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselParams
 
@@ -44,9 +43,13 @@ class Constant:
 
 
 class RaisesInAct(Constant):
+    def __init__(self, exc: BaseException | None = None) -> None:
+        super().__init__()
+        self.exc = exc or ValueError("boom from act")
+
     def act(self, t, state):
         if t >= 0.45:
-            raise ValueError("boom from act")
+            raise self.exc
         return super().act(t, state)
 
 
@@ -107,9 +110,22 @@ def test_hand_written_controllers_satisfy_the_protocol():
         "collision",
         "timeout",
         "planner_failure",
+        "solver_failure",
         "controller_error",
         "invalid_state",
     }
+
+
+def test_solver_failure_is_an_outcome_of_its_own(mid):
+    ep = run_episode(mid, RaisesInAct(SolverFailure("no plan left")), PlantConfig(max_time=5.0))
+    assert ep.outcome == "solver_failure"
+    assert "no plan left" in ep.message and "t=0.50" in ep.message
+    assert_consistent(ep)
+
+
+def test_keyboard_interrupt_in_act_propagates(mid):
+    with pytest.raises(KeyboardInterrupt):
+        run_episode(mid, RaisesInAct(KeyboardInterrupt()), PlantConfig(max_time=5.0))
 
 
 def test_act_raising_is_a_controller_error(mid):
