@@ -15,7 +15,7 @@ used by the simulator and the dataset generator are all built from that one expr
 controller's prediction model and the simulated plant cannot drift apart.
 
 Default parameters are those of CyberShip II, a 1:70 model of a supply ship (Skjetne, Smogeli and
-Fossen 2004; Fossen 2011, Table 9.2); see ``/work/shared/REFERENCES.md`` section 4.
+Fossen 2004; Fossen 2011, Handbook of Marine Craft Hydrodynamics and Motion Control, Table 9.2).
 """
 
 from __future__ import annotations

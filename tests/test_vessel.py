@@ -1,7 +1,8 @@
 """Tests of asv.vessel against references written independently in this file.
 
-The reference model below is typed again from the formulas and the CyberShip II table in
-/work/shared/REFERENCES.md section 4 (Skjetne et al. 2004); it never calls asv.vessel.
+The reference model below is typed again from Fossen's 3-DOF formulas and the published
+CyberShip II table (Skjetne, Smogeli and Fossen 2004; Fossen 2011, Table 9.2); it never calls
+asv.vessel.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from asv.vessel import (
 )
 
 # --------------------------------------------------------------------------- reference model
-# CyberShip II, from REFERENCES.md section 4.
+# CyberShip II (Skjetne et al. 2004; Fossen 2011, Table 9.2).
 REF = {
     "m": 23.8,
     "Iz": 1.76,
