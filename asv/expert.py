@@ -92,8 +92,17 @@ class PDTracker:
         self.kd = np.asarray(gains.kd)
         self.feedforward = feedforward
 
-    def force(self, reference: Reference, t: float, state: np.ndarray) -> np.ndarray:
-        """Saturated generalised force (3,) for ``state`` = [x, y, psi, u, v, r] at time t."""
+    def demand(self, reference: Reference, t: float, state: np.ndarray) -> np.ndarray:
+        """PD plus feedforward force (3,) before saturation, for ``state`` [x, y, psi, u, v, r].
+
+        A state the tracker cannot read is answered without NaN: an unknown (non-finite)
+        velocity counts as zero, and without a finite pose there is nothing to track, so the
+        demand is the damping of the known motion alone, -Kd nu (a brake).
+        """
+        state = np.asarray(state, dtype=float).reshape(6)
+        nu = np.where(np.isfinite(state[3:6]), state[3:6], 0.0)
+        if not np.all(np.isfinite(state[:3])):
+            return -self.kd * nu
         eta_ref, eta_dot_ref, tau_ff = reference.sample(t)
         psi = state[2]
         c, s = math.cos(psi), math.sin(psi)
@@ -106,10 +115,14 @@ class PDTracker:
                 eta_dot_ref[2],
             ]
         )
-        tau = self.kp * err + self.kd * (vel_ref - state[3:6])
+        tau = self.kp * err + self.kd * (vel_ref - nu)
         if self.feedforward:
             tau = tau + tau_ff
-        return self.vessel.saturate(tau)
+        return tau
+
+    def force(self, reference: Reference, t: float, state: np.ndarray) -> np.ndarray:
+        """Saturated generalised force (3,): :meth:`demand` clipped to the force limits."""
+        return self.vessel.saturate(self.demand(reference, t, state))
 
 
 @dataclass

@@ -152,6 +152,104 @@ class Episode:
         return float(self.t[-1]) if len(self.t) else 0.0
 
 
+class Plant:
+    """The plant as one stepping object: the vessel under a :class:`PlantConfig`.
+
+    :func:`run_episode` and :class:`asv.envs.DockingEnv` both step this object, so a controller
+    and a learning agent meet the same saturation, thruster lag, current and gusts (the gusts
+    drawn from ``numpy.random.default_rng(disturbance.seed)`` in the same order).
+
+    Parameters
+    ----------
+    config : PlantConfig, optional
+    vessel : VesselParams
+
+    Examples
+    --------
+    >>> from asv.harbour import make_scenario
+    >>> plant = Plant()
+    >>> state = plant.reset(make_scenario(0))
+    >>> applied = plant.step([1.0, 0.0, 0.0])  # advances plant.state by one control period
+    """
+
+    def __init__(self, config: PlantConfig | None = None, vessel: VesselParams = CYBERSHIP_II):
+        self.config = config or PlantConfig()
+        self.vessel = vessel
+        self.model = vessel_model(vessel)
+        cfg = self.config
+        self.lag = (
+            vessel.thrust_time_constant
+            if cfg.thrust_time_constant is None
+            else (cfg.thrust_time_constant)
+        )
+        dist = cfg.disturbance
+        self._gust_every = max(1, round(dist.gust_period / cfg.dt))
+        self._current = np.asarray(dist.current, dtype=float)
+        self.n_steps = int(math.ceil(cfg.max_time / cfg.dt - 1e-9))  # steps before a timeout
+        self.scenario: Scenario | None = None
+        self.state = np.zeros(6)
+        self.k = 0
+
+    @property
+    def t(self) -> float:
+        """Time (s) of the current state: ``k * dt``."""
+        return self.k * self.config.dt
+
+    def reset(self, scenario: Scenario, state: np.ndarray | None = None) -> np.ndarray:
+        """Put the vessel at the scenario's spawn at rest (or at ``state`` (6,)); a copy back.
+
+        Restarts time, the thruster's internal force and the gust generator.
+        """
+        self.scenario = scenario
+        if state is None:
+            state = np.array([*scenario.spawn, 0.0, 0.0, 0.0], dtype=float)
+        self.state = np.array(state, dtype=float).reshape(6)
+        self.k = 0
+        self._rng = np.random.default_rng(self.config.disturbance.seed)
+        self._gust = np.zeros(3)
+        self._tau_actual = np.zeros(3)
+        return self.state.copy()
+
+    def step(self, tau_cmd: np.ndarray) -> np.ndarray:
+        """Hold the commanded force (3,) (N, N, N m) for one control period.
+
+        Saturates it to the vessel's limits, passes it through the thruster lag, adds the
+        current and the gust of this period, and integrates. Returns the applied force (3,),
+        the mean over the period; the new state is :attr:`state`.
+        """
+        cfg, lag = self.config, self.lag
+        tau_sat = self.model.saturate(tau_cmd)
+        if lag:
+            # The force held over the step is the mean of the exact first-order response;
+            # the thruster's force becomes its value at the end of the step.
+            decay = math.exp(-cfg.dt / lag)
+            applied = tau_sat + (self._tau_actual - tau_sat) * (lag / cfg.dt) * (1 - decay)
+            self._tau_actual = lag_thrust(self._tau_actual, tau_sat, cfg.dt, lag)
+        else:
+            applied = self._tau_actual = tau_sat
+        dist = cfg.disturbance
+        if self.k % self._gust_every == 0 and any(dist.gust_std):
+            self._gust = self._rng.normal(0.0, dist.gust_std)
+        self.state = self.model.step(
+            self.state,
+            applied,
+            cfg.dt,
+            current=self._current,
+            tau_ext=self._gust,
+            substeps=cfg.substeps,
+        )
+        self.k += 1
+        return np.array(applied)
+
+    def in_collision(self) -> bool:
+        """The footprint touches an obstacle or leaves the basin."""
+        return self.scenario.in_collision(self.state)
+
+    def is_docked(self) -> bool:
+        """The harbour's docked predicate under the configured tolerance."""
+        return self.scenario.is_docked(self.state[:3], self.state[3:], self.config.tolerance)
+
+
 def run_episode(
     scenario: Scenario,
     controller: Controller,
@@ -163,24 +261,13 @@ def run_episode(
     Terminates on docked (the harbour's docked predicate), collision (footprint against the
     obstacles at every step), timeout, or an error. A controller that raises is recorded as
     ``controller_error`` (``planner_failure`` when its planner gave up, ``solver_failure`` when
-    its optimiser did), never propagated; ``KeyboardInterrupt`` always propagates.
+    its optimiser did), never propagated; ``KeyboardInterrupt`` always propagates. The plant is
+    a :class:`Plant`.
     """
-    plant = plant or PlantConfig()
-    model = vessel_model(vessel)
-    lag = (
-        vessel.thrust_time_constant
-        if plant.thrust_time_constant is None
-        else (plant.thrust_time_constant)
-    )
-    dist = plant.disturbance
-    rng = np.random.default_rng(dist.seed)
-    gust_every = max(1, round(dist.gust_period / plant.dt))
-    gust = np.zeros(3)
-    current = np.asarray(dist.current, dtype=float)
-
-    state = np.array([*scenario.spawn, 0.0, 0.0, 0.0], dtype=float)
+    sim = Plant(plant, vessel)
+    dt = sim.config.dt
+    state = sim.reset(scenario)
     states, taus, cmds, diags, step_times = [state.copy()], [], [], [], []
-    tau_actual = np.zeros(3)
     outcome, message, path = "timeout", "", None
 
     t0 = time.perf_counter()
@@ -193,18 +280,17 @@ def run_episode(
     reset_seconds = time.perf_counter() - t0
     if outcome == "timeout":
         path = getattr(controller, "planned_path", None)
-        n_steps = int(math.ceil(plant.max_time / plant.dt - 1e-9))
-        for k in range(n_steps):
-            t = k * plant.dt
-            if scenario.in_collision(state):
+        for k in range(sim.n_steps):
+            t = k * dt
+            if sim.in_collision():
                 outcome = "collision"
                 break
-            if scenario.is_docked(state[:3], state[3:], plant.tolerance):
+            if sim.is_docked():
                 outcome = "docked"
                 break
             s0 = time.perf_counter()
             try:
-                cmd = np.asarray(controller.act(t, state.copy()), dtype=float).reshape(3)
+                cmd = np.asarray(controller.act(t, sim.state.copy()), dtype=float).reshape(3)
             except SolverFailure as exc:
                 outcome, message = "solver_failure", f"act at t={t:.2f}: {exc}"
                 break
@@ -226,31 +312,18 @@ def run_episode(
                 message = f"step_diagnostics at t={t:.2f}: {type(exc).__name__}: {exc}"
                 break
             step_times.append(elapsed)
-            tau_sat = model.saturate(cmd)
-            if lag:
-                # The force held over the step is the mean of the exact first-order response;
-                # tau_actual becomes its value at the end of the step.
-                decay = math.exp(-plant.dt / lag)
-                applied = tau_sat + (tau_actual - tau_sat) * (lag / plant.dt) * (1 - decay)
-                tau_actual = lag_thrust(tau_actual, tau_sat, plant.dt, lag)
-            else:
-                applied = tau_actual = tau_sat
-            if k % gust_every == 0 and any(dist.gust_std):
-                gust = rng.normal(0.0, dist.gust_std)
-            state = model.step(
-                state, applied, plant.dt, current=current, tau_ext=gust, substeps=plant.substeps
-            )
+            applied = sim.step(cmd)
             cmds.append(cmd)
-            taus.append(np.array(applied))
-            states.append(state.copy())
-            if not np.all(np.isfinite(state)):
-                outcome, message = "invalid_state", f"non-finite state at t={t + plant.dt:.2f}"
+            taus.append(applied)
+            states.append(sim.state.copy())
+            if not np.all(np.isfinite(sim.state)):
+                outcome, message = "invalid_state", f"non-finite state at t={t + dt:.2f}"
                 break
         else:
             # The loop ran out: check the final state once more before calling it a timeout.
-            if scenario.in_collision(state):
+            if sim.in_collision():
                 outcome = "collision"
-            elif scenario.is_docked(state[:3], state[3:], plant.tolerance):
+            elif sim.is_docked():
                 outcome = "docked"
     states_arr = np.array(states)
     states_arr[:, 2] = wrap_angle(states_arr[:, 2])
@@ -260,7 +333,7 @@ def run_episode(
         key: np.array([float(d.get(key, np.nan)) for d in diags], dtype=float) for key in keys
     }
     return Episode(
-        t=np.arange(n) * plant.dt,
+        t=np.arange(n) * dt,
         eta=states_arr[:, :3],
         nu=states_arr[:, 3:],
         tau=np.array(taus).reshape(-1, 3),
@@ -272,3 +345,7 @@ def run_episode(
         reset_seconds=reset_seconds,
         step_seconds=np.array(step_times),
     )
+
+
+# The conformance checker lives in its own module; it is part of the simulator's API.
+from asv.check import ControllerCheckError, check_controller  # noqa: E402, F401

@@ -16,7 +16,7 @@ from asv.expert import PDDesign, PDGains, PDTracker, RrtStarPdExpert, design_pd_
 from asv.harbour import DockingTolerance, make_scenario
 from asv.planner import PlannerConfig, make_edge_checker, plan_path
 from asv.reference import ReferenceConfig, build_reference
-from asv.sim import PlantConfig, run_episode
+from asv.sim import Disturbance, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
 
 SEEDS = (0, 1, 2)
@@ -152,6 +152,35 @@ def test_tracker_force_by_hand():
     out = tracker.force(ref, t, far)
     assert np.all(np.abs(out) <= TAU_MAX + 1e-15)
     assert np.count_nonzero(np.isclose(np.abs(out), TAU_MAX)) >= 2
+
+
+@pytest.mark.parametrize(
+    "state",
+    [
+        [4.9, 0.05, 0.3, np.nan, np.nan, np.nan],  # NaN velocity
+        [4.9, 0.05, np.nan, 0.1, 0.0, 0.0],  # NaN heading
+        [4.9, 0.05, np.inf, 0.1, 0.0, 0.0],
+        [np.nan, 0.05, 0.3, 0.1, 0.0, 0.0],
+        [4.9, 0.05, 1e6, 0.0, 0.0, 0.0],
+        [1e4, -1e4, 0.3, 1e3, -1e3, 1e2],  # far away and fast
+    ],
+)
+def test_tracker_force_finite_and_bounded_on_odd_states(state):
+    plan = np.array([[1.0, 0.0], [5.0, 0.0]])
+    ref = build_reference(plan, 0.0, MODEL)
+    tracker = PDTracker(MODEL, design_pd_gains(MODEL))
+    state = np.array(state)
+    out = tracker.force(ref, 1.0, state)
+    assert out.shape == (3,) and np.all(np.isfinite(out))
+    assert np.all(np.abs(out) <= TAU_MAX)
+    if not np.all(np.isfinite(state[:3])):
+        # No pose to track: it damps the known motion only (a brake, against the velocity).
+        nu = np.nan_to_num(state[3:], nan=0.0)
+        np.testing.assert_allclose(out, MODEL.saturate(-np.array(tracker.kd) * nu))
+    elif not np.all(np.isfinite(state[3:])):
+        # A velocity it cannot see counts as zero: the force is the one at rest.
+        at_rest = tracker.force(ref, 1.0, np.array([*state[:3], 0.0, 0.0, 0.0]))
+        np.testing.assert_allclose(out, at_rest)
 
 
 def test_act_before_reset_raises():
@@ -301,12 +330,40 @@ def test_expert_footprint_collision_free_at_every_step(episodes, seed):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
-def test_expert_force_within_limits(episodes, seed):
-    _, ep, _ = episodes[seed]
-    assert ep.tau.shape == (len(ep.t) - 1, 3)
-    assert np.all(np.abs(ep.tau) <= TAU_MAX + 1e-12)
+def test_expert_commanded_force_within_limits(episodes, seed):
+    """What the expert commanded (before the plant saturates it) respects the limits, and its
+    unsaturated PD + feedforward demand stays inside them on almost every step of a nominal
+    episode (the reference is time-scaled to need at most 60 % of each limit)."""
+    sc, ep, diag = episodes[seed]
+    assert ep.tau_cmd.shape == ep.tau.shape == (len(ep.t) - 1, 3)
+    assert np.all(np.abs(ep.tau_cmd) <= TAU_MAX + 1e-12)
+    # The demand, recomputed from the recorded states with a tracker of the expert's gains.
+    tracker = PDTracker(MODEL, design_pd_gains(MODEL))
+    states = np.hstack([ep.eta, ep.nu])[:-1]
+    ref = diag.reference
+    demand = np.array([tracker.demand(ref, t, x) for t, x in zip(ep.t[:-1], states, strict=True)])
+    np.testing.assert_allclose(ep.tau_cmd, np.clip(demand, -TAU_MAX, TAU_MAX), atol=1e-12)
+    inside = np.all(np.abs(demand) <= TAU_MAX, axis=1)
+    assert inside.all(), f"{(~inside).sum()} of {len(inside)} steps would saturate"
     # No lag by default: the applied force is the saturated command.
     np.testing.assert_allclose(ep.tau, np.clip(ep.tau_cmd, -TAU_MAX, TAU_MAX))
+
+
+def test_expert_commanded_force_saturated_when_pushed_off_its_reference():
+    """Gusts stronger than the thrusters push the vessel off its reference: the demand then
+    exceeds the limits and the expert itself (not only the plant) clips what it commands."""
+    sc = make_scenario(1)
+    expert = RrtStarPdExpert()
+    storm = Disturbance(gust_std=(4.0, 4.0, 1.0), gust_period=1.0, seed=3)
+    ep = run_episode(sc, expert, PlantConfig(max_time=15.0, disturbance=storm))
+    assert len(ep.tau_cmd) > 20, ep.outcome
+    tracker = PDTracker(MODEL, design_pd_gains(MODEL))
+    states = np.hstack([ep.eta, ep.nu])[:-1]
+    ref = expert.diagnostics.reference
+    demand = np.array([tracker.demand(ref, t, x) for t, x in zip(ep.t[:-1], states, strict=True)])
+    assert np.any(np.abs(demand) > TAU_MAX), "the gusts should push the demand past the limits"
+    assert np.all(np.abs(ep.tau_cmd) <= TAU_MAX + 1e-12)
+    np.testing.assert_allclose(ep.tau_cmd, np.clip(demand, -TAU_MAX, TAU_MAX), atol=1e-12)
 
 
 @pytest.mark.slow

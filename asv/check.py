@@ -1,0 +1,307 @@
+"""A conformance checker for controllers, in the spirit of Gymnasium's ``check_env``.
+
+:func:`check_controller` (also importable as ``asv.sim.check_controller``) runs a controller
+through the simulator's protocol on a few fixed states, outside the plant, and raises
+:class:`ControllerCheckError` naming the controller and the first check that failed:
+
+``act_before_reset``
+    ``act`` before any ``reset`` either raises an exception (any; a clear one is better) or
+    returns a valid force. It must not hang or return garbage.
+``reset``
+    ``reset(scenario)`` returns without raising.
+``act_raises``
+    ``act`` raises on a nominal or an odd state (it must answer every state with a force).
+``act_shape``
+    ``act`` returns an array-like of exactly 3 real numbers (N, N, N m).
+``act_bounded``
+    On nominal and on odd states (NaN velocity, NaN or infinite heading, a heading of 1e6 rad,
+    a pose far outside the harbour, a huge velocity) the force is finite and within
+    ``bound_factor * tau_max`` elementwise (the plant saturates at ``tau_max``; the default
+    factor 1 asks the controller to respect the limits it was built for).
+``step_diagnostics``
+    If present, ``step_diagnostics()`` returns a dict of str -> float, each finite or NaN.
+``deterministic``
+    ``reset`` again and the same state sequence gives the same forces (to ``atol``).
+``max_seconds``
+    No single ``act`` takes longer than ``max_step_seconds`` (a hang guard, not a benchmark).
+
+Examples
+--------
+>>> from asv.sim import check_controller
+>>> check_controller("expert")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from asv.errors import AsvError
+from asv.harbour import Scenario, make_scenario
+from asv.vessel import CYBERSHIP_II, VesselParams
+
+CHECKS = (
+    "act_before_reset",
+    "reset",
+    "act_raises",
+    "act_shape",
+    "act_bounded",
+    "step_diagnostics",
+    "deterministic",
+    "max_seconds",
+)
+
+
+class ControllerCheckError(AsvError):
+    """A controller failed a conformance check; ``controller`` and ``check`` say which."""
+
+    def __init__(self, controller: str, check: str, detail: str) -> None:
+        super().__init__(f"controller {controller!r} fails check {check!r}: {detail}")
+        self.controller = controller
+        self.check = check
+        self.detail = detail
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """What :func:`check_controller` ran (it raises on the first failure)."""
+
+    controller: str
+    checks: tuple[str, ...]  # the checks passed, in order
+    states: int  # how many states act() was called on
+    max_abs_force: tuple[float, float, float]  # largest |tau| per DOF seen
+    max_step_seconds: float
+
+
+def odd_states(scenario: Scenario) -> dict[str, np.ndarray]:
+    """States a controller must survive with a finite, bounded force, by name.
+
+    Each is (6,) [x m, y m, psi rad, u m/s, v m/s, r rad/s], built from the scenario's spawn.
+    """
+    x, y, psi = scenario.spawn
+    return {
+        "nan_velocity": np.array([x, y, psi, np.nan, np.nan, np.nan]),
+        "nan_heading": np.array([x, y, np.nan, 0.0, 0.0, 0.0]),
+        "inf_heading": np.array([x, y, np.inf, 0.0, 0.0, 0.0]),
+        "heading_1e6": np.array([x, y, 1e6, 0.0, 0.0, 0.0]),
+        "far_outside": np.array([x + 1e4, y - 1e4, psi, 0.0, 0.0, 0.0]),
+        "huge_velocity": np.array([x, y, psi, 1e3, -1e3, 1e2]),
+    }
+
+
+def nominal_states(scenario: Scenario, n: int) -> list[np.ndarray]:
+    """``n`` plausible states near the spawn (a slow drift forward), fixed for a scenario."""
+    x, y, psi = scenario.spawn
+    out = []
+    for k in range(n):
+        s = 0.02 * k
+        out.append(
+            np.array([x + s * math.cos(psi), y + s * math.sin(psi), psi + 0.01 * k, 0.05, 0.0, 0.0])
+        )
+    return out
+
+
+def _name_of(controller: object) -> str:
+    return str(getattr(controller, "name", None) or type(controller).__name__)
+
+
+def check_controller(
+    controller_or_factory: object | str | Callable[[], object],
+    scenario: Scenario | None = None,
+    *,
+    steps: int = 5,
+    dt: float = 0.1,
+    vessel: VesselParams = CYBERSHIP_II,
+    bound_factor: float = 1.0,
+    atol: float = 1e-9,
+    max_step_seconds: float = 30.0,
+    odd: Sequence[str] | None = None,
+) -> CheckReport:
+    """Check that a controller follows the simulator's protocol and behaves on odd states.
+
+    Parameters
+    ----------
+    controller_or_factory : controller, registry name, or callable () -> controller
+        A name is built with :func:`asv.controllers.build` and default options. A factory is
+        called twice: once for the act-before-reset check on a fresh controller, once for the
+        rest.
+    scenario : Scenario, optional
+        Where to check; ``make_scenario(0)`` by default.
+    steps : int
+        Nominal states per pass (the determinism check runs them twice).
+    dt : float
+        s, time between successive ``act`` calls.
+    vessel : VesselParams
+        Its ``tau_max`` bounds the force.
+    bound_factor : float
+        The force must satisfy ``|tau| <= bound_factor * tau_max`` elementwise.
+    atol : float
+        Tolerance of the determinism check (N).
+    max_step_seconds : float
+        Longest allowed single ``act`` (s).
+    odd : sequence of str, optional
+        Names from :func:`odd_states` to try (all by default).
+
+    Returns
+    -------
+    CheckReport
+
+    Raises
+    ------
+    ControllerCheckError
+        Naming the controller and the failed check (one of :data:`CHECKS`), with the state and
+        the force that failed it.
+    """
+    scenario = scenario or make_scenario(0)
+    limit = bound_factor * np.asarray(vessel.tau_max, dtype=float)
+
+    if isinstance(controller_or_factory, str):
+        from asv import controllers
+
+        name = controller_or_factory
+
+        def factory():
+            return controllers.build(name)
+
+    elif isinstance(controller_or_factory, type) or (
+        callable(controller_or_factory) and not hasattr(controller_or_factory, "act")
+    ):
+        factory = controller_or_factory
+        name = str(getattr(factory, "name", None) or getattr(factory, "__name__", repr(factory)))
+    else:
+        instance = controller_or_factory
+        factory = None
+        name = _name_of(instance)
+
+    passed: list[str] = []
+    seen = np.zeros(3)
+    slowest = 0.0
+    calls = 0
+
+    def fail(check: str, detail: str):
+        raise ControllerCheckError(name, check, detail)
+
+    def call_act(ctrl, t: float, state: np.ndarray, label: str) -> np.ndarray:
+        nonlocal slowest, calls
+        t0 = time.perf_counter()
+        try:
+            raw = ctrl.act(t, state.copy())
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the check reports any exception
+            fail("act_raises", f"{type(exc).__name__}: {exc} on {label} state {state}")
+        elapsed = time.perf_counter() - t0
+        calls += 1
+        slowest = max(slowest, elapsed)
+        if elapsed > max_step_seconds:
+            fail("max_seconds", f"act took {elapsed:.1f} s > {max_step_seconds} s on {label}")
+        return validate(raw, state, label)
+
+    def validate(raw, state, label, check: str | None = None) -> np.ndarray:
+        try:
+            tau = np.asarray(raw, dtype=float)
+        except (TypeError, ValueError) as exc:
+            fail(check or "act_shape", f"act returned {raw!r}, not numbers ({exc}) on {label}")
+        if tau.shape != (3,):
+            fail(check or "act_shape", f"act returned shape {tau.shape}, expected (3,), on {label}")
+        if not np.all(np.isfinite(tau)):
+            fail(check or "act_bounded", f"non-finite force {tau} on {label} state {state}")
+        if np.any(np.abs(tau) > limit + 1e-9):
+            fail(
+                check or "act_bounded",
+                f"force {tau} exceeds {bound_factor} * tau_max = {limit} on {label} state {state}",
+            )
+        np.maximum(seen, np.abs(tau), out=seen)
+        return tau
+
+    def check_diagnostics(ctrl, label: str) -> None:
+        get = getattr(ctrl, "step_diagnostics", None)
+        if get is None:
+            return
+        try:
+            diag = get()
+        except Exception as exc:  # noqa: BLE001
+            fail("step_diagnostics", f"raised {type(exc).__name__}: {exc} after {label}")
+        if not isinstance(diag, dict):
+            fail("step_diagnostics", f"returned {type(diag).__name__}, not a dict, after {label}")
+        for key, value in diag.items():
+            ok = isinstance(key, str)
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                ok = False
+            else:
+                ok = ok and (math.isfinite(number) or math.isnan(number))
+            if not ok:
+                fail("step_diagnostics", f"entry {key!r}: {value!r} is not a finite-or-NaN float")
+
+    # act() before reset(), on a controller that has never been reset.
+    fresh = factory() if factory is not None else instance
+    try:
+        raw = fresh.act(0.0, nominal_states(scenario, 1)[0])
+    except KeyboardInterrupt:
+        raise
+    except Exception:  # noqa: BLE001, S110 - raising is an allowed answer here
+        pass
+    else:
+        validate(raw, nominal_states(scenario, 1)[0], "act before reset", "act_before_reset")
+    passed.append("act_before_reset")
+
+    ctrl = factory() if factory is not None else instance
+    if not isinstance(controller_or_factory, str):
+        name = _name_of(ctrl)
+
+    def run_pass() -> list[np.ndarray]:
+        try:
+            ctrl.reset(scenario)
+        except Exception as exc:  # noqa: BLE001
+            fail("reset", f"reset raised {type(exc).__name__}: {exc}")
+        forces = []
+        for k, state in enumerate(nominal_states(scenario, steps)):
+            forces.append(call_act(ctrl, k * dt, state, f"nominal step {k}"))
+            check_diagnostics(ctrl, f"nominal step {k}")
+        return forces
+
+    first = run_pass()
+    passed += ["reset", "act_raises", "act_shape"]
+    second = run_pass()
+    for k, (a, b) in enumerate(zip(first, second, strict=True)):
+        if not np.allclose(a, b, rtol=0.0, atol=atol):
+            fail("deterministic", f"step {k}: {a} after the first reset, {b} after the second")
+    passed.append("deterministic")
+
+    # Odd states, each twice from a fresh reset (a controller may keep history or a plan): as
+    # the first state of the episode, then after a nominal step. A nominal step follows each
+    # time (the odd state must not poison the next one).
+    chosen = odd_states(scenario)
+    names = list(chosen) if odd is None else list(odd)
+    unknown = sorted(set(names) - set(chosen))
+    if unknown:
+        raise ControllerCheckError(name, "odd", f"unknown odd states {unknown}; known {chosen}")
+    nominal = nominal_states(scenario, 2)
+    for label in names:
+        for first in (True, False):
+            try:
+                ctrl.reset(scenario)
+            except Exception as exc:  # noqa: BLE001
+                fail("reset", f"reset raised {type(exc).__name__}: {exc}")
+            where = f"{label} as the first state" if first else label
+            t = 0.0
+            if not first:
+                call_act(ctrl, t, nominal[0], "nominal step 0")
+                t += dt
+            call_act(ctrl, t, chosen[label], where)
+            check_diagnostics(ctrl, where)
+            call_act(ctrl, t + dt, nominal[1], f"nominal step after {where}")
+    passed += ["act_bounded", "step_diagnostics", "max_seconds"]
+    return CheckReport(
+        controller=name,
+        checks=tuple(passed),
+        states=calls,
+        max_abs_force=tuple(float(v) for v in seen),
+        max_step_seconds=slowest,
+    )

@@ -1,0 +1,193 @@
+"""The controller conformance checker (asv.sim.check_controller): it catches each kind of bad
+controller with the check's name, and every registered controller passes it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from asv import controllers
+from asv.check import CHECKS, ControllerCheckError, odd_states
+from asv.errors import AsvError
+from asv.harbour import make_scenario
+from asv.sim import check_controller
+from asv.vessel import CYBERSHIP_II
+
+TAU_MAX = np.array(CYBERSHIP_II.tau_max)
+SCENARIO = make_scenario(0)
+
+
+class Good:
+    """A PD-like controller on the body velocity: finite and bounded on every state."""
+
+    name = "good"
+
+    def __init__(self) -> None:
+        self.ready = False
+
+    def reset(self, scenario) -> None:
+        self.ready = True
+        self.k = 0
+
+    def act(self, t, state):
+        if not self.ready:
+            raise RuntimeError("act() before reset()")
+        self.k += 1
+        nu = np.nan_to_num(np.asarray(state[3:], dtype=float), nan=0.0)
+        return list(np.clip(-nu, -TAU_MAX, TAU_MAX))  # any array-like is fine
+
+    def step_diagnostics(self):
+        return {"k": self.k, "unknown": float("nan")}
+
+
+class WrongShape(Good):
+    def act(self, t, state):
+        super().act(t, state)  # raises before reset, as it should
+        return np.zeros(4)
+
+
+class NanOnNanVelocity(Good):
+    def act(self, t, state):
+        return -np.asarray(state[3:], dtype=float)  # NaN in, NaN out
+
+
+class OverLimit(Good):
+    def act(self, t, state):
+        super().act(t, state)
+        return 2 * TAU_MAX
+
+
+class RaisesOnInfHeading(Good):
+    def act(self, t, state):
+        if np.isinf(state[2]):
+            raise OverflowError("cannot unwrap an infinite heading")
+        return super().act(t, state)
+
+
+class NotDeterministic(Good):
+    """Keeps a counter that reset() forgets to clear."""
+
+    calls = 0
+
+    def reset(self, scenario):
+        self.ready = True
+        self.k = 0
+
+    def act(self, t, state):
+        NotDeterministic.calls += 1
+        return np.array([0.001 * NotDeterministic.calls, 0.0, 0.0])
+
+
+class BadDiagnostics(Good):
+    def step_diagnostics(self):
+        return {"solve_ms": float("inf")}
+
+
+class DiagnosticsNotNumbers(Good):
+    def step_diagnostics(self):
+        return {"status": "ok"}
+
+
+class ResetRaises(Good):
+    def reset(self, scenario):
+        raise ValueError("no map")
+
+
+class GarbageBeforeReset(Good):
+    def act(self, t, state):
+        if not self.ready:
+            return np.array([np.nan, 0.0, 0.0])
+        return super().act(t, state)
+
+
+class PoisonedByOddState(Good):
+    """Keeps the last velocity; after a NaN one it answers NaN forever."""
+
+    def reset(self, scenario):
+        super().reset(scenario)
+        self.last = np.zeros(3)
+
+    def act(self, t, state):
+        nu = np.asarray(state[3:], dtype=float)
+        out = np.clip(-(nu + self.last) / 2, -TAU_MAX, TAU_MAX)
+        self.last = nu
+        return np.nan_to_num(out, nan=0.0) if t < 0.05 else out
+
+
+def test_a_good_controller_passes_every_check():
+    report = check_controller(Good)
+    assert report.controller == "good"
+    assert set(report.checks) == set(CHECKS)
+    # 2 passes of 5 nominal steps, then 2 + 3 calls per odd state.
+    assert report.states == 10 + 5 * len(odd_states(SCENARIO))
+    assert all(f <= m for f, m in zip(report.max_abs_force, TAU_MAX, strict=True))
+
+
+@pytest.mark.parametrize(
+    "controller, check, words",
+    [
+        (WrongShape, "act_shape", "(4,)"),
+        (NanOnNanVelocity, "act_bounded", "nan_velocity"),
+        (OverLimit, "act_bounded", "exceeds"),
+        (RaisesOnInfHeading, "act_raises", "inf_heading"),
+        (NotDeterministic, "deterministic", "after the second"),
+        (BadDiagnostics, "step_diagnostics", "solve_ms"),
+        (DiagnosticsNotNumbers, "step_diagnostics", "status"),
+        (ResetRaises, "reset", "no map"),
+        (GarbageBeforeReset, "act_before_reset", "non-finite"),
+        (PoisonedByOddState, "act_bounded", "after nan_velocity as the first state"),
+    ],
+)
+def test_each_defect_is_named(controller, check, words):
+    with pytest.raises(ControllerCheckError) as info:
+        check_controller(controller)
+    err = info.value
+    assert isinstance(err, AsvError)
+    assert err.check == check and check in CHECKS
+    assert err.controller == "good"
+    assert f"'good' fails check '{check}'" in str(err)
+    assert words in str(err)
+
+
+def test_an_instance_and_a_bound_factor():
+    # An instance is checked as it is; a bound factor of 2 admits twice the limits.
+    report = check_controller(OverLimit(), bound_factor=2.0, odd=["nan_velocity"])
+    assert report.max_abs_force == tuple(2 * TAU_MAX)
+    with pytest.raises(ControllerCheckError, match="unknown odd states"):
+        check_controller(Good(), odd=["upside_down"])
+
+
+def test_a_slow_act_is_reported():
+    class Slow(Good):
+        def act(self, t, state):
+            import time
+
+            time.sleep(0.02)
+            return super().act(t, state)
+
+    with pytest.raises(ControllerCheckError, match="max_seconds"):
+        check_controller(Slow, steps=1, max_step_seconds=0.01)
+
+
+def test_odd_states_are_odd():
+    states = odd_states(SCENARIO)
+    assert np.isnan(states["nan_velocity"][3:]).all()
+    assert np.isnan(states["nan_heading"][2]) and np.isinf(states["inf_heading"][2])
+    assert states["heading_1e6"][2] == 1e6
+    assert SCENARIO.in_collision(states["far_outside"])  # outside the basin
+    assert np.abs(states["huge_velocity"][3:]).min() >= 100
+
+
+# NMPC variants build a solver (several seconds); mpc-learned-fast compiles C code on first use.
+REGISTERED = [
+    pytest.param(name, marks=pytest.mark.slow) if name.startswith("mpc") else name
+    for name in controllers.names()
+]
+
+
+@pytest.mark.parametrize("name", REGISTERED)
+def test_every_registered_controller_passes(name):
+    report = check_controller(name, SCENARIO, steps=3)
+    assert report.controller == name
+    assert set(report.checks) == set(CHECKS)
+    assert np.all(np.array(report.max_abs_force) <= TAU_MAX + 1e-9)
