@@ -345,6 +345,11 @@ def test_expert_commanded_force_within_limits(episodes, seed):
     np.testing.assert_allclose(ep.tau_cmd, np.clip(demand, -TAU_MAX, TAU_MAX), atol=1e-12)
     inside = np.all(np.abs(demand) <= TAU_MAX, axis=1)
     assert inside.all(), f"{(~inside).sum()} of {len(inside)} steps would saturate"
+    # Feedforward within its 60 % budget, and the PD correction on top of it small: the peak
+    # demand stays under budget + 10 % of each limit (without the reference's time scaling
+    # it reaches 86 % of the sway limit on seeds 1 and 2).
+    peak = np.max(np.abs(demand) / TAU_MAX)
+    assert peak <= ReferenceConfig().thrust_budget + 0.1, peak
     # No lag by default: the applied force is the saturated command.
     np.testing.assert_allclose(ep.tau, np.clip(ep.tau_cmd, -TAU_MAX, TAU_MAX))
 
