@@ -320,3 +320,7 @@ def load_manifest(directory: str | Path) -> dict:
     if manifest.get("schema_version") != SCHEMA_VERSION:
         raise DatasetError(f"{path}: schema version {manifest.get('schema_version')!r} unknown")
     return manifest
+
+
+# Demonstrations as transitions in the Gymnasium env's layout (kept in its own module).
+from asv.transitions import Transitions, to_transitions  # noqa: E402, F401

@@ -1,0 +1,381 @@
+"""``DockingEnv``: the docking task as a Gymnasium environment, on the simulator's own plant.
+
+The environment steps :class:`asv.sim.Plant`, the object :func:`asv.sim.run_episode` steps, so
+an agent meets exactly the saturation, thruster lag, current and gusts a controller meets in
+the benchmark (see docs/envs.md for the spaces and the reward in full).
+
+Observation (``feature_maps=False``, the default): a ``Box`` of shape (9,), float64,
+``[x, y, psi, u, v, r, x_t, y_t, psi_t]``: the plant state (m, m, rad wrapped to (-pi, pi],
+m/s, m/s, rad/s) and the docking target pose. With ``feature_maps=True`` a ``Dict`` of
+``state`` (6,), ``target`` (3,) and ``maps`` (9, 40, 40) float32, the vessel-centred feature
+maps the reward model sees (:func:`irl.features.feature_maps`, with the last 5 s of positions).
+
+Action: a ``Box`` [-1, 1]^3, float32: the generalised force normalised by the thrust limits,
+``tau = action * tau_max`` (N, N, N m); out-of-range values are clipped, non-finite ones raise.
+
+Episodes end as :func:`asv.sim.run_episode` ends them: ``terminated`` on docked, collision or a
+non-finite state, ``truncated`` when ``max_time`` is reached; ``info["outcome"]`` names it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from asv.errors import ConfigurationError, ScenarioError
+from asv.harbour import HarbourConfig, Scenario, make_scenario
+from asv.sim import Disturbance, Plant, PlantConfig
+from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
+
+REWARDS = ("shaped", "learned")
+OBS_SIZE = 9  # state (6) + target pose (3)
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the shaped reward (see :meth:`DockingEnv.step`); all finite, >= 0."""
+
+    progress: float = 10.0  # per m the distance to the target shrinks
+    heading: float = 1.0  # per rad the heading error to the target shrinks
+    docked: float = 100.0  # bonus on docking
+    collision: float = 100.0  # penalty on a collision (or a non-finite state)
+    effort: float = 0.1  # per step, times the mean squared normalised action
+    time: float = 0.01  # per step
+
+    def __post_init__(self) -> None:
+        values = [getattr(self, f) for f in self.__dataclass_fields__]
+        if not all(math.isfinite(v) and v >= 0 for v in values):
+            raise ConfigurationError(f"reward weights must be finite and >= 0, got {self}")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """What :class:`DockingEnv` simulates and rewards."""
+
+    harbour: HarbourConfig = field(default_factory=HarbourConfig)
+    vessel: VesselParams = CYBERSHIP_II
+    dt: float = 0.1  # s, control period
+    max_time: float = 150.0  # s, then truncated
+    thrust_time_constant: float | None = None  # s; None: the vessel's own (as PlantConfig)
+    disturbances: tuple[str, ...] = ("calm",)  # presets of Disturbance.named; reset draws one
+    reward: str = "shaped"  # or "learned": the reward model's reward at the vessel's cell
+    reward_model: str | None = None  # checkpoint for reward="learned"; None: the shipped one
+    weights: RewardWeights = field(default_factory=RewardWeights)
+    feature_maps: bool = False  # observe the reward model's feature maps too (a Dict space)
+
+    def __post_init__(self) -> None:
+        if self.reward not in REWARDS:
+            raise ConfigurationError(f"unknown reward {self.reward!r}; known: {REWARDS}")
+        if not self.disturbances:
+            raise ConfigurationError("disturbances needs at least one preset name")
+        for name in self.disturbances:
+            Disturbance.named(name)  # raises on an unknown name
+        PlantConfig(dt=self.dt, max_time=self.max_time)  # validates dt and max_time
+
+    def plant(self, disturbance: str, seed: int) -> PlantConfig:
+        """The plant of one episode: the benchmark's convention, gusts seeded by the scenario."""
+        return PlantConfig(
+            dt=self.dt,
+            max_time=self.max_time,
+            thrust_time_constant=self.thrust_time_constant,
+            disturbance=Disturbance.named(disturbance, seed=seed),
+        )
+
+
+def flat_observation(state: np.ndarray, target: tuple[float, float, float]) -> np.ndarray:
+    """The default observation (9,) float64: state (psi wrapped) then target pose."""
+    state = np.asarray(state, dtype=float).reshape(6)
+    obs = np.concatenate([state, np.asarray(target, dtype=float)])
+    obs[2] = wrap_angle(obs[2]) if math.isfinite(obs[2]) else obs[2]
+    return obs
+
+
+def split_observation(obs: Any) -> tuple[np.ndarray, np.ndarray]:
+    """State (6,) and target (3,) from either observation layout (flat or ``Dict``)."""
+    if isinstance(obs, dict):
+        return np.asarray(obs["state"], dtype=float), np.asarray(obs["target"], dtype=float)
+    obs = np.asarray(obs, dtype=float)
+    if obs.shape != (OBS_SIZE,):
+        raise ConfigurationError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
+    return obs[:6], obs[6:]
+
+
+def shaped_reward(
+    scenario: Scenario,
+    before: np.ndarray,
+    after: np.ndarray,
+    action: np.ndarray,
+    outcome: str,
+    weights: RewardWeights,
+    learned: float | None = None,
+) -> float:
+    """The env's reward for one step from state ``before`` to ``after`` (6,) each.
+
+    ``progress * (d0 - d1) + heading * (h0 - h1) - effort * mean(action**2) - time``, plus
+    ``docked`` when ``outcome == "docked"``, minus ``collision`` for ``"collision"`` or
+    ``"invalid_state"`` (then the progress terms are left out). ``learned`` (the reward model's
+    reward at the vessel's cell) replaces the two progress terms when given.
+    """
+    w = weights
+    reward = -w.effort * float(np.mean(np.square(action))) - w.time
+    if outcome == "invalid_state":
+        return reward - w.collision
+    if learned is not None:
+        reward += learned
+    else:
+        d0, h0 = scenario.target_errors(before[:3])
+        d1, h1 = scenario.target_errors(after[:3])
+        reward += w.progress * (d0 - d1) + w.heading * (h0 - h1)
+    if outcome == "collision":
+        reward -= w.collision
+    elif outcome == "docked":
+        reward += w.docked
+    return float(reward)
+
+
+class DockingEnv(gym.Env):
+    """Dock a fully actuated 3-DOF vessel in a harbour scenario; ``asv-docking/Dock-v0``.
+
+    Parameters
+    ----------
+    config : EnvConfig, optional
+    render_mode : {None, "rgb_array", "human"}
+        ``rgb_array``: :meth:`render` returns an (H, W, 3) uint8 image of the scenario and the
+        trajectory so far (the figures of :mod:`asv.plotting`); ``human``: the same figure,
+        redrawn every step (a window only with an interactive matplotlib backend).
+    **overrides
+        Fields of :class:`EnvConfig` (``gymnasium.make("asv-docking/Dock-v0", reward=...)``).
+
+    Notes
+    -----
+    ``reset(seed=s)`` draws, from ``self.np_random``, the scenario seed (then
+    :func:`asv.harbour.make_scenario`) and the disturbance preset; the gusts are seeded with
+    the scenario seed, as in the benchmark. ``options={"scenario_seed": k}`` or
+    ``options={"scenario": scenario}`` and ``options={"disturbance": name}`` fix them.
+
+    Reward (``reward="shaped"``), per step from state s to s'::
+
+        progress * (d(s) - d(s')) + heading * (h(s) - h(s'))
+        - effort * mean(action**2) - time
+        + docked [docked at s'] - collision [collision or non-finite state at s']
+
+    with d the distance (m) to the target and h the absolute heading error (rad). With
+    ``reward="learned"`` the first line is replaced by the reward model's raw reward at the
+    vessel's cell (the centre of its vessel-centred map at s'), the terminal terms kept.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import asv.envs  # registers asv-docking/Dock-v0
+    >>> env = gym.make("asv-docking/Dock-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(
+        self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides
+    ) -> None:
+        super().__init__()
+        config = config or EnvConfig()
+        if overrides:
+            unknown = sorted(set(overrides) - set(EnvConfig.__dataclass_fields__))
+            if unknown:
+                raise ConfigurationError(
+                    f"unknown DockingEnv option(s) {unknown}; known: "
+                    f"{sorted(EnvConfig.__dataclass_fields__)}"
+                )
+            config = replace(config, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigurationError(
+                f"unknown render_mode {render_mode!r}; known: {self.metadata['render_modes']}"
+            )
+        self.config = config
+        self.render_mode = render_mode
+        self.tau_max = np.asarray(config.vessel.tau_max, dtype=float)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        x0, y0, x1, y1 = config.harbour.bounds
+        state_low = np.array([-np.inf, -np.inf, -np.pi, -np.inf, -np.inf, -np.inf])
+        state_high = np.array([np.inf, np.inf, np.pi, np.inf, np.inf, np.inf])
+        target_low, target_high = np.array([x0, y0, -np.pi]), np.array([x1, y1, np.pi])
+        self._model = None
+        if config.feature_maps or config.reward == "learned":
+            self._model = self._load_reward_model()
+        if config.feature_maps:
+            size = self._model.grid.size
+            self.observation_space = spaces.Dict(
+                {
+                    "state": spaces.Box(state_low, state_high, dtype=np.float64),
+                    "target": spaces.Box(target_low, target_high, dtype=np.float64),
+                    "maps": spaces.Box(-np.inf, np.inf, shape=(9, size, size), dtype=np.float32),
+                }
+            )
+        else:
+            self.observation_space = spaces.Box(
+                np.concatenate([state_low, target_low]),
+                np.concatenate([state_high, target_high]),
+                dtype=np.float64,
+            )
+        self.scenario: Scenario | None = None
+        self.plant: Plant | None = None
+        self.disturbance = config.disturbances[0]
+        self.outcome = ""
+        self._trajectory: list[np.ndarray] = []
+        self._figure = None
+
+    # ---------------------------------------------------------------------------- gymnasium
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"scenario", "scenario_seed", "disturbance"})
+        if unknown:
+            raise ConfigurationError(f"unknown reset option(s) {unknown}")
+        cfg = self.config
+        scenario = options.get("scenario")
+        if scenario is None and "scenario_seed" in options:
+            scenario = make_scenario(int(options["scenario_seed"]), cfg.harbour, cfg.vessel)
+        for _ in range(20):
+            if scenario is not None:
+                break
+            try:
+                seed_k = int(self.np_random.integers(0, 2**31 - 1))
+                scenario = make_scenario(seed_k, cfg.harbour, cfg.vessel)
+            except ScenarioError:  # no free spawn for this draw: draw again
+                continue
+        if scenario is None:
+            raise ScenarioError("20 scenario draws in a row had no free spawn pose")
+        if "disturbance" in options:
+            self.disturbance = str(options["disturbance"])
+        elif len(cfg.disturbances) > 1:
+            self.disturbance = cfg.disturbances[int(self.np_random.integers(len(cfg.disturbances)))]
+        else:
+            self.disturbance = cfg.disturbances[0]
+        self.scenario = scenario
+        self.plant = Plant(cfg.plant(self.disturbance, scenario.seed), cfg.vessel)
+        state = self.plant.reset(scenario)
+        self.outcome = ""
+        n_back = int(round(self._model.grid.history_s / cfg.dt)) if self._model else 0
+        self._history: deque = deque([state[:2].copy()], maxlen=n_back + 1)
+        self._trajectory = [state.copy()]
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), self._info(np.zeros(3))
+
+    def step(self, action):
+        if self.plant is None:
+            raise ConfigurationError("step() before reset()")
+        if self.outcome:
+            raise ConfigurationError(f"step() after the episode ended ({self.outcome}); reset()")
+        a = np.asarray(action, dtype=float).reshape(3)
+        if not np.all(np.isfinite(a)):
+            raise ConfigurationError(f"action must be finite, got {a}")
+        a = np.clip(a, -1.0, 1.0)
+        plant, sc, w = self.plant, self.scenario, self.config.weights
+        before = self.plant.state.copy()
+        applied = plant.step(a * self.tau_max)
+        state = plant.state
+        self._trajectory.append(state.copy())
+        self._history.append(state[:2].copy())
+        terminated, truncated = False, False
+        if not np.all(np.isfinite(state)):
+            self.outcome, terminated = "invalid_state", True
+        elif plant.in_collision():
+            self.outcome, terminated = "collision", True
+        elif plant.is_docked():
+            self.outcome, terminated = "docked", True
+        elif plant.k >= plant.n_steps:
+            self.outcome, truncated = "timeout", True
+        learned = None
+        if self.config.reward == "learned" and self.outcome != "invalid_state":
+            learned = self._learned_reward(state)
+        reward = shaped_reward(sc, before, state, a, self.outcome, w, learned)
+        if self.render_mode == "human":
+            self.render()
+        obs = self._observation()
+        return obs, float(reward), terminated, truncated, self._info(applied)
+
+    def render(self):
+        if self.render_mode is None or self.scenario is None:
+            return None
+        import matplotlib.pyplot as plt
+
+        from asv.plotting import draw_scenario, draw_trajectory
+
+        if self._figure is None:
+            self._figure = plt.figure(figsize=(8, 4.8), dpi=80)
+        fig = self._figure
+        fig.clf()
+        ax = fig.add_subplot()
+        draw_scenario(ax, self.scenario, label_bays=False)
+        eta = np.array(self._trajectory)[:, :3]
+        if np.all(np.isfinite(eta)):
+            draw_trajectory(ax, self.scenario, eta, outline_every_m=2.0)
+        t = self.plant.t if self.plant else 0.0
+        ax.set_title(f"t = {t:.1f} s {self.outcome}", fontsize=9)
+        fig.canvas.draw()
+        if self.render_mode == "human":
+            plt.pause(1.0 / self.metadata["render_fps"])
+            return None
+        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def close(self) -> None:
+        if self._figure is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._figure)
+            self._figure = None
+
+    # ------------------------------------------------------------------------------ helpers
+    def _observation(self):
+        state = self.plant.state
+        if not self.config.feature_maps:
+            return flat_observation(state, self.scenario.target)
+        obs = flat_observation(state, self.scenario.target)
+        maps = self._maps(state) if np.all(np.isfinite(state)) else None
+        size = self._model.grid.size
+        return {
+            "state": obs[:6],
+            "target": obs[6:],
+            "maps": maps if maps is not None else np.zeros((9, size, size), np.float32),
+        }
+
+    def _maps(self, state: np.ndarray) -> np.ndarray:
+        # One feature stack per step, shared by the observation and the learned reward.
+        key = (id(self.plant), self.plant.k)
+        if getattr(self, "_maps_key", None) != key:
+            self._maps_cache = self._model.features(self.scenario, state, np.array(self._history))
+            self._maps_key = key
+        return self._maps_cache
+
+    def _learned_reward(self, state: np.ndarray) -> float:
+        import torch
+
+        with torch.no_grad():
+            reward = self._model.reward_maps(self._maps(state)[None])[0].numpy()
+        centre = state[:2]
+        row, col = self._model.grid.world_to_cell(centre, centre)[0]
+        return float(reward[row, col])
+
+    def _load_reward_model(self):
+        from irl.model import load_model
+
+        return load_model(self.config.reward_model)
+
+    def _info(self, applied: np.ndarray) -> dict:
+        pos_err, heading_err = self.scenario.target_errors(self.plant.state[:3])
+        return {
+            "t": self.plant.t,
+            "scenario_seed": self.scenario.seed,
+            "disturbance": self.disturbance,
+            "outcome": self.outcome,
+            "distance_m": pos_err,
+            "heading_error_rad": heading_err,
+            "tau_applied": np.asarray(applied, dtype=float),
+        }

@@ -1,0 +1,161 @@
+"""Demonstrations as (obs, act, next_obs, done) transitions in the env's observation layout.
+
+:func:`to_transitions` (re-exported as ``asv.dataset.to_transitions``) turns recorded expert
+demonstrations into flat arrays that the ``imitation`` library takes as they are
+(``imitation.data.types.Transitions(**t.imitation_fields())``) and that Minari-style users split
+into episodes with ``episode_ids`` (``rewards``, ``terminations``, ``truncations`` included).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from asv.envs.docking import RewardWeights, flat_observation, shaped_reward
+from asv.errors import DatasetError
+from asv.vessel import CYBERSHIP_II, VesselParams
+
+TERMINAL_OUTCOMES = ("docked", "collision", "invalid_state")
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """T transitions of all demonstrations, concatenated in order.
+
+    ``obs`` and ``next_obs`` are (T, 9) float64 arrays in the flat layout of
+    :class:`asv.envs.DockingEnv`, or dicts of arrays (``state`` (T, 6), ``target`` (T, 3),
+    ``maps`` (T, 9, 40, 40)) with ``feature_maps=True``.
+    """
+
+    obs: Any  # (T, 9) or dict of (T, ...) arrays
+    acts: np.ndarray  # (T, 3) normalised force in [-1, 1], from the recorded force
+    next_obs: Any  # like obs
+    dones: np.ndarray  # (T,) bool: the last transition of each demonstration
+    infos: np.ndarray  # (T,) object array of dicts: t, episode, outcome
+    rewards: np.ndarray  # (T,) float64: the env's shaped reward (default weights)
+    terminations: np.ndarray  # (T,) bool: last step of a docked/collision demonstration
+    truncations: np.ndarray  # (T,) bool: last step of a timeout
+    episode_ids: np.ndarray  # (T,) int64: index of the demonstration in the input
+
+    def __len__(self) -> int:
+        return len(self.acts)
+
+    def imitation_fields(self) -> dict[str, Any]:
+        """The five fields ``imitation.data.types.Transitions`` takes, by its names."""
+        return {
+            "obs": self.obs,
+            "acts": self.acts,
+            "infos": self.infos,
+            "next_obs": self.next_obs,
+            "dones": self.dones,
+        }
+
+
+def to_transitions(
+    demos: Sequence[Any],
+    vessel: VesselParams = CYBERSHIP_II,
+    feature_maps: bool = False,
+    weights: RewardWeights | None = None,
+    dt: float = 0.1,
+) -> Transitions:
+    """Transitions of recorded demonstrations (:class:`asv.dataset.Demonstration` or anything
+    with ``scenario``, ``eta`` (N+1, 3), ``nu`` (N+1, 3), ``tau`` (N, 3), ``outcome``).
+
+    Parameters
+    ----------
+    demos : sequence of demonstrations
+    vessel : VesselParams
+        ``acts = clip(tau / tau_max, -1, 1)``.
+    feature_maps : bool
+        Observations as the env's ``Dict`` layout with the feature maps (memory: 57 kB a step).
+    weights : RewardWeights, optional
+        Weights of ``rewards`` (the env's defaults when omitted).
+    dt : float
+        s, control period of the demonstrations (for the feature maps' 5 s history).
+
+    Raises
+    ------
+    DatasetError
+        A demonstration whose arrays do not line up.
+    """
+    weights = weights or RewardWeights()
+    tau_max = np.asarray(vessel.tau_max, dtype=float)
+    obs, acts, next_obs, infos, rewards = [], [], [], [], []
+    dones, terms, truncs, ids = [], [], [], []
+    maps_all: list[np.ndarray] = []
+    for i, demo in enumerate(demos):
+        states = np.hstack([np.asarray(demo.eta, float), np.asarray(demo.nu, float)])
+        tau = np.asarray(demo.tau, dtype=float).reshape(-1, 3)
+        n = len(tau)
+        if len(states) != n + 1:
+            raise DatasetError(
+                f"demonstration {i}: {len(states)} states need {len(states) - 1} forces, got {n}"
+            )
+        if n == 0:
+            continue
+        sc = demo.scenario
+        flat = np.array([flat_observation(s, sc.target) for s in states])
+        a = np.clip(tau / tau_max, -1.0, 1.0)
+        obs.append(flat[:-1])
+        next_obs.append(flat[1:])
+        acts.append(a)
+        last = np.zeros(n, dtype=bool)
+        last[-1] = True
+        dones.append(last)
+        terms.append(last & (demo.outcome in TERMINAL_OUTCOMES))
+        truncs.append(last & (demo.outcome == "timeout"))
+        ids.append(np.full(n, i, dtype=np.int64))
+        outcome = [""] * n
+        outcome[-1] = demo.outcome if demo.outcome in (*TERMINAL_OUTCOMES, "timeout") else ""
+        rewards.append(
+            np.array(
+                [
+                    shaped_reward(sc, states[k], states[k + 1], a[k], outcome[k], weights)
+                    for k in range(n)
+                ]
+            )
+        )
+        infos.extend({"t": k * dt, "episode": i, "outcome": outcome[k]} for k in range(n))
+        if feature_maps:
+            maps_all.append(_maps(sc, states, dt))
+    if not acts:
+        raise DatasetError("no transitions: every demonstration is empty")
+    flat_obs, flat_next = np.concatenate(obs), np.concatenate(next_obs)
+    if feature_maps:
+        # maps of states 0..N per demonstration: obs takes 0..N-1, next_obs 1..N.
+        m_obs = np.concatenate([m[:-1] for m in maps_all])
+        m_next = np.concatenate([m[1:] for m in maps_all])
+        o = {"state": flat_obs[:, :6], "target": flat_obs[:, 6:], "maps": m_obs}
+        no = {"state": flat_next[:, :6], "target": flat_next[:, 6:], "maps": m_next}
+    else:
+        o, no = flat_obs, flat_next
+    info_arr = np.empty(len(infos), dtype=object)
+    info_arr[:] = infos
+    return Transitions(
+        obs=o,
+        acts=np.concatenate(acts),
+        next_obs=no,
+        dones=np.concatenate(dones),
+        infos=info_arr,
+        rewards=np.concatenate(rewards),
+        terminations=np.concatenate(terms),
+        truncations=np.concatenate(truncs),
+        episode_ids=np.concatenate(ids),
+    )
+
+
+def _maps(scenario, states: np.ndarray, dt: float) -> np.ndarray:
+    """Feature maps (N+1, 9, H, W) along a demonstration, with the env's history window."""
+    from irl.features import GridSpec, feature_maps
+
+    grid = GridSpec()
+    history: deque = deque(maxlen=int(round(grid.history_s / dt)) + 1)
+    out = []
+    for s in states:
+        history.append(s[:2].copy())
+        out.append(feature_maps(scenario, s, np.array(history), grid))
+    return np.array(out)

@@ -1,0 +1,306 @@
+"""The Gymnasium environment (asv.envs): Gymnasium's own checker, seeding, vector envs, the
+reward against hand computations, and agreement with asv.sim.run_episode step by step."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import asv.envs  # noqa: F401 - registers the env
+from asv.envs import (
+    ENV_ID,
+    ControllerPolicy,
+    DockingEnv,
+    PolicyController,
+    RewardWeights,
+    rollout,
+)
+from asv.errors import ConfigurationError
+from asv.expert import RrtStarPdExpert
+from asv.harbour import make_scenario
+from asv.sim import Disturbance, PlantConfig, check_controller, run_episode
+from asv.vessel import CYBERSHIP_II
+
+TAU_MAX = np.array(CYBERSHIP_II.tau_max)
+
+
+# check_env warns about the unbounded state components (position and velocity are unbounded).
+UNBOUNDED = pytest.mark.filterwarnings("ignore:.*Box observation space m.*:UserWarning")
+
+
+def test_registered_and_made_by_id():
+    env = gym.make(ENV_ID)
+    assert isinstance(env.unwrapped, DockingEnv)
+    env2 = gym.make("asv.envs:asv-docking/Dock-v0", max_time=5.0)
+    assert env2.unwrapped.config.max_time == 5.0
+    with pytest.raises(ConfigurationError, match="unknown DockingEnv option"):
+        DockingEnv(max_tme=5.0)
+    with pytest.raises(ConfigurationError, match="render_mode"):
+        DockingEnv(render_mode="ascii")
+    with pytest.raises(ConfigurationError, match="unknown disturbance"):
+        DockingEnv(disturbances=("storm",))
+
+
+def test_spaces():
+    env = DockingEnv()
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    assert env.observation_space.shape == (9,)
+    assert env.observation_space.dtype == np.float64
+    obs, info = env.reset(seed=0)
+    assert obs in env.observation_space
+    sc = env.scenario
+    np.testing.assert_array_equal(obs, [*sc.spawn, 0.0, 0.0, 0.0, *sc.target])
+    assert info["scenario_seed"] == sc.seed and info["t"] == 0.0 and info["outcome"] == ""
+
+
+@UNBOUNDED
+def test_gymnasium_check_env_passes():
+    # Made by id (the env then has a spec, so the checker tries the other render modes too).
+    check_env(gym.make(ENV_ID, max_time=3.0).unwrapped)
+    check_env(DockingEnv(max_time=3.0, disturbances=("calm", "current", "gusts")))
+    check_env(gym.make(ENV_ID, max_time=3.0, render_mode="rgb_array").unwrapped)
+
+
+@UNBOUNDED
+@pytest.mark.slow
+def test_gymnasium_check_env_with_feature_maps_and_learned_reward():
+    env = DockingEnv(max_time=2.0, feature_maps=True, reward="learned")
+    check_env(env)
+    obs, _ = env.reset(seed=1)
+    assert set(obs) == {"state", "target", "maps"} and obs["maps"].shape == (9, 40, 40)
+
+
+def test_seeded_resets_reproduce():
+    def run(seed):
+        env = DockingEnv(disturbances=("calm", "current", "gusts"))
+        env.action_space.seed(seed)
+        obs, info = env.reset(seed=seed)
+        out = [obs]
+        for _ in range(15):
+            obs, reward, *_ = env.step(env.action_space.sample())
+            out.append(np.append(obs, reward))
+        return info, out
+
+    (i1, a), (i2, b) = run(7), run(7)
+    assert i1.pop("tau_applied").tolist() == i2.pop("tau_applied").tolist() == [0.0] * 3
+    assert i1 == i2
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    seeds = {DockingEnv().reset(seed=s)[1]["scenario_seed"] for s in range(8)}
+    assert len(seeds) == 8
+    # The disturbance preset is drawn too; all three appear over a few seeds.
+    env = DockingEnv(disturbances=("calm", "current", "gusts"))
+    assert {env.reset(seed=s)[1]["disturbance"] for s in range(12)} == {"calm", "current", "gusts"}
+
+
+def test_reset_options_fix_scenario_and_disturbance():
+    env = DockingEnv()
+    _, info = env.reset(options={"scenario_seed": 5, "disturbance": "gusts"})
+    assert info["scenario_seed"] == 5 and info["disturbance"] == "gusts"
+    assert env.scenario == make_scenario(5)
+    assert env.plant.config.disturbance == Disturbance.named("gusts", seed=5)
+    with pytest.raises(ConfigurationError, match="unknown reset option"):
+        env.reset(options={"seed": 1})
+
+
+def _state_of(obs):
+    return np.asarray(obs[:6])
+
+
+def test_shaped_reward_by_hand():
+    w = RewardWeights()
+    env = DockingEnv()
+    obs0, _ = env.reset(options={"scenario_seed": 0})
+    sc = env.scenario
+    action = np.array([0.5, -0.2, 0.1])
+    obs1, reward, terminated, truncated, info = env.step(action)
+    assert not terminated and not truncated
+    x0, x1 = _state_of(obs0), _state_of(obs1)
+    d = [math.dist(x[:2], sc.target[:2]) for x in (x0, x1)]
+    h = [abs((x[2] - sc.target[2] + math.pi) % (2 * math.pi) - math.pi) for x in (x0, x1)]
+    expected = (
+        w.progress * (d[0] - d[1])
+        + w.heading * (h[0] - h[1])
+        - w.effort * np.mean(action**2)
+        - w.time
+    )
+    assert reward == pytest.approx(expected, abs=1e-12)
+    np.testing.assert_allclose(info["tau_applied"], action * TAU_MAX)
+    # Out-of-range actions are clipped: 5 acts as 1.
+    e1, e2 = DockingEnv(), DockingEnv()
+    e1.reset(options={"scenario_seed": 0})
+    e2.reset(options={"scenario_seed": 0})
+    np.testing.assert_array_equal(e1.step([5.0, -5.0, 0.0])[0], e2.step([1.0, -1.0, 0.0])[0])
+
+
+def test_collision_terminates_with_the_penalty():
+    # Heading north from mid waterway at x = 7.0, into the pier between bays 1 and 2.
+    sc = dataclasses.replace(make_scenario(0), spawn=(7.0, 0.0, math.pi / 2))
+    env = DockingEnv()
+    env.reset(options={"scenario": sc})
+    rewards, terminated, truncated = [], False, False
+    while not (terminated or truncated):
+        obs, r, terminated, truncated, info = env.step([1.0, 0.0, 0.0])
+        rewards.append(r)
+    assert terminated and not truncated and info["outcome"] == "collision"
+    assert sc.in_collision(_state_of(obs))
+    assert rewards[-1] < -RewardWeights().collision + 1.0  # the penalty, plus a small progress
+    assert max(rewards[:-1]) < 1.0
+    with pytest.raises(ConfigurationError, match="after the episode ended"):
+        env.step([0.0, 0.0, 0.0])
+
+
+def test_docking_terminates_with_the_bonus():
+    sc = make_scenario(0)
+    sc = dataclasses.replace(sc, spawn=sc.target)
+    env = DockingEnv()
+    env.reset(options={"scenario": sc})
+    _, reward, terminated, truncated, info = env.step([0.0, 0.0, 0.0])
+    assert terminated and not truncated and info["outcome"] == "docked"
+    assert reward == pytest.approx(RewardWeights().docked - RewardWeights().time, abs=1e-6)
+
+
+def test_time_limit_truncates():
+    env = DockingEnv(max_time=0.5)
+    env.reset(seed=3)
+    flags = [env.step([0.0, 0.0, 0.0])[2:4] for _ in range(5)]
+    assert flags == [(False, False)] * 4 + [(False, True)]
+
+
+def test_bad_actions_and_order():
+    env = DockingEnv()
+    with pytest.raises(ConfigurationError, match="before reset"):
+        env.step([0.0, 0.0, 0.0])
+    env.reset(seed=0)
+    with pytest.raises(ConfigurationError, match="finite"):
+        env.step([np.nan, 0.0, 0.0])
+
+
+def test_render_rgb_array():
+    env = DockingEnv(render_mode="rgb_array")
+    env.reset(seed=2)
+    for _ in range(3):
+        env.step([1.0, 0.0, 0.0])
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    assert img.std() > 10  # a picture, not a blank canvas
+    env.close()
+    assert DockingEnv().render() is None  # no render mode: nothing
+
+
+# ------------------------------------------------------------------- the same plant as sim
+@pytest.mark.parametrize(
+    "disturbance, lag",
+    [("calm", None), ("gusts", 0.3), ("current", None)],
+)
+def test_env_episode_agrees_with_run_episode(disturbance, lag):
+    seed = 1
+    sc = make_scenario(seed)
+    plant = PlantConfig(thrust_time_constant=lag, disturbance=Disturbance.named(disturbance, seed))
+    ep = run_episode(sc, RrtStarPdExpert(), plant)
+    env = DockingEnv(thrust_time_constant=lag)
+    out = rollout(
+        env,
+        ControllerPolicy(RrtStarPdExpert()),
+        options={"scenario_seed": seed, "disturbance": disturbance},
+    )
+    assert out["outcome"] == ep.outcome
+    states = np.hstack([ep.eta, ep.nu])
+    assert out["obs"].shape == (len(states), 9)
+    np.testing.assert_allclose(out["obs"][:, :6], states, rtol=0, atol=1e-9)
+    applied = np.array([info["tau_applied"] for info in out["infos"][1:]])
+    np.testing.assert_allclose(applied, ep.tau, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out["actions"] * TAU_MAX, ep.tau_cmd, rtol=0, atol=1e-9)
+
+
+def test_policy_controller_round_trip_matches_the_expert():
+    """expert -> policy -> controller is the expert again, in run_episode."""
+    sc = make_scenario(2)
+    plant = PlantConfig(max_time=20.0)
+    direct = run_episode(sc, RrtStarPdExpert(), plant)
+    wrapped = run_episode(sc, PolicyController(ControllerPolicy(RrtStarPdExpert())), plant)
+    assert wrapped.outcome == direct.outcome
+    np.testing.assert_allclose(wrapped.eta, direct.eta, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(wrapped.tau_cmd, direct.tau_cmd, rtol=0, atol=1e-9)
+
+
+def test_policy_controller_passes_the_conformance_checker():
+    def wild(obs):  # a policy that returns NaN for odd inputs and too much otherwise
+        return 3.0 * np.tanh(obs[6:9] - obs[0:3])
+
+    report = check_controller(lambda: PolicyController(wild, name="wild"))
+    assert report.controller == "wild"
+    assert np.all(np.array(report.max_abs_force) <= TAU_MAX)
+    with pytest.raises(ConfigurationError, match="before reset"):
+        PolicyController(wild).act(0.0, np.zeros(6))
+    with pytest.raises(ConfigurationError, match="callable"):
+        PolicyController("not a policy")
+
+
+def test_policy_controller_with_feature_maps():
+    seen = []
+
+    def policy(obs):
+        seen.append(obs)
+        return np.zeros(3)
+
+    sc = make_scenario(0)
+    ctrl = PolicyController(policy, feature_maps=True)
+    ep = run_episode(sc, ctrl, PlantConfig(max_time=0.3))
+    assert len(seen) == 3 and seen[0]["maps"].shape == (9, 40, 40)
+    env = DockingEnv(feature_maps=True)
+    obs, _ = env.reset(options={"scenario": sc})
+    np.testing.assert_array_equal(seen[0]["maps"], obs["maps"])
+    np.testing.assert_array_equal(seen[0]["state"], obs["state"])
+    assert ep.outcome == "timeout"
+
+
+def test_learned_reward_is_the_models_reward_at_the_vessel_cell():
+    from irl.model import load_model
+
+    env = DockingEnv(reward="learned")
+    env.reset(options={"scenario_seed": 0})
+    action = np.zeros(3)
+    history = [env.plant.state[:2].copy()]
+    obs, reward, *_ = env.step(action)
+    state = _state_of(obs)
+    history.append(state[:2].copy())
+    pred = load_model(None).predict(env.scenario, state, np.array(history), with_svf=False)
+    # The vessel sits at the centre of its own grid: cell (n/2, n/2) holds the centre point.
+    n = pred.reward.shape[0]
+    expected = pred.reward[n // 2, n // 2] - RewardWeights().time
+    assert reward == pytest.approx(expected, rel=1e-5)
+
+
+# --------------------------------------------------------------------------- vector envs
+def test_sync_vector_env_runs():
+    envs = gym.vector.SyncVectorEnv([lambda: DockingEnv(max_time=1.0) for _ in range(2)])
+    obs, infos = envs.reset(seed=[0, 1])
+    assert obs.shape == (2, 9)
+    for _ in range(12):  # past the time limit: autoreset
+        obs, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 3), np.float32))
+    assert obs.shape == (2, 9) and rewards.shape == (2,)
+    envs.close()
+
+
+@pytest.mark.slow
+def test_async_vector_env_runs_like_sync():
+    fns = [lambda: DockingEnv(max_time=1.0) for _ in range(2)]
+    results = []
+    for cls in (gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv):
+        envs = cls(fns)
+        obs, _ = envs.reset(seed=[3, 4])
+        trace = [obs]
+        for k in range(5):
+            action = np.full((2, 3), 0.2 * k, dtype=np.float32)
+            obs, rewards, *_ = envs.step(action)
+            trace.append(np.hstack([obs, rewards[:, None]]))
+        envs.close()
+        results.append(trace)
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_array_equal(a, b)
