@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test bench lint venv clean
+.PHONY: test bench example lint venv clean
 
 venv: $(STAMP)
 
@@ -25,6 +25,11 @@ test: $(STAMP)
 # Prints the table; writes the report, figures and JSON to out/bench.
 bench: $(STAMP)
 	$(BIN)/asvdock bench --out out/bench --json out/bench/summary.json
+
+# The behaviour-cloning example (examples/behaviour_cloning.py): small dataset, BC policy,
+# evaluation in the Gymnasium env, and a 3-scenario benchmark beside mpc-learned (about 2 min).
+example: $(STAMP)
+	$(BIN)/python -m examples.behaviour_cloning
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

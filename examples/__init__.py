@@ -1,0 +1,1 @@
+"""Worked examples (run from the repository root, e.g. ``python -m examples.behaviour_cloning``)."""
