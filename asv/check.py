@@ -15,7 +15,8 @@ through the simulator's protocol on a few fixed states, outside the plant, and r
     ``act`` returns an array-like of exactly 3 real numbers (N, N, N m).
 ``act_bounded``
     On nominal and on odd states (NaN velocity, NaN or infinite heading, a heading of 1e6 rad,
-    a pose far outside the harbour, a huge velocity) the force is finite and within
+    a pose far outside the harbour, a huge velocity; each before any nominal step of an
+    episode and after one, and on the nominal step after it) the force is finite and within
     ``bound_factor * tau_max`` elementwise (the plant saturates at ``tau_max``; the default
     factor 1 asks the controller to respect the limits it was built for).
 ``step_diagnostics``
@@ -274,29 +275,39 @@ def check_controller(
             fail("deterministic", f"step {k}: {a} after the first reset, {b} after the second")
     passed.append("deterministic")
 
-    # Odd states, each twice from a fresh reset (a controller may keep history or a plan): as
-    # the first state of the episode, then after a nominal step. A nominal step follows each
-    # time (the odd state must not poison the next one).
+    # Odd states in two episodes (a reset costs a plan or a solver set-up, so only two):
+    # first all of them one after the other before any nominal step (no plan, no history: the
+    # non-finite ones first, which leave an optimiser without a solution), then each after a
+    # nominal step, with a nominal step after each (an odd state must not poison the next).
     chosen = odd_states(scenario)
     names = list(chosen) if odd is None else list(odd)
     unknown = sorted(set(names) - set(chosen))
     if unknown:
         raise ControllerCheckError(name, "odd", f"unknown odd states {unknown}; known {chosen}")
     nominal = nominal_states(scenario, 2)
+
+    def reset() -> None:
+        try:
+            ctrl.reset(scenario)
+        except Exception as exc:  # noqa: BLE001
+            fail("reset", f"reset raised {type(exc).__name__}: {exc}")
+
+    reset()
+    t = 0.0
     for label in names:
-        for first in (True, False):
-            try:
-                ctrl.reset(scenario)
-            except Exception as exc:  # noqa: BLE001
-                fail("reset", f"reset raised {type(exc).__name__}: {exc}")
-            where = f"{label} as the first state" if first else label
-            t = 0.0
-            if not first:
-                call_act(ctrl, t, nominal[0], "nominal step 0")
-                t += dt
-            call_act(ctrl, t, chosen[label], where)
-            check_diagnostics(ctrl, where)
-            call_act(ctrl, t + dt, nominal[1], f"nominal step after {where}")
+        where = f"{label} before any nominal step"
+        call_act(ctrl, t, chosen[label], where)
+        check_diagnostics(ctrl, where)
+        t += dt
+    call_act(ctrl, t, nominal[0], "nominal step after the odd states")
+    reset()
+    t = 0.0
+    for label in names:
+        call_act(ctrl, t, nominal[0], f"nominal step before {label}")
+        call_act(ctrl, t + dt, chosen[label], label)
+        check_diagnostics(ctrl, label)
+        call_act(ctrl, t + 2 * dt, nominal[1], f"nominal step after {label}")
+        t += 3 * dt
     passed += ["act_bounded", "step_diagnostics", "max_seconds"]
     return CheckReport(
         controller=name,

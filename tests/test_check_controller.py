@@ -101,7 +101,8 @@ class GarbageBeforeReset(Good):
 
 
 class PoisonedByOddState(Good):
-    """Keeps the last velocity; after a NaN one it answers NaN forever."""
+    """Answers an odd state with a finite force but keeps its NaN velocity: the next nominal
+    step gets NaN."""
 
     def reset(self, scenario):
         super().reset(scenario)
@@ -111,15 +112,16 @@ class PoisonedByOddState(Good):
         nu = np.asarray(state[3:], dtype=float)
         out = np.clip(-(nu + self.last) / 2, -TAU_MAX, TAU_MAX)
         self.last = nu
-        return np.nan_to_num(out, nan=0.0) if t < 0.05 else out
+        return np.nan_to_num(out, nan=0.0) if not np.all(np.isfinite(state)) else out
 
 
 def test_a_good_controller_passes_every_check():
     report = check_controller(Good)
     assert report.controller == "good"
     assert set(report.checks) == set(CHECKS)
-    # 2 passes of 5 nominal steps, then 2 + 3 calls per odd state.
-    assert report.states == 10 + 5 * len(odd_states(SCENARIO))
+    # 2 passes of 5 nominal steps; each odd state alone, then one nominal step; then each
+    # odd state between two nominal steps.
+    assert report.states == 10 + len(odd_states(SCENARIO)) + 1 + 3 * len(odd_states(SCENARIO))
     assert all(f <= m for f, m in zip(report.max_abs_force, TAU_MAX, strict=True))
 
 
@@ -135,7 +137,6 @@ def test_a_good_controller_passes_every_check():
         (DiagnosticsNotNumbers, "step_diagnostics", "status"),
         (ResetRaises, "reset", "no map"),
         (GarbageBeforeReset, "act_before_reset", "non-finite"),
-        (PoisonedByOddState, "act_bounded", "after nan_velocity as the first state"),
     ],
 )
 def test_each_defect_is_named(controller, check, words):
@@ -147,6 +148,11 @@ def test_each_defect_is_named(controller, check, words):
     assert err.controller == "good"
     assert f"'good' fails check '{check}'" in str(err)
     assert words in str(err)
+
+
+def test_an_odd_state_that_poisons_the_next_step_is_caught():
+    with pytest.raises(ControllerCheckError, match="nominal step after the odd states"):
+        check_controller(PoisonedByOddState, odd=["nan_velocity"])
 
 
 def test_an_instance_and_a_bound_factor():
@@ -178,10 +184,18 @@ def test_odd_states_are_odd():
     assert np.abs(states["huge_velocity"][3:]).min() >= 100
 
 
-# NMPC variants build a solver (several seconds); mpc-learned-fast compiles C code on first use.
+def _shipped(name: str) -> bool:
+    """Registered by the package, not by a test module registering a fixture of its own."""
+    module = getattr(controllers._REGISTRY[name], "__module__", "")  # noqa: SLF001
+    return not module.rpartition(".")[2].startswith("test_")
+
+
+# NMPC variants build a solver (seconds; mpc-learned-fast compiles C code on first use), the
+# oracle solves an OCP at every reset: slow. The expert plans in about half a second.
 REGISTERED = [
-    pytest.param(name, marks=pytest.mark.slow) if name.startswith("mpc") else name
+    name if name == "expert" else pytest.param(name, marks=pytest.mark.slow)
     for name in controllers.names()
+    if _shipped(name)
 ]
 
 
