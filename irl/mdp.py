@@ -77,6 +77,10 @@ Tensor layouts
 * cells ``(..., 2)`` long tensors of ``(row i, col j)``.
 
 Everything is float32 by default and follows the reward's dtype (float64 works).
+
+:func:`soft_value_last` is the one exception to "batched torch": the NMPC needs only ``V_K`` of
+one map per control step, and computes it in numpy in exp space (two small matrix products per
+backup), in float64 (or float32, for maps of a small value range).
 """
 
 from __future__ import annotations
@@ -96,6 +100,7 @@ __all__ = [
     "transition_matrix",
     "valid_action_mask",
     "soft_value_iteration",
+    "soft_value_last",
     "expected_svf",
     "pad_paths",
     "demo_svf",
@@ -306,6 +311,84 @@ def soft_value_iteration(
         values_out[:, k] = v
         torch.sub(q, v.unsqueeze(1), out=log_pi_out[:, k])
     return values_out, log_pi_out
+
+
+#: Floors of ``exp(V - max V)`` in :func:`soft_value_last`, near each precision's smallest normal
+#: number (1e-300 is what the NMPC has always used).
+_EXP_FLOOR = {np.float64: 1e-300, np.float32: 1e-37}
+
+
+def soft_value_last(reward: np.ndarray, horizon: int, discount: float = 1.0) -> np.ndarray:
+    """``V_K`` of :func:`soft_value_iteration` alone, without the policy, in numpy.
+
+    Same backup (``V_0 = r``, ``V_k = r + log sum_a exp(gamma V_{k-1}(s'(s, a)))`` over the
+    stay move and the 8 neighbours that stay on the grid), computed in exp space: with
+    ``Z = exp(V - c)`` the sum over a 3 x 3 neighbourhood is the separable box sum
+    ``T_H Z T_W`` (``T`` tridiagonal ones; the truncated band at the edges is exactly
+    "off-grid moves are invalid"), so one backup is two small matrix products. About 8 times
+    faster than :func:`soft_value_iteration` for K = 60 on 40 x 40.
+
+    One code path for both precisions: ``Z`` is rescaled to a maximum of 1 after every
+    backup (the scale goes into ``c``, float64 per map), so ``Z`` stays in ``(0, 9]`` and
+    neither precision overflows, whatever ``K`` and the reward's magnitude. ``Z`` is floored
+    at 1e-300 (float64) or 1e-37 (float32): a cell whose value is more than about 690 nats
+    (float64) or 85 nats (float32) below the best cell of its map gets the floor instead of
+    its exact, lower value; every other cell is exact to the precision (each backup includes
+    the cell's own stay move, so a floored neighbour adds at most 8 times the floor). The
+    shipped model's value maps span up to about 660 nats (K = 60), so the NMPC needs float64;
+    float32 suits maps whose values span less than 85 nats.
+
+    Parameters
+    ----------
+    reward : (..., H, W) array
+        One map or a stack of maps (each map is rescaled on its own). float32 input runs in
+        float32; anything else runs in float64.
+    horizon : int
+        K >= 0 moves to go.
+    discount : float
+        gamma in (0, 1].
+
+    Returns
+    -------
+    (..., H, W) array, float32 or float64 as the computation
+
+    Examples
+    --------
+    >>> v = soft_value_last(np.zeros((3, 3)), 1)  # centre: log 9, corners: log 4
+    >>> bool(np.isclose(v[1, 1], np.log(9.0))), bool(np.isclose(v[0, 0], np.log(4.0)))
+    (True, True)
+    """
+    arr = np.asarray(reward)
+    dtype = np.float32 if arr.dtype == np.float32 else np.float64
+    r = arr.astype(dtype, copy=False)
+    if r.ndim < 2 or 0 in r.shape or not np.all(np.isfinite(r)):
+        raise ConfigurationError(
+            f"reward must be a finite (..., H, W) map, got shape {r.shape}"
+            + ("" if r.ndim < 2 or 0 in r.shape else " with NaN or infinite values")
+        )
+    horizon = int(horizon)
+    if horizon < 0:
+        raise ConfigurationError(f"horizon must be >= 0, got {horizon}")
+    discount = _check_discount(discount)
+    h, w = r.shape[-2:]
+    t_h = (np.eye(h) + np.eye(h, k=1) + np.eye(h, k=-1)).astype(dtype)
+    t_w = (np.eye(w) + np.eye(w, k=1) + np.eye(w, k=-1)).astype(dtype)
+    floor = _EXP_FLOOR[dtype]
+    # Per-map scales (float64 whatever the precision): V = log(Z) + c.
+    r_max = r.max(axis=(-2, -1), keepdims=True).astype(np.float64)
+    e = np.exp(r - r_max.astype(dtype))
+    z, c = e.copy(), r_max.copy()
+    for _ in range(horizon):
+        if discount == 1.0:
+            s, c_in = t_h @ z @ t_w, c
+        else:
+            s, c_in = t_h @ (z**discount) @ t_w, discount * c
+        z = e * s
+        m = z.max(axis=(-2, -1), keepdims=True)
+        z *= 1.0 / m
+        np.maximum(z, floor, out=z)
+        c = r_max + c_in + np.log(m.astype(np.float64))
+    return (np.log(z) + c).astype(dtype, copy=False)
 
 
 def _check_horizons(horizons: torch.Tensor | int, batch: int, max_k: int) -> torch.Tensor:

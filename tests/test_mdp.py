@@ -432,3 +432,85 @@ def test_autograd_paths_match_no_grad_paths_and_gradcheck():
         return mdp.expected_svf(mdp.soft_value_iteration(r, 4, 0.9)[1], starts, horizons, 0.9)
 
     assert torch.autograd.gradcheck(svf_of, (leaf,))
+
+
+# --------------------------------------------------------------------------------------------
+# soft_value_last: V_K alone, numpy, float64 and float32
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("shape", GRIDS)
+@pytest.mark.parametrize("g", DISCOUNTS)
+def test_soft_value_last_matches_dense_reference(shape, g):
+    h, w = shape
+    rng = np.random.default_rng(h * w)
+    r = rng.normal(size=shape)
+    v_ref, _ = ref_partition(
+        mdp.transition_matrix(shape), mdp.valid_action_mask(shape), r.ravel(), 6, g
+    )
+    # The reference's time index t = 0 is 6 moves to go.
+    np.testing.assert_allclose(mdp.soft_value_last(r, 6, g), v_ref[0].reshape(h, w), rtol=1e-12)
+    np.testing.assert_allclose(mdp.soft_value_last(r, 0, g), r, rtol=1e-12)
+
+
+@pytest.mark.parametrize(("horizon", "discount"), [(1, 1.0), (60, 1.0), (25, 0.9)])
+def test_soft_value_last_matches_soft_value_iteration(horizon, discount):
+    rng = np.random.default_rng(horizon)
+    reward = rng.normal(size=(3, 40, 40)) * 1.5 - 2.0
+    ref = mdp.soft_value_iteration(torch.tensor(reward), horizon, discount)[0][:, horizon]
+    got = mdp.soft_value_last(reward, horizon, discount)
+    assert got.dtype == np.float64 and got.shape == (3, 40, 40)
+    np.testing.assert_allclose(got, ref.numpy(), rtol=1e-11, atol=1e-10)
+    # A stack is the maps one by one (each map has its own scale).
+    np.testing.assert_allclose(got[1], mdp.soft_value_last(reward[1], horizon, discount), rtol=0)
+    rect = reward[0, :7, :11]
+    ref = mdp.soft_value_iteration(torch.tensor(rect)[None], horizon, discount)[0][0, horizon]
+    np.testing.assert_allclose(
+        mdp.soft_value_last(rect, horizon, discount), ref.numpy(), rtol=1e-11
+    )
+
+
+@pytest.mark.parametrize(
+    ("scale", "offset", "horizon", "discount"),
+    [
+        (1.5, -2.0, 60, 1.0),  # the NMPC's case
+        (0.3, 60.0, 200, 1.0),  # V ~ 1e4: exp(V) overflows either precision without the rescale
+        (0.3, -80.0, 200, 0.95),  # exp(r) alone underflows float32
+    ],
+)
+def test_soft_value_last_float32_equals_float64(scale, offset, horizon, discount):
+    rng = np.random.default_rng(7)
+    reward = rng.normal(size=(40, 40)) * scale + offset
+    v64 = mdp.soft_value_last(reward, horizon, discount)
+    v32 = mdp.soft_value_last(reward.astype(np.float32), horizon, discount)
+    assert v32.dtype == np.float32 and np.all(np.isfinite(v32))
+    # float32 resolves ~1e-7 of the value; slack for K backups of rounding. (The maps'
+    # values all lie within 87 nats of their best cell, float32's range below the floor.)
+    assert np.ptp(v64) < 80
+    np.testing.assert_allclose(v32, v64, rtol=1e-6, atol=1e-6 * np.abs(v64).max())
+    ref = mdp.soft_value_iteration(torch.tensor(reward)[None], horizon, discount)[0][0, horizon]
+    np.testing.assert_allclose(v64, ref.numpy(), rtol=1e-11)
+
+
+def test_soft_value_last_floor_spares_the_rest_of_the_map():
+    # A wall of -1000 per move: its exact values are far below either floor; the result stays
+    # finite and the cells away from the wall are exact in both precisions.
+    harsh = np.zeros((20, 20))
+    harsh[:, :5] = -1000.0
+    ref = mdp.soft_value_iteration(torch.tensor(harsh)[None], 30)[0][0, 30].numpy()
+    for dtype, rtol in ((np.float64, 1e-12), (np.float32, 1e-6)):
+        v = mdp.soft_value_last(harsh.astype(dtype), 30)
+        assert v.dtype == dtype and np.all(np.isfinite(v))
+        np.testing.assert_allclose(v[:, 6:], ref[:, 6:], rtol=rtol, atol=1e-5)
+        assert np.all(v[:, :5] < v[:, 6:].min() - 80)  # floored cells stay far below
+
+
+def test_soft_value_last_rejects_bad_input():
+    with pytest.raises(ValueError, match="finite"):
+        mdp.soft_value_last(np.array([[0.0, np.nan]]), 2)
+    with pytest.raises(ValueError, match="shape"):
+        mdp.soft_value_last(np.zeros(4), 2)
+    with pytest.raises(ValueError, match="horizon"):
+        mdp.soft_value_last(np.zeros((3, 3)), -1)
+    with pytest.raises(ValueError, match="discount"):
+        mdp.soft_value_last(np.zeros((3, 3)), 2, 1.5)
