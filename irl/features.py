@@ -157,11 +157,73 @@ def feature_maps(
 
 
 def _trajectory_map(points: np.ndarray, centre, grid: GridSpec) -> np.ndarray:
-    cells = chain_cells(points, centre, grid, stop_at_edge=False)
+    """1 in the cells the polyline ``points`` (K, 2) passes through, 0 elsewhere."""
     out = np.zeros((grid.size, grid.size), dtype=np.float32)
+    dense = trajectory_samples(points, centre, grid)
+    cells = grid.world_to_cell(dense, centre)
     cells = cells[grid.on_grid(cells)]
     out[cells[:, 0], cells[:, 1]] = 1.0
     return out
+
+
+def trajectory_samples(points: np.ndarray, centre, grid: GridSpec) -> np.ndarray:
+    """The points of a polyline that are rasterised onto the grid, (M, 2) world m.
+
+    The samples of :func:`chain_cells` (each segment at a fifth of a cell, so no cell it
+    crosses is skipped) that lie in the grid's window widened by one cell; each segment is
+    clipped to that window first, so the work is bounded by the window's size, not by the
+    segment's length (one far outlier pose in the history would otherwise be sampled all the
+    way there and back). Non-finite points are dropped.
+
+    Parameters
+    ----------
+    points : (K, 2) array, world m
+    centre : (x, y) of the grid
+    grid : GridSpec
+
+    Returns
+    -------
+    (M, 2) array: the first point if it is in the window, then per segment its samples
+    ``a + (i / m) (b - a)``, ``i = 1..m``, ``m = max(1, ceil(|b - a| / (resolution / 5)))``,
+    that lie in the window.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    points = points[np.all(np.isfinite(points), axis=1)]
+    half = grid.extent / 2 + grid.resolution
+    lo = np.asarray(centre, dtype=float) - half
+    hi = np.asarray(centre, dtype=float) + half
+    out = [points[:1][np.all((points[:1] >= lo) & (points[:1] <= hi), axis=1)]]
+    if len(points) < 2:
+        return out[0]
+    a, b = points[:-1], points[1:]
+    t0, t1 = _clip_to_box(a, b, lo, hi)
+    m = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / (grid.resolution / 5)))
+    first = np.maximum(1, np.ceil(t0 * m))
+    last = np.floor(t1 * m)
+    for k in np.flatnonzero(first <= last):
+        f = (np.arange(first[k], last[k] + 1) / m[k])[:, None]
+        out.append(a[k] + f * (b[k] - a[k]))
+    return np.concatenate(out)
+
+
+def _clip_to_box(
+    a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Parameter interval ``[t0, t1]`` of ``a + t (b - a)``, ``t in [0, 1]``, inside the box
+    ``lo <= p <= hi`` for (K, 2) segments (slab method); empty where ``t0 > t1``."""
+    t0, t1 = np.zeros(len(a)), np.ones(len(a))
+    d = b - a
+    for axis in (0, 1):
+        da, pa = d[:, axis], a[:, axis]
+        moving = da != 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (lo[axis] - pa) / da, (hi[axis] - pa) / da
+        # A segment parallel to the slab is inside it for every t, or for none.
+        inside = (pa >= lo[axis]) & (pa <= hi[axis])
+        enter = np.where(moving, np.minimum(ta, tb), np.where(inside, 0.0, np.inf))
+        leave = np.where(moving, np.maximum(ta, tb), np.where(inside, 1.0, -np.inf))
+        t0, t1 = np.maximum(t0, enter), np.minimum(t1, leave)
+    return t0, t1
 
 
 def chain_cells(

@@ -33,6 +33,7 @@ from irl.features import (
     GridSpec,
     chain_cells,
     feature_maps,
+    trajectory_samples,
 )
 
 GRID = GridSpec()  # 40 x 40 cells of 0.1 m
@@ -323,6 +324,71 @@ class TestFeatureMaps:
         # lower boundary of row 20 and so lies in row 20.
         exp[0:21, 30] = 1.0
         np.testing.assert_array_equal(maps[3], exp)
+
+    def test_past_trajectory_against_shapely_for_segments_crossing_the_window(self, scenario):
+        """Independent rasterisation: a cell is marked if the polyline crosses it for more
+        than 1.5 sampling steps (sampling is at a fifth of a cell, 0.02 m), and only if it
+        touches it. Segments that start and end off the grid, or far away, cross it."""
+        c = (6.0, 1.0)
+        histories = [
+            np.array(
+                [[c[0] - 3.0, c[1] - 2.7], [c[0] + 2.5, c[1] + 2.9]]
+            ),  # through, off-grid ends
+            np.array([[c[0] + 0.3, c[1] - 0.2], [c[0] + 4.0e5, c[1] + 3.0e5]]),  # to far away
+            np.array([[c[0] - 2.2, c[1] + 1.0], [c[0] + 0.7, c[1] - 2.4], [c[0] + 0.1, c[1]]]),
+        ]
+        for history in histories:
+            got = feature_maps(scenario, state_at(*c), history, GRID)[3]
+            line = LineString(history)
+            must = np.zeros((40, 40), dtype=bool)
+            may = np.zeros((40, 40), dtype=bool)
+            for i in range(40):
+                for j in range(40):
+                    cell = cell_box((i, j), c)
+                    must[i, j] = cell.intersection(line).length > 1.5 * RES / 5
+                    may[i, j] = cell.buffer(1e-9).intersects(line)
+            assert must.sum() > 20
+            assert np.all(got[must] == 1.0) and np.all(got[~may] == 0.0)
+
+    def test_far_outlier_in_the_history_is_clipped_not_sampled(self, scenario):
+        """One pose 1000 km away: only the segments' parts in the grid's window are sampled
+        (before: 0.02 m steps all the way, 1e8 points, 36 s and 12 GB), and the map is the
+        one drawn without the far part."""
+        c = np.array([6.0, 1.0])
+        near = c + np.array([[-1.0, 0.05], [-0.5, 0.05], [0.0, 0.25]])
+        history = np.insert(near, 2, c + [1.0e6, 0.05], axis=0)
+        samples = trajectory_samples(history, c, GRID)
+        # At most the window's diagonal per segment, at 0.02 m steps.
+        per_segment = math.hypot(GRID.extent + 2 * RES, GRID.extent + 2 * RES) / (RES / 5)
+        assert len(samples) <= len(history) * (per_segment + 2)
+        maps = feature_maps(scenario, state_at(*c), history, GRID)
+        # East along y = 1.05 (row 20) from x = 5 (column 10) off the grid, back along
+        # y = 1.25 (row 22, it drops 0.2 m in 1000 km) to x = 6 (column 20).
+        exp = np.zeros((40, 40), dtype=np.float32)
+        exp[20, 10:] = 1.0
+        exp[22, 20:] = 1.0
+        np.testing.assert_array_equal(maps[3], exp)
+
+    def test_past_trajectory_skips_non_finite_points(self, scenario):
+        c = (6.0, 1.0)
+        history = np.array([[6.05, 1.05], [np.nan, 1.0], [6.25, 1.05]])
+        maps = feature_maps(scenario, state_at(*c), history, GRID)
+        exp = np.zeros((40, 40), dtype=np.float32)
+        exp[20, 20:23] = 1.0
+        np.testing.assert_array_equal(maps[3], exp)
+
+    def test_trajectory_samples_are_chain_cells_samples_in_the_window(self):
+        """The same map as rasterising chain_cells' full chain, for random polylines that
+        wander on and off the grid (the map did not change where it was right)."""
+        rng = np.random.default_rng(5)
+        for _ in range(200):
+            c = rng.uniform(-5, 5, 2)
+            pts = c + rng.uniform(-4, 4, size=(int(rng.integers(1, 7)), 2)) * rng.choice([0.5, 2])
+            full = chain_cells(pts, c, GRID, stop_at_edge=False)
+            full = {tuple(map(int, cell)) for cell in full[GRID.on_grid(full)]}
+            cells = GRID.world_to_cell(trajectory_samples(pts, c, GRID), c)
+            mine = {tuple(map(int, cell)) for cell in cells[GRID.on_grid(cells)]}
+            assert mine == full
 
     @pytest.mark.parametrize(
         ("psi", "u", "v", "vx", "vy"),
