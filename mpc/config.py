@@ -259,6 +259,11 @@ class MpcConfig:
         Smallest spread used to normalise a map (reward units), so a flat map stays flat.
     braking_gain : (3,) floats
         Fallback braking force per unit of velocity, N s/m, N s/m, N m s/rad (saturated).
+    max_consecutive_failures : int
+        Failed solves in a row that the fallback (the previous plan, then braking) bridges;
+        the next one makes ``act`` raise :class:`asv.errors.SolverFailure` (the simulator's
+        outcome ``solver_failure``). Default 50: 5 s at the 0.1 s control period, the 4 s
+        plan used up and 1 s of braking. 0: no fallback, the first failure raises.
     solver : SolverConfig
     constraints : ConstraintConfig
     """
@@ -272,6 +277,7 @@ class MpcConfig:
     value_horizon: int | None = None
     spread_floor: float = 1e-6
     braking_gain: tuple[float, float, float] = (20.0, 30.0, 10.0)
+    max_consecutive_failures: int = 50
     solver: SolverConfig = field(default_factory=SolverConfig)
     constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
 
@@ -297,6 +303,7 @@ class MpcConfig:
         object.__setattr__(
             self, "braking_gain", _numbers("mpc.braking_gain", self.braking_gain, 3, 0.0, False)
         )
+        _integer("mpc.max_consecutive_failures", self.max_consecutive_failures, 0)
         if not isinstance(self.solver, SolverConfig):
             raise ConfigurationError(f"mpc.solver must be a SolverConfig, got {self.solver!r}")
         if not isinstance(self.constraints, ConstraintConfig):

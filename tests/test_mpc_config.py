@@ -4,10 +4,13 @@ clear ConfigurationError that names the file and the entry."""
 from __future__ import annotations
 
 import importlib.util
+import tomllib
+from importlib import resources
 from pathlib import Path
 
 import pytest
 
+from asv import controllers
 from asv.errors import ConfigurationError
 from mpc.config import (
     ConstraintConfig,
@@ -18,8 +21,10 @@ from mpc.config import (
     load_spec,
     spec_from_dict,
     spec_to_dict,
+    spec_to_toml,
 )
 from mpc.controller import VARIANTS
+from mpc.registry import load_variants
 
 VARIANT_DIR = Path(__file__).resolve().parents[1] / "mpc" / "variants"
 
@@ -79,14 +84,35 @@ def test_round_trip_through_dict():
         assert spec_to_dict(again) == spec_to_dict(spec)
 
 
-def test_shipped_variant_files_equal_the_registered_variants():
+def test_the_variants_are_the_shipped_files():
     files = sorted(VARIANT_DIR.glob("*.toml"))
-    names = {f.stem for f in files}
-    assert {"mpc-learned", "mpc-handcrafted"} <= names
+    assert [f.stem for f in files] == list(VARIANTS)
+    assert {"mpc-learned", "mpc-handcrafted", "mpc-learned-fast"} <= set(VARIANTS)
     for path in files:
         spec = load_spec(path)
-        if spec.name in VARIANTS:
-            assert spec_to_dict(spec) == spec_to_dict(VARIANTS[spec.name]), path.name
+        assert spec_to_dict(spec) == spec_to_dict(VARIANTS[path.stem]), path.name
+        # Each file is written out in full (every option), as spec_to_toml writes it.
+        assert path.read_text() == spec_to_toml(spec), path.name
+    # Registered by name in the controller registry.
+    assert set(VARIANTS) <= set(controllers.names())
+
+
+def test_the_variant_files_are_package_data():
+    pyproject = tomllib.loads((VARIANT_DIR.parents[1] / "pyproject.toml").read_text())
+    assert "variants/*.toml" in pyproject["tool"]["setuptools"]["package-data"]["mpc"]
+    found = sorted(e.name for e in resources.files("mpc").joinpath("variants").iterdir())
+    assert [n for n in found if n.endswith(".toml")] == [f"{name}.toml" for name in VARIANTS]
+
+
+def test_a_variant_file_must_be_named_after_its_variant(tmp_path):
+    write(tmp_path, GOOD, "other-name.toml")
+    with pytest.raises(ConfigurationError, match="'my-variant' in 'other-name.toml'"):
+        load_variants(tmp_path)
+    with pytest.raises(ConfigurationError, match="no variant files"):
+        load_variants(tmp_path / "empty")
+    write(tmp_path, GOOD, "my-variant.toml")
+    (tmp_path / "other-name.toml").unlink()
+    assert list(load_variants(tmp_path)) == ["my-variant"]
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,141 @@
+"""Reward maps -> smooth fields: what the NMPC's map terms see at each control step.
+
+Each step (:meth:`RewardFieldSource.compute`):
+
+1. features of the current state (and the last 5 s of positions) on the vessel-centred grid
+   (:mod:`irl.features`), the reward network's map ``R`` and, when a term needs it, the soft
+   value map ``V_K`` (:func:`irl.mdp.soft_value_last`);
+2. both maps normalised, ``(M - M(vessel cell)) / spread(M)`` (:func:`_normalise`), so that
+   the fields are 0 at the vessel and of order 1 across the map whatever the network's scale,
+   and the term weights mean the same at every step;
+3. cubic B-spline coefficients of the normalised maps (:mod:`mpc.field`), which the NLP takes
+   as parameters.
+
+:func:`resolve_reward_model` turns what a user passes (a model, a keyword, a checkpoint path)
+into the reward model that feeds this pipeline. Nothing here imports torch until a reward
+model is actually used, so controllers without map terms never load it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from asv.errors import ConfigurationError
+from asv.harbour import Scenario
+from mpc.config import ControllerSpec, MpcConfig
+from mpc.field import FieldGrid, coeffs_to_vector, fit_coefficients, grid_centre
+
+__all__ = ["FieldMaps", "RewardFieldSource", "resolve_reward_model"]
+
+
+@dataclass(frozen=True)
+class FieldMaps:
+    """The maps of one step and their fitted fields (values are normalised, see costs)."""
+
+    reward: np.ndarray  # (H, W) raw reward map
+    value: np.ndarray | None  # (H, W) raw soft value V_K, or None when not needed
+    x_centres: np.ndarray  # (W,) m
+    y_centres: np.ndarray  # (H,) m
+    centre: tuple[float, float]  # grid centre (world, m): the fields' local origin
+    reward_coeffs: np.ndarray  # (n_y n_x,) column-major
+    value_coeffs: np.ndarray | None
+    seconds: dict[str, float]  # features, network, value, fit
+
+
+def _normalise(m: np.ndarray, cell: tuple[int, int], floor: float) -> np.ndarray:
+    """``(m - m[cell]) / spread``, spread the 5-95 % inter-percentile range (>= floor)."""
+    lo, hi = np.percentile(m, (5.0, 95.0))
+    return (m - m[cell]) / max(float(hi - lo), floor)
+
+
+class RewardFieldSource:
+    """features -> reward network -> soft value -> normalised maps -> spline coefficients.
+
+    Parameters
+    ----------
+    model : irl.model.RewardModel
+        Gives ``grid``, ``horizon``, ``discount``, ``features(...)`` and ``reward_maps(...)``.
+    config : MpcConfig
+        Field sizes, value horizon, spread floor.
+    """
+
+    def __init__(self, model: Any, config: MpcConfig) -> None:
+        self.model = model
+        self.config = config
+        off = model.grid.offsets()
+        self.reward_grid = FieldGrid.covering(off, off, *config.reward_field)
+        self.value_grid = FieldGrid.covering(off, off, *config.value_field)
+        self.value_horizon = int(config.value_horizon or model.horizon)
+
+    def compute(
+        self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool
+    ) -> FieldMaps:
+        """The maps and fitted fields for ``state`` (6,) with past positions ``history``
+        (K, 2) m; the soft value only when ``value``."""
+        import torch  # noqa: PLC0415 - only controllers with a reward model need torch
+
+        from irl.mdp import soft_value_last  # noqa: PLC0415 - irl.mdp imports torch
+
+        t0 = time.perf_counter()
+        feats = self.model.features(scenario, state, history)
+        t1 = time.perf_counter()
+        with torch.no_grad():
+            reward = self.model.reward_maps(feats[None])[0].to(torch.float64).numpy()
+        t2 = time.perf_counter()
+        v_map = soft_value_last(reward, self.value_horizon, self.model.discount) if value else None
+        t3 = time.perf_counter()
+        xs, ys = self.model.grid.cell_centres((float(state[0]), float(state[1])))
+        cell = tuple(self.model.grid.world_to_cell(np.asarray(state[:2]), state[:2])[0])
+        floor = self.config.spread_floor
+        r_c = fit_coefficients(_normalise(reward, cell, floor), xs, ys, self.reward_grid)
+        v_c = None
+        if v_map is not None:
+            v_c = fit_coefficients(_normalise(v_map, cell, floor), xs, ys, self.value_grid)
+        t4 = time.perf_counter()
+        return FieldMaps(
+            reward=reward,
+            value=v_map,
+            x_centres=xs,
+            y_centres=ys,
+            centre=grid_centre(xs, ys),
+            reward_coeffs=coeffs_to_vector(r_c),
+            value_coeffs=None if v_c is None else coeffs_to_vector(v_c),
+            seconds={"features": t1 - t0, "network": t2 - t1, "value": t3 - t2, "fit": t4 - t3},
+        )
+
+
+def resolve_reward_model(model: Any, spec: ControllerSpec) -> Any:
+    """The reward model a controller uses: an instance, a keyword or a checkpoint path.
+
+    ``model`` may be a reward model object (anything with ``predict``/``reward_maps``), None
+    (the spec's ``reward_model``), ``"default"`` (the shipped checkpoint, :func:`irl.model.
+    load_model`), ``"handcrafted"`` (:class:`irl.model.HandcraftedRewardModel`, horizon 60),
+    ``"random"`` (an untrained network, seed 0, identity normalisation: plumbing and speed
+    only) or a path to a checkpoint.
+    """
+    from irl.features import FeatureNormaliser, GridSpec  # noqa: PLC0415 - torch-heavy
+    from irl.model import HandcraftedRewardModel, LearnedRewardModel, load_model  # noqa: PLC0415
+
+    if model is not None and not isinstance(model, str | Path):
+        if not hasattr(model, "reward_maps"):
+            raise ConfigurationError(f"model must be a reward model or a path, got {model!r}")
+        return model
+    key = str(model) if model is not None else spec.reward_model
+    if key == "default":
+        return load_model(None)
+    if key == "handcrafted":
+        return HandcraftedRewardModel(GridSpec(), horizon=60)
+    if key == "random":
+        import torch  # noqa: PLC0415
+
+        from irl.network import NetworkConfig, build_network  # noqa: PLC0415
+
+        torch.manual_seed(0)
+        net = build_network(NetworkConfig())
+        return LearnedRewardModel(net, FeatureNormaliser((0.0,) * 9, (1.0,) * 9), GridSpec(), 60)
+    return load_model(key)
