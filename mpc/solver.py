@@ -165,16 +165,16 @@ def solver_options(cfg: SolverConfig, equality: list[bool]) -> tuple[str, dict]:
 
 
 @contextmanager
-def _interrupts_noted() -> Iterator[list[bool]]:
-    """A list that gets an entry when SIGINT's Python handler raises KeyboardInterrupt.
+def _interrupts_noted() -> Iterator[list[BaseException]]:
+    """A list that gets what SIGINT's Python handler raised during the block.
 
     CasADi looks for Ctrl-C during a solve by running Python's signal handlers; the
-    KeyboardInterrupt they raise stops the solver, which then reports an ordinary failure
-    (IPOPT: ``NonIpopt_Exception_Thrown``) and the interrupt is gone. Wrapping the handler for
-    the solve keeps a note of it. Python runs signal handlers in the main thread only, so
-    elsewhere (and with no Python handler installed) nothing is wrapped.
+    KeyboardInterrupt (or whatever a user's handler raises) stops the solver, which then
+    reports an ordinary failure (IPOPT: ``NonIpopt_Exception_Thrown``) and the exception is
+    gone. Wrapping the handler for the solve keeps it. Python runs signal handlers in the main
+    thread only, so elsewhere (and with no Python handler installed) nothing is wrapped.
     """
-    noted: list[bool] = []
+    noted: list[BaseException] = []
     previous = signal.getsignal(signal.SIGINT)
     if threading.current_thread() is not threading.main_thread() or not callable(previous):
         yield noted
@@ -183,8 +183,8 @@ def _interrupts_noted() -> Iterator[list[bool]]:
     def handler(signum: int, frame: Any) -> None:
         try:
             previous(signum, frame)
-        except KeyboardInterrupt:
-            noted.append(True)
+        except BaseException as exc:
+            noted.append(exc)
             raise
 
     signal.signal(signal.SIGINT, handler)
@@ -279,7 +279,8 @@ class NlpSolver:
         Raises
         ------
         KeyboardInterrupt
-            Ctrl-C (SIGINT) arrived during the solve.
+            Ctrl-C (SIGINT) arrived during the solve (or what a SIGINT handler installed by
+            the caller raised then).
         """
         function = self.warm if warm else self.cold
         self._last = function
@@ -297,6 +298,8 @@ class NlpSolver:
         seconds = time.perf_counter() - start
         stats = function.stats()
         ret = str(stats.get("return_status", ""))
+        if interrupted and not isinstance(interrupted[0], KeyboardInterrupt):
+            raise interrupted[0]  # a user's SIGINT handler raised something else
         if interrupted or "KeyboardInterrupt" in ret or "KeyboardInterrupt" in error:
             raise KeyboardInterrupt(f"interrupted during the NMPC solve ({ret or error})")
         iterations = int(stats.get("iter_count", 0))

@@ -269,10 +269,23 @@ def test_a_bug_in_a_cost_term_propagates(scenario, monkeypatch):
     assert ctl.failures == 0  # a bug is not a solver failure
 
 
-def test_ctrl_c_during_a_solve_raises_keyboard_interrupt(scenario):
+class Stop(Exception):
+    """What a user's own SIGINT handler raises."""
+
+
+def raise_stop(signum, frame):
+    raise Stop("stopped by the user's handler")
+
+
+@pytest.mark.parametrize(
+    ("handler", "expected", "match"),
+    [(None, KeyboardInterrupt, "NMPC solve"), (raise_stop, Stop, "user's handler")],
+)
+def test_ctrl_c_during_a_solve_raises_keyboard_interrupt(scenario, handler, expected, match):
     """A real SIGINT during a real IPOPT solve. The solve is made to last: a barrier parameter
     that shrinks by a factor 0.99999 per barrier problem and an unreachable tolerance keep
-    IPOPT iterating whatever the problem (1-4 ms per iteration here, 10^6 allowed)."""
+    IPOPT iterating whatever the problem (1-4 ms per iteration here, 10^6 allowed). A SIGINT
+    handler of the caller's own is honoured: what it raises comes out of act."""
     spec = small_spec(horizon=20)
     solver = SolverConfig(
         max_iter=10**6,
@@ -292,18 +305,21 @@ def test_ctrl_c_during_a_solve_raises_keyboard_interrupt(scenario):
     )
     ctl.reset(scenario)
     state = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
-    main = threading.get_ident()
-    timer = threading.Timer(0.5, signal.pthread_kill, (main, signal.SIGINT))
+    before = signal.getsignal(signal.SIGINT)
+    timer = threading.Timer(0.5, signal.pthread_kill, (threading.get_ident(), signal.SIGINT))
     start = time.perf_counter()
     try:
-        with pytest.raises(KeyboardInterrupt, match="NMPC solve"):
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)
+        with pytest.raises(expected, match=match):
             timer.start()
             ctl.act(0.0, state)
+        assert signal.getsignal(signal.SIGINT) is (handler or before)  # restored after the solve
     finally:
         timer.cancel()
         timer.join()
+        signal.signal(signal.SIGINT, before)
     assert time.perf_counter() - start < 60.0  # stopped by the signal, not by max_iter
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
 
 
 # ------------------------------------------------------------------------------ odd states
