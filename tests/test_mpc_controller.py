@@ -410,6 +410,11 @@ def test_registry_builds_every_variant_with_model_option():
     # mpc-handcrafted needs no reward model: a model path is accepted and ignored.
     ctl = controllers.build("mpc-handcrafted", model="/nonexistent/model.pt")
     assert ctl.reward_model is None
+    # Its NLP has the collision rows: one per predicted state, hull disc and obstacle box.
+    cfg = VARIANTS["mpc-handcrafted"].mpc
+    rows = dict(ctl.nlp.g_blocks)["collision"]
+    n = cfg.constraints.n_discs * cfg.constraints.n_boxes
+    assert len(rows) == cfg.horizon and all(stop - start == n for _, start, stop in rows)
     with pytest.raises(ConfigurationError, match="no such model checkpoint"):
         controllers.build("mpc-learned", model="/nonexistent/model.pt")
     with pytest.raises(ConfigurationError, match="unknown controller option"):
