@@ -1,7 +1,13 @@
 """The ``asvdock`` command line.
 
-Every command exits non-zero with a one-line error on bad input, and every command that
-produces results can write a JSON summary (``--json PATH``).
+Every command exits with status 2 and one line ``asvdock: error: ...`` on stderr on bad input
+(checked before any long work starts, output paths included), with 130 and
+``asvdock: interrupted`` on Ctrl-C, and every command that produces results can write a JSON
+summary (``--json PATH``).
+
+For command modules: declare numbers with the argument types below (:func:`seed_arg`,
+:func:`positive_int`) and check every output path with :func:`check_output_file`,
+:func:`check_output_dir` or :func:`check_figure_file` first thing in the command.
 """
 
 from __future__ import annotations
@@ -9,26 +15,99 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import re
 import sys
 from pathlib import Path
 
-from asv.errors import AsvError
+from asv.atomic import atomic_write, check_output_dir, check_output_file
+from asv.errors import AsvError, ConfigurationError
+
+__all__ = [
+    "build_parser",
+    "check_figure_file",
+    "check_output_dir",
+    "check_output_file",
+    "main",
+    "one_line",
+    "positive_int",
+    "seed_arg",
+    "write_json",
+]
 
 # Modules that add subcommands: each has ``register(subparsers)``, which only declares its
 # arguments (heavy imports such as torch happen when a command runs, not when parsing).
 COMMAND_MODULES: tuple[str, ...] = ("irl.cli", "benchmarks.cli", "mpc.cli")
 
 
-def write_json(path: str | None, data: dict) -> None:
-    """Write a JSON summary (``--json PATH``) with sorted keys; no-op when ``path`` is None."""
+_ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+
+def one_line(text: object) -> str:
+    """``text`` as one line: ANSI escape codes removed, line breaks and runs of blanks joined."""
+    return " ".join(_ANSI.sub("", str(text)).split())
+
+
+def seed_arg(text: str) -> int:
+    """argparse type of a seed: an integer >= 0 (numpy's generators refuse negative seeds)."""
+    value = _int_arg(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type of a count (threads, epochs, workers): an integer >= 1."""
+    value = _int_arg(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _int_arg(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def figure_formats() -> tuple[str, ...]:
+    """File extensions matplotlib can write (``png``, ``pdf``, ``svg``, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase  # noqa: PLC0415
+
+    return tuple(sorted(FigureCanvasBase.get_supported_filetypes()))
+
+
+def check_figure_file(path: str | Path, what: str = "--out") -> Path:
+    """:func:`check_output_file` plus an extension matplotlib can write."""
+    path = check_output_file(path, what)
+    formats = figure_formats()
+    if path.suffix.lower().lstrip(".") not in formats:
+        kind = path.suffix or "a name without an extension"
+        raise ConfigurationError(
+            f"{what} {path}: matplotlib cannot write a figure as {kind}; use one of ."
+            + ", .".join(formats)
+        )
+    return path
+
+
+def check_json_option(path: str | None) -> None:
+    """Check ``--json PATH`` (when given) before the work starts."""
     if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+        check_output_file(path, "--json")
+
+
+def write_json(path: str | None, data: dict) -> None:
+    """Write a JSON summary (``--json PATH``) atomically, with sorted keys; no-op for None."""
+    if path:
+        text = json.dumps(data, indent=2, sort_keys=True) + "\n"
+        atomic_write(path, lambda f: f.write(text.encode()))
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from asv.dataset import GenerationConfig, generate
+    from asv.dataset import GenerationConfig, check_dataset_dir, generate
 
+    check_dataset_dir(args.out)
+    check_json_option(args.json)
     config = GenerationConfig(n_train=args.n_train, n_test=args.n_test, seed=args.seed)
     manifest = generate(args.out, config, workers=args.workers, progress=not args.no_progress)
     for split, info in manifest["splits"].items():
@@ -42,6 +121,8 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    check_figure_file(args.out)
+    check_json_option(args.json)
     from asv.plotting import plot_episode
 
     if args.data:
@@ -75,16 +156,30 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line error of every other bad input (``--help`` shows usage)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"asvdock: error: {self.prog}: {one_line(message)} (see --help)\n")
+
+
+def _count(text: str) -> int:
+    value = _int_arg(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="asvdock", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="asvdock", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     gen = sub.add_parser("generate", help="record RRT*+PD expert demonstrations")
-    gen.add_argument("--out", required=True, help="dataset directory")
-    gen.add_argument("--n-train", type=int, default=500)
-    gen.add_argument("--n-test", type=int, default=50)
-    gen.add_argument("--seed", type=int, default=0)
-    gen.add_argument("--workers", type=int, default=1)
+    gen.add_argument("--out", required=True, help="dataset directory (new, empty or a dataset)")
+    gen.add_argument("--n-train", type=_count, default=500)
+    gen.add_argument("--n-test", type=_count, default=50)
+    gen.add_argument("--seed", type=seed_arg, default=0)
+    gen.add_argument("--workers", type=positive_int, default=1)
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     gen.set_defaults(func=_generate)
@@ -92,10 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="draw a scenario with the expert's path and trajectory")
     src = plot.add_mutually_exclusive_group(required=True)
     src.add_argument("--data", help="dataset directory to take a demonstration from")
-    src.add_argument("--seed", type=int, help="draw a fresh scenario and fly the expert in it")
+    src.add_argument("--seed", type=seed_arg, help="draw a fresh scenario and fly the expert in it")
     plot.add_argument("--split", default="test", choices=("train", "test"))
     plot.add_argument("--index", type=int, default=0)
-    plot.add_argument("--out", required=True, help="PNG file to write")
+    plot.add_argument("--out", required=True, help="figure file to write (.png, .pdf, .svg ...)")
     plot.add_argument("--json", help="write a summary here")
     plot.set_defaults(func=_plot)
     for name in COMMAND_MODULES:
@@ -104,13 +199,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``asvdock`` with ``argv``; returns the exit status (0, 2 bad input, 130 Ctrl-C)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2, its line already printed)
+        return int(exc.code or 0)
     try:
         return int(args.func(args))
     except AsvError as exc:
-        print(f"asvdock: error: {exc}", file=sys.stderr)
+        print(f"asvdock: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("asvdock: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

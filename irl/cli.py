@@ -6,7 +6,14 @@ import argparse
 import dataclasses
 import time
 
-from asv.cli import write_json
+from asv.cli import (
+    check_figure_file,
+    check_json_option,
+    check_output_file,
+    positive_int,
+    seed_arg,
+    write_json,
+)
 from asv.errors import ConfigurationError
 
 
@@ -19,9 +26,9 @@ def register(sub) -> None:
     tr.add_argument(
         "--variant", default="two-stage", help="two-stage, env-only, one-stage or linear"
     )
-    tr.add_argument("--epochs", type=int, default=None, help="default: TrainConfig's")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    tr.add_argument("--epochs", type=positive_int, default=None, help="default: TrainConfig's")
+    tr.add_argument("--seed", type=seed_arg, default=0)
+    tr.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     tr.add_argument("--json", help="write the training summary here")
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(func=_train)
@@ -34,16 +41,18 @@ def register(sub) -> None:
         default="",
         help="comma-separated NAME=CHECKPOINT pairs of other trained models (ablations)",
     )
-    ev.add_argument("--rollouts", type=int, default=20, help="policy rollouts per sample")
-    ev.add_argument("--seed", type=int, default=0, help="seed of the validation split")
-    ev.add_argument("--threads", type=int, default=2)
+    ev.add_argument("--rollouts", type=positive_int, default=20, help="policy rollouts per sample")
+    ev.add_argument("--seed", type=seed_arg, default=0, help="seed of the validation split")
+    ev.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     ev.add_argument("--json", help="write the table here")
     ev.set_defaults(func=_evaluate)
 
     fig = sub.add_parser(
         "reward-figure", help="environment map, reward map and SVF for chosen states"
     )
-    fig.add_argument("--seed", type=int, default=None, help="scenario seed (default: a preset)")
+    fig.add_argument(
+        "--seed", type=seed_arg, default=None, help="scenario seed (default: a preset)"
+    )
     fig.add_argument(
         "--case",
         default="all",
@@ -53,12 +62,14 @@ def register(sub) -> None:
     )
     fig.add_argument("--state", default=None, help="x,y,psi[,u,v,r] instead of a case")
     fig.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
-    fig.add_argument("--out", required=True, help="PNG file")
+    fig.add_argument("--out", required=True, help="figure file (.png, .pdf, .svg ...)")
     fig.add_argument("--json", help="write a summary here")
     fig.set_defaults(func=_figure)
 
 
 def _train(args: argparse.Namespace) -> int:
+    check_output_file(args.out, "--out")
+    check_json_option(args.json)
     import torch
 
     from asv.dataset import load, load_manifest
@@ -71,7 +82,7 @@ def _train(args: argparse.Namespace) -> int:
     config = dataclasses.replace(
         base,
         network=dataclasses.replace(base.network, variant=args.variant),
-        epochs=args.epochs or base.epochs,
+        epochs=base.epochs if args.epochs is None else args.epochs,
         seed=args.seed,
     )
     manifest = load_manifest(args.data)
@@ -87,7 +98,7 @@ def _train(args: argparse.Namespace) -> int:
             "feature_seconds": feature_s,
             "total_seconds": time.perf_counter() - t0,
             "command": f"asvdock train --data DATA --out {args.out} --variant {args.variant}"
-            f" --seed {args.seed}" + (f" --epochs {args.epochs}" if args.epochs else ""),
+            f" --seed {args.seed}" + ("" if args.epochs is None else f" --epochs {args.epochs}"),
         }
     )
     model.info = info
@@ -114,6 +125,8 @@ def _parse_baselines(text: str) -> dict[str, str]:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    check_json_option(args.json)
+    baselines = _parse_baselines(args.baselines)
     import torch
 
     from asv.dataset import load
@@ -124,7 +137,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     main = load_model(args.model)
     models = {"two-stage (this model)": main}
-    for name, path in _parse_baselines(args.baselines).items():
+    for name, path in baselines.items():
         models[name] = load_model(path, grid=main.grid)
     cfg = TrainConfig(seed=args.seed)
     # The hand-crafted baseline picks its weights on the same validation demonstrations the
@@ -157,10 +170,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _figure(args: argparse.Namespace) -> int:
-    from irl.figures import reward_figure
+    check_figure_file(args.out)
+    check_json_option(args.json)
+    from irl.figures import parse_state, reward_figure
 
+    state = None if args.state is None else parse_state(args.state)
     summary = reward_figure(
-        args.out, seed=args.seed, case=args.case, state=args.state, model_path=args.model
+        args.out, seed=args.seed, case=args.case, state=state, model_path=args.model
     )
     print(f"wrote {args.out}")
     write_json(args.json, summary)

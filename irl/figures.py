@@ -82,25 +82,48 @@ def _panel(ax, image, xs, ys, title, cmap, log=False):
     plt.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
 
 
+def parse_state(text: str) -> np.ndarray:
+    """A vessel state (6,) from ``"x,y,psi"`` or ``"x,y,psi,u,v,r"`` (SI units; u, v, r = 0).
+
+    Raises
+    ------
+    ConfigurationError
+        Not 3 or 6 comma-separated finite numbers.
+    """
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (3, 6) or not all(math.isfinite(v) for v in values):
+        raise ConfigurationError(
+            f"--state wants 3 or 6 finite numbers x,y,psi[,u,v,r] (m, rad, m/s, rad/s), "
+            f"got {text!r}"
+        )
+    return np.array(values + [0.0] * (6 - len(values)))
+
+
 def reward_figure(
     out: str | Path,
     seed: int | None = None,
     case: str = "all",
-    state: str | None = None,
+    state: str | np.ndarray | None = None,
     model_path: str | None = None,
     model: RewardModel | None = None,
 ) -> dict:
-    """Draw environment / reward / SVF rows for the chosen states; returns a summary."""
-    model = model or load_model(model_path)
+    """Draw environment / reward / SVF rows for the chosen states; returns a summary.
+
+    ``state`` (a (6,) or (3,) array, or its text for :func:`parse_state`) replaces the cases.
+    """
+    if isinstance(state, str):
+        state = parse_state(state)
+    elif state is not None:
+        state = parse_state(",".join(str(float(v)) for v in np.ravel(state)))
     seed = preset_seed() if seed is None else seed
     scenario = make_scenario(seed)
+    model = model or load_model(model_path)
     rows = []
     if state is not None:
-        values = [float(v) for v in state.split(",")]
-        if len(values) not in (3, 6):
-            raise ConfigurationError(f"--state wants x,y,psi or x,y,psi,u,v,r, got {state!r}")
-        st = np.array(values + [0.0] * (6 - len(values)))
-        rows.append(("state", st, None))
+        rows.append(("state", state, None))
     else:
         for name in CASES if case == "all" else (case,):
             st, hist = case_state(scenario, name)

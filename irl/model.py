@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pickle
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -206,7 +208,16 @@ def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> 
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a bad file
-        raise ConfigurationError(f"{path}: not a readable checkpoint ({exc})") from exc
+        # torch's text runs over many lines with terminal colour codes, and for a file that
+        # is not plain tensors it suggests loading untrusted pickles: say what it means.
+        if isinstance(exc, pickle.UnpicklingError):
+            why = "not a torch file of tensors and plain data"
+        else:
+            why = f"{type(exc).__name__}: {_first_line(exc)}"
+        raise ConfigurationError(
+            f"{path}: not a readable reward model checkpoint ({why}); pass a file written by "
+            "asvdock train"
+        ) from exc
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ConfigurationError(f"{path}: not an asv-docking reward model")
     if payload.get("version") != CHECKPOINT_VERSION:
@@ -248,6 +259,16 @@ def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRe
         float(payload["discount"]),
         payload.get("info"),
     )
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+
+def _first_line(exc: BaseException, limit: int = 160) -> str:
+    """The first non-blank line of ``exc``'s text without ANSI escape codes, at most ``limit``."""
+    lines = [ln.strip() for ln in _ANSI.sub("", str(exc)).splitlines() if ln.strip()]
+    text = lines[0] if lines else "no message"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _plain(info: dict) -> dict:

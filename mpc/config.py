@@ -467,7 +467,15 @@ def load_spec(path: str | Path) -> ControllerSpec:
     if not path.is_file():
         raise ConfigurationError(f"{path}: no such controller config file")
     suffix = path.suffix.lower()
-    text = path.read_text()
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigurationError(
+            f"{path}: not a text file (byte {exc.start} is not UTF-8); controller configs are "
+            "TOML or YAML text"
+        ) from exc
+    except OSError as exc:
+        raise ConfigurationError(f"{path}: cannot read ({exc.strerror or exc})") from exc
     if suffix == ".toml":
         try:
             data = tomllib.loads(text)
