@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,29 +90,61 @@ class HarbourConfig:
     spawn_max_tries: int = 2000  # rejection-sampling attempts before giving up
 
     def __post_init__(self) -> None:
-        n_bays = 2 * self.n_bays_per_side
+        def fail(name: str, rule: str) -> ConfigurationError:
+            return ConfigurationError(
+                f"HarbourConfig.{name} must be {rule}, got {getattr(self, name)!r}"
+            )
+
+        for name in ("n_bays_per_side", "n_occupied", "spawn_max_tries"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise fail(name, "an integer")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise fail(f.name, "a number")
+            if not math.isfinite(value):
+                raise fail(f.name, "finite")
         if self.n_bays_per_side < 1:
-            raise ConfigurationError(f"n_bays_per_side must be >= 1, got {self.n_bays_per_side}")
-        for name in ("bay_width", "bay_depth", "waterway_width", "pier_width", "wall_thickness"):
+            raise fail("n_bays_per_side", ">= 1")
+        if self.spawn_max_tries < 1:
+            raise fail("spawn_max_tries", ">= 1")
+        for name in (
+            "bay_width",
+            "bay_depth",
+            "waterway_width",
+            "pier_width",
+            "wall_thickness",
+            "moored_length",
+            "moored_beam",
+        ):
             if getattr(self, name) <= 0:
-                raise ConfigurationError(f"{name} must be positive, got {getattr(self, name)}")
+                raise fail(name, "> 0 m")
+        for name in ("end_margin", "spawn_x_margin", "spawn_clearance"):
+            if getattr(self, name) < 0:
+                raise fail(name, ">= 0 m")
+        n_bays = 2 * self.n_bays_per_side
         if not 0 <= self.n_occupied <= n_bays - 1:
             raise ConfigurationError(
-                f"n_occupied={self.n_occupied} leaves no free bay: at most {n_bays - 1} of "
-                f"{n_bays} bays can be occupied"
+                f"HarbourConfig.n_occupied={self.n_occupied} leaves no free bay: at most "
+                f"{n_bays - 1} of {n_bays} bays can be occupied"
             )
         if self.moored_length >= self.bay_depth or self.moored_beam >= self.bay_width:
             raise ConfigurationError(
-                f"moored vessel {self.moored_length} m x {self.moored_beam} m does not fit a "
-                f"{self.bay_depth} m deep, {self.bay_width} m wide bay"
+                f"HarbourConfig: moored vessel {self.moored_length} m x {self.moored_beam} m "
+                f"does not fit a {self.bay_depth} m deep, {self.bay_width} m wide bay"
             )
         if self.spawn_y_half_width <= 0 or self.spawn_y_half_width >= self.waterway_width / 2:
-            raise ConfigurationError(
-                f"spawn_y_half_width={self.spawn_y_half_width} must lie in (0, "
-                f"{self.waterway_width / 2}) to stay in the waterway"
+            raise fail(
+                "spawn_y_half_width",
+                f"in (0, {self.waterway_width / 2}) m to stay in the waterway",
             )
-        if self.spawn_clearance < 0 or self.spawn_max_tries < 1:
-            raise ConfigurationError("spawn_clearance must be >= 0 and spawn_max_tries >= 1")
+        if 2 * self.spawn_x_margin >= self.row_length:
+            raise ConfigurationError(
+                f"HarbourConfig: spawn x range [{self.spawn_x_margin}, "
+                f"{self.row_length - self.spawn_x_margin}] is empty (spawn_x_margin="
+                f"{self.spawn_x_margin} m of a {self.row_length} m row)"
+            )
 
     @property
     def n_bays(self) -> int:
@@ -299,10 +332,12 @@ def make_scenario(
     Raises
     ------
     ConfigurationError
-        The vessel is longer than a bay is deep or wider than a bay is wide.
+        A negative seed, or the vessel is longer than a bay is deep or wider than a bay is wide.
     ScenarioError
         No spawn pose with the required clearance was found in ``spawn_max_tries`` draws.
     """
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ConfigurationError(f"a scenario seed must be an integer >= 0, got {seed!r}")
     config = config or HarbourConfig()
     if vessel.length >= config.bay_depth or vessel.beam >= config.bay_width:
         raise ConfigurationError(
@@ -320,8 +355,6 @@ def make_scenario(
     union = shapely.union_all([o.polygon for o in obstacles])
     shapely.prepare(union)
     x_lo, x_hi = config.spawn_x_margin, config.row_length - config.spawn_x_margin
-    if x_hi <= x_lo:
-        raise ConfigurationError(f"spawn x range [{x_lo}, {x_hi}] is empty")
     spawn = None
     for _ in range(config.spawn_max_tries):
         pose = (

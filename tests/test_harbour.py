@@ -312,6 +312,50 @@ def test_invalid_harbour_config_raises(kwargs):
         HarbourConfig(**kwargs)
 
 
+FLOAT_FIELDS = [
+    f.name for f in dataclasses.fields(HarbourConfig) if isinstance(getattr(CFG, f.name), float)
+]
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("name", FLOAT_FIELDS)
+def test_non_finite_harbour_field_is_refused_by_name(name, value):
+    """NaN and inf must not reach shapely/GEOS: every float field is checked, by name."""
+    with pytest.raises(ConfigurationError, match=rf"HarbourConfig\.{name} must be finite"):
+        HarbourConfig(**{name: value})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"end_margin": -5.0}, "end_margin"),
+        ({"moored_length": -2.0}, "moored_length"),
+        ({"moored_beam": 0.0}, "moored_beam"),
+        ({"spawn_x_margin": -1.0}, "spawn_x_margin"),
+        ({"pier_width": -0.4}, "pier_width"),
+        ({"wall_thickness": 0.0}, "wall_thickness"),
+        ({"n_bays_per_side": 2.5}, "n_bays_per_side"),
+        ({"n_occupied": True}, "n_occupied"),
+        ({"spawn_max_tries": "10"}, "spawn_max_tries"),
+    ],
+)
+def test_harbour_field_of_wrong_sign_or_type_is_refused_by_name(kwargs, field):
+    with pytest.raises(ConfigurationError, match=rf"HarbourConfig\.{field}"):
+        HarbourConfig(**kwargs)
+
+
+def test_zero_end_margin_is_a_legal_closed_basin():
+    """end_margin = 0 puts the end walls at the outer piers: legal, and still closed."""
+    scenario = make_scenario(0, HarbourConfig(end_margin=0.0))
+    assert scenario.in_collision((-0.2, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "3"])
+def test_bad_scenario_seed_is_refused(seed):
+    with pytest.raises(ConfigurationError, match="seed"):
+        make_scenario(seed)
+
+
 def test_empty_spawn_x_range_raises():
     with pytest.raises(ConfigurationError, match="spawn x range"):
         make_scenario(0, HarbourConfig(spawn_x_margin=8.0))
