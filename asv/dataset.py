@@ -6,43 +6,61 @@ Layout of a dataset directory::
     DIR/test.npz
     DIR/manifest.json  schema version, seed, counts by outcome, planner, parameters, wall time
 
-Each split file holds the trajectories concatenated along time with offsets, and a JSON header
-(``header.json`` entry) with the file's magic, schema version, split name and, per
-demonstration, the full scenario geometry (so a demonstration can be used without the code
-that drew it), outcome, attempt and seed.
+Each split file holds the trajectories concatenated along time with offsets (``t``, ``eta``,
+``nu``, ``tau`` the applied force, ``tau_cmd`` the force the expert commanded before the
+plant's saturation, ``path``), and a JSON header (``header.json`` entry) with the file's magic,
+schema version, split name, the dataset's seed and configuration fingerprint
+(``config_sha256``) and, per demonstration, the full scenario geometry (so a demonstration can
+be used without the code that drew it), outcome, attempt and seed.
+
+Files that cannot be mixed: :func:`generate` writes the whole dataset into a fresh hidden
+directory beside ``DIR`` and renames it into place, so a kill or a full disk leaves the old
+dataset (or none), never splits of two runs; :func:`load` checks each split's header against
+``manifest.json`` (schema, seed, fingerprint, count) and refuses a file from another dataset.
 
 Seeds. Demonstration ``i`` of split ``s`` uses the scenario seed
 ``SeedSequence([seed, SPLIT_IDS[s], i, attempt])``; ``attempt`` starts at 0 and grows only when
 the planner finds no path (then the scenario is resampled and the failure counted). Work items
 are independent, so the bytes of the split files do not depend on ``--workers``; zip entries
 carry a fixed timestamp. Only ``manifest.json`` records wall time and the worker count.
+
+Schema versions: 2 added ``tau_cmd`` and the seed/fingerprint check; version 1 files are
+refused with a message to regenerate them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import json
+import os
+import shutil
+import tempfile
 import time
 import zipfile
+import zlib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from asv.atomic import atomic_write
-from asv.errors import DatasetError
+from asv.atomic import atomic_write, check_output_dir
+from asv.errors import ConfigurationError, DatasetError
 from asv.expert import RrtStarPdExpert
 from asv.harbour import HarbourConfig, Scenario, make_scenario, scenario_from_dict, scenario_to_dict
 from asv.planner import PlannerConfig
 from asv.sim import Episode, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselParams
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MAGIC = "asv-docking-demonstrations"
 SPLIT_IDS = {"train": 0, "test": 1}
-_ARRAYS = ("t", "eta", "nu", "tau")
+#: The files of a dataset directory (anything else there makes :func:`generate` refuse it).
+DATASET_FILES = ("train.npz", "test.npz", "manifest.json")
+_ARRAYS = ("t", "eta", "nu", "tau", "tau_cmd")
+_WIDTH = {"t": 1, "eta": 3, "nu": 3, "tau": 3, "tau_cmd": 3, "path": 2}
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
@@ -54,11 +72,12 @@ class Demonstration:
     t: np.ndarray  # (N+1,) s
     eta: np.ndarray  # (N+1, 3) x, y (m), psi (rad)
     nu: np.ndarray  # (N+1, 3) u, v (m/s), r (rad/s)
-    tau: np.ndarray  # (N, 3) applied force
+    tau: np.ndarray  # (N, 3) applied force, N and N m (after the plant's saturation)
     path: np.ndarray  # (P, 2) RRT* path with the final approach, m
     outcome: str
     index: int  # position in the split
     attempt: int  # how many planner failures were resampled before this one
+    tau_cmd: np.ndarray | None = None  # (N, 3) force the expert commanded, before saturation
 
 
 @dataclass(frozen=True)
@@ -80,6 +99,13 @@ class GenerationConfig:
                 f"n_train={self.n_train}, n_test={self.n_test} must be >= 0 and "
                 f"max_attempts={self.max_attempts} >= 1"
             )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise DatasetError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+    def fingerprint(self) -> str:
+        """SHA-256 of everything the split files' contents depend on (not the worker count)."""
+        data = json.dumps(dataclasses.asdict(self), sort_keys=True, default=str)
+        return hashlib.sha256(data.encode()).hexdigest()
 
 
 def scenario_seed(seed: int, split: str, index: int, attempt: int = 0) -> int:
@@ -121,6 +147,7 @@ def _pack(episode: Episode, scenario: Scenario, index: int, attempt: int) -> dic
         "eta": episode.eta,
         "nu": episode.nu,
         "tau": episode.tau,
+        "tau_cmd": episode.tau_cmd,
         "path": episode.path if episode.path is not None else np.zeros((0, 2)),
     }
 
@@ -131,7 +158,7 @@ def _write_split(path: Path, split: str, records: list[dict], config: Generation
         parts = [np.asarray(r[key], dtype=np.float64) for r in records]
         lengths = np.array([len(p) for p in parts], dtype=np.int64)
         arrays[f"{key}_offsets"] = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-        width = 2 if key == "path" else (1 if key == "t" else 3)
+        width = _WIDTH[key]
         shape = (0,) if width == 1 else (0, width)
         arrays[key] = np.concatenate(parts) if parts else np.zeros(shape)
     header = {
@@ -140,6 +167,7 @@ def _write_split(path: Path, split: str, records: list[dict], config: Generation
         "split": split,
         "count": len(records),
         "seed": config.seed,
+        "config_sha256": config.fingerprint(),
         "demonstrations": [r["meta"] for r in records],
     }
 
@@ -169,19 +197,25 @@ def generate(
     Parameters
     ----------
     out_dir : path
-        Directory to write ``train.npz``, ``test.npz`` and ``manifest.json`` into.
+        Directory of the dataset (``train.npz``, ``test.npz``, ``manifest.json``): new, empty,
+        or an earlier dataset, which is replaced as a whole once the new one is complete.
     config : GenerationConfig, optional
     workers : int
         Worker processes; the split files are byte-identical for any value.
     progress : bool
         Show a progress bar (tqdm, on stderr).
+
+    Raises
+    ------
+    ConfigurationError
+        ``out_dir`` cannot take a dataset (see :func:`check_dataset_dir`); checked first.
     """
     from tqdm import tqdm
 
     config = config or GenerationConfig()
     if workers < 1:
         raise DatasetError(f"workers must be >= 1, got {workers}")
-    out = Path(out_dir)
+    out = check_dataset_dir(out_dir)
     start = time.perf_counter()
     jobs = [(config, "train", i) for i in range(config.n_train)]
     jobs += [(config, "test", i) for i in range(config.n_test)]
@@ -201,37 +235,96 @@ def generate(
     bar.close()
 
     manifest_splits = {}
-    for split, n in (("train", config.n_train), ("test", config.n_test)):
-        part = results[:n] if split == "train" else results[config.n_train :]
-        records = [r for r, _ in part]
-        _write_split(out / f"{split}.npz", split, records, config)
-        outcomes = Counter(r["meta"]["outcome"] for r in records)
-        failures = Counter(f for _, fails in part for f in fails)
-        manifest_splits[split] = {
-            "file": f"{split}.npz",
-            "count": len(records),
-            "outcomes": dict(sorted(outcomes.items())),
-            "planner_failures": int(failures.get("planner_failure", 0)),
-            "resampled_scenarios": int(sum(len(f) for _, f in part)),
-            "docked_fraction": (outcomes.get("docked", 0) / len(records)) if records else None,
+    check_dataset_dir(out)  # again: the directory may have changed during the long run
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+    try:
+        for split, n in (("train", config.n_train), ("test", config.n_test)):
+            part = results[:n] if split == "train" else results[config.n_train :]
+            records = [r for r, _ in part]
+            _write_split(tmp / f"{split}.npz", split, records, config)
+            outcomes = Counter(r["meta"]["outcome"] for r in records)
+            failures = Counter(f for _, fails in part for f in fails)
+            manifest_splits[split] = {
+                "file": f"{split}.npz",
+                "count": len(records),
+                "outcomes": dict(sorted(outcomes.items())),
+                "planner_failures": int(failures.get("planner_failure", 0)),
+                "resampled_scenarios": int(sum(len(f) for _, f in part)),
+                "docked_fraction": (outcomes.get("docked", 0) / len(records)) if records else None,
+            }
+        manifest = {
+            "magic": MAGIC,
+            "schema_version": SCHEMA_VERSION,
+            "seed": config.seed,
+            "config_sha256": config.fingerprint(),
+            "splits": manifest_splits,
+            "planner": {"name": "RRTstar", "library": "ompl", **dataclasses.asdict(config.planner)},
+            "vessel": dataclasses.asdict(config.vessel),
+            "harbour": dataclasses.asdict(config.harbour),
+            "plant": dataclasses.asdict(config.plant),
+            "workers": workers,
+            "wall_time_s": round(time.perf_counter() - start, 3),
         }
-    manifest = {
-        "magic": MAGIC,
-        "schema_version": SCHEMA_VERSION,
-        "seed": config.seed,
-        "splits": manifest_splits,
-        "planner": {"name": "RRTstar", "library": "ompl", **dataclasses.asdict(config.planner)},
-        "vessel": dataclasses.asdict(config.vessel),
-        "harbour": dataclasses.asdict(config.harbour),
-        "plant": dataclasses.asdict(config.plant),
-        "workers": workers,
-        "wall_time_s": round(time.perf_counter() - start, 3),
-    }
-    atomic_write(
-        out / "manifest.json",
-        lambda f: f.write(json.dumps(manifest, indent=2, sort_keys=True).encode()),
-    )
+        atomic_write(
+            tmp / "manifest.json",
+            lambda f: f.write(json.dumps(manifest, indent=2, sort_keys=True).encode()),
+        )
+        _move_into_place(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     return manifest
+
+
+def check_dataset_dir(out_dir: str | Path) -> Path:
+    """Check, before any work, that a dataset can be written to ``out_dir``; its absolute path.
+
+    It must be a new directory, an empty one or an earlier dataset (only
+    :data:`DATASET_FILES`), whose parent can be written (the new dataset is assembled beside
+    it), and not the current directory or one above it (it is replaced as a whole).
+
+    Raises
+    ------
+    ConfigurationError
+        With the reason and what to give instead.
+    """
+    out = Path(os.path.abspath(out_dir))
+    check_output_dir(out, "dataset directory")
+    check_output_dir(out.parent, "dataset directory's parent")
+    cwd = Path.cwd()
+    if out == cwd or out in cwd.parents:
+        raise ConfigurationError(
+            f"dataset directory {out_dir}: is the current directory or above it; a dataset "
+            "directory is replaced as a whole, so name a new one (for example data/demos)"
+        )
+    if out.is_dir():
+        others = sorted(p.name for p in out.iterdir() if p.name not in DATASET_FILES)
+        if others:
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            raise ConfigurationError(
+                f"dataset directory {out_dir}: holds files that are not a dataset's ({shown}); "
+                "give a new or empty directory, or an earlier dataset to replace"
+            )
+    return out
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """Rename the complete dataset ``tmp`` to ``out``, replacing an earlier dataset there.
+
+    Each step is a rename, so ``out`` is at every moment the old dataset, nothing, or the new
+    one; the old one is deleted only when the new one is in place.
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private
+    if out.is_dir() and any(out.iterdir()):
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
+        os.replace(out, old)  # onto the empty directory just made
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)  # a missing or empty directory
 
 
 def load(directory: str | Path, split: str) -> list[Demonstration]:
@@ -240,14 +333,16 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
     Raises
     ------
     DatasetError
-        One line naming the file: missing, truncated, foreign, of an unknown schema version,
-        or with inconsistent contents.
+        One line naming the file: missing, truncated, corrupt, foreign, of an unknown schema
+        version, from another dataset than the directory's manifest, or with inconsistent
+        contents.
     """
     if split not in SPLIT_IDS:
         raise DatasetError(f"unknown split {split!r}; known: {sorted(SPLIT_IDS)}")
     path = Path(directory) / f"{split}.npz"
     if not path.is_file():
         raise DatasetError(f"{path}: no such dataset file")
+    manifest = load_manifest(directory)
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
@@ -260,8 +355,9 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
             if version != SCHEMA_VERSION:
                 raise DatasetError(
                     f"{path}: schema version {version!r} is not supported (this code reads "
-                    f"version {SCHEMA_VERSION})"
+                    f"version {SCHEMA_VERSION}); regenerate it with asvdock generate"
                 )
+            _check_against_manifest(path, header, manifest, split)
             arrays = {}
             for key in (*_ARRAYS, "path"):
                 for name in (key, f"{key}_offsets"):
@@ -270,18 +366,35 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
                     arrays[name] = np.lib.format.read_array(
                         io.BytesIO(zf.read(f"{name}.npy")), allow_pickle=False
                     )
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, json.JSONDecodeError) as exc:
-        if isinstance(exc, DatasetError):
-            raise
-        raise DatasetError(f"{path}: corrupt or truncated ({type(exc).__name__}: {exc})") from exc
+    except DatasetError:
+        raise
+    # What a damaged zip raises: a bad CRC or directory (BadZipFile), a damaged deflate
+    # stream (zlib.error), a damaged compression-method field (NotImplementedError), a cut
+    # file (EOFError, OSError), damaged .npy or JSON headers (ValueError and its subclasses).
+    except (
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+        EOFError,
+        OSError,
+        ValueError,
+    ) as exc:
+        raise DatasetError(
+            f"{path}: corrupt or truncated ({type(exc).__name__}: {exc}); regenerate it"
+        ) from exc
     metas = header.get("demonstrations", [])
     if header.get("split") != split or header.get("count") != len(metas):
         raise DatasetError(f"{path}: header does not match split {split!r} or its count")
     for key in (*_ARRAYS, "path"):
-        offsets = arrays[f"{key}_offsets"]
+        data, offsets = arrays[key], arrays[f"{key}_offsets"]
+        shape = (-1,) if _WIDTH[key] == 1 else (-1, _WIDTH[key])
+        if data.ndim != len(shape) or (len(shape) == 2 and data.shape[1] != shape[1]):
+            raise DatasetError(f"{path}: array {key!r} has shape {data.shape}, not {shape}")
         if (
-            len(offsets) != len(metas) + 1
-            or offsets[-1] != len(arrays[key])
+            offsets.ndim != 1
+            or len(offsets) != len(metas) + 1
+            or offsets[0] != 0
+            or offsets[-1] != len(data)
             or np.any(np.diff(offsets) < 0)
         ):
             raise DatasetError(f"{path}: offsets of {key!r} do not match the data")
@@ -306,17 +419,39 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
     return demos
 
 
+def _check_against_manifest(path: Path, header: dict, manifest: dict, split: str) -> None:
+    """Refuse a split file that is not the one the directory's manifest describes."""
+    for key in ("seed", "config_sha256"):
+        if header.get(key) != manifest.get(key):
+            raise DatasetError(
+                f"{path}: belongs to another dataset than {path.parent / 'manifest.json'} "
+                f"({key} {header.get(key)!r} in the file, {manifest.get(key)!r} in the "
+                "manifest); regenerate the dataset"
+            )
+    expected = manifest.get("splits", {}).get(split, {}).get("count")
+    if header.get("count") != expected:
+        raise DatasetError(
+            f"{path}: holds {header.get('count')!r} demonstrations, the manifest says "
+            f"{expected!r}; regenerate the dataset"
+        )
+
+
 def load_manifest(directory: str | Path) -> dict:
     """Read and check ``manifest.json`` of a dataset directory."""
     path = Path(directory) / "manifest.json"
     try:
-        manifest = json.loads(path.read_text())
+        manifest = json.loads(path.read_bytes())
     except FileNotFoundError as exc:
-        raise DatasetError(f"{path}: no such file") from exc
+        raise DatasetError(f"{path}: no such file (not a dataset directory?)") from exc
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({exc.strerror or exc})") from exc
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(manifest, dict) or manifest.get("magic") != MAGIC:
         raise DatasetError(f"{path}: not an asv-docking manifest")
     if manifest.get("schema_version") != SCHEMA_VERSION:
-        raise DatasetError(f"{path}: schema version {manifest.get('schema_version')!r} unknown")
+        raise DatasetError(
+            f"{path}: schema version {manifest.get('schema_version')!r} is not supported (this "
+            f"code reads version {SCHEMA_VERSION}); regenerate the dataset with asvdock generate"
+        )
     return manifest

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import asv.dataset
 from asv.dataset import (
     SCHEMA_VERSION,
     GenerationConfig,
@@ -17,7 +18,8 @@ from asv.dataset import (
     load_manifest,
     scenario_seed,
 )
-from asv.errors import DatasetError
+from asv.errors import ConfigurationError, DatasetError
+from asv.planner import PlannerConfig
 from asv.vessel import CYBERSHIP_II
 
 CONFIG = GenerationConfig(n_train=3, n_test=2, seed=11)
@@ -55,7 +57,11 @@ def test_every_demonstration_docked_and_collision_free(dataset_dirs):
             # Footprint against the obstacles at every recorded step, with shapely directly.
             union = sc.obstacle_union
             assert not any(sc.footprint(p).intersects(union) for p in demo.eta)
-            assert np.all(np.abs(demo.tau) <= tau_max + 1e-12)
+            # What the expert COMMANDED, before the plant's saturation (the applied force is
+            # saturated by the plant and would pass whatever the expert asked for).
+            assert demo.tau_cmd.shape == demo.tau.shape
+            assert np.all(np.abs(demo.tau_cmd) <= tau_max + 1e-12)
+            assert np.array_equal(demo.tau, np.clip(demo.tau_cmd, -tau_max, tau_max))
             assert len(demo.t) == len(demo.eta) == len(demo.nu) == len(demo.tau) + 1
             assert np.allclose(demo.path[0], sc.spawn[:2]) and np.allclose(
                 demo.path[-1], sc.target[:2]
@@ -174,3 +180,132 @@ def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
         atomic_write(target, boom)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["manifest.json"]
+
+
+# ----------------------------------------------------------- files that cannot be mixed or lost
+def small(seed: int, **kwargs) -> GenerationConfig:
+    """A dataset that takes a second: one or two demonstrations, a cheap planner."""
+    planner = PlannerConfig(iterations=300)
+    return GenerationConfig(**({"n_train": 2, "n_test": 1} | kwargs), seed=seed, planner=planner)
+
+
+@pytest.fixture(scope="module")
+def two_seeds(tmp_path_factory) -> tuple[Path, Path]:
+    base = tmp_path_factory.mktemp("seeds")
+    generate(base / "a", small(5), progress=False)
+    generate(base / "b", small(6), progress=False)
+    return base / "a", base / "b"
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    dst.mkdir()
+    for name in ("train.npz", "test.npz", "manifest.json"):
+        (dst / name).write_bytes((src / name).read_bytes())
+    return dst
+
+
+def _same(one, two) -> bool:
+    return len(one) == len(two) and all(
+        np.array_equal(a.eta, b.eta) and np.array_equal(a.tau_cmd, b.tau_cmd)
+        for a, b in zip(one, two, strict=True)
+    )
+
+
+def test_a_split_of_another_seed_is_refused_naming_the_file(two_seeds, tmp_path):
+    a, b = two_seeds
+    mixed = _copy(a, tmp_path / "mixed")
+    (mixed / "train.npz").write_bytes((b / "train.npz").read_bytes())
+    with pytest.raises(DatasetError, match=r"train\.npz: belongs to another dataset.*seed 6"):
+        load(mixed, "train")
+    assert len(load(mixed, "test")) == 1  # the split that does belong still loads
+
+
+def test_a_split_of_the_same_seed_but_other_settings_is_refused(two_seeds, tmp_path):
+    a, _ = two_seeds
+    other = tmp_path / "other"
+    generate(other, small(5, n_train=1), progress=False)
+    mixed = _copy(a, tmp_path / "mixed")
+    (mixed / "test.npz").write_bytes((other / "test.npz").read_bytes())
+    with pytest.raises(DatasetError, match=r"test\.npz: belongs to another dataset.*config_sha256"):
+        load(mixed, "test")
+
+
+@pytest.mark.parametrize("crash", [OSError(28, "No space left on device"), KeyboardInterrupt()])
+def test_a_crash_between_the_splits_leaves_the_old_dataset_whole(
+    two_seeds, tmp_path, monkeypatch, crash
+):
+    """Regenerating over a dataset (seed 5) with another seed dies after train.npz: the
+    directory must still be the seed-5 dataset, both splits, and no temporary left behind."""
+    a, _ = two_seeds
+    target = _copy(a, tmp_path / "data")
+    real_write = asv.dataset._write_split
+
+    def dies_on_test(path, split, records, config):
+        if split == "test":
+            raise crash
+        real_write(path, split, records, config)
+
+    monkeypatch.setattr(asv.dataset, "_write_split", dies_on_test)
+    with pytest.raises(type(crash)):
+        generate(target, small(6), progress=False)
+    assert load_manifest(target)["seed"] == 5
+    for split in ("train", "test"):
+        assert _same(load(target, split), load(a, split))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
+
+
+def test_regenerating_replaces_the_whole_dataset(two_seeds, tmp_path):
+    a, b = two_seeds
+    target = _copy(a, tmp_path / "data")
+    generate(target, small(6), progress=False)
+    assert load_manifest(target)["seed"] == 6
+    assert _same(load(target, "train"), load(b, "train"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
+
+
+def test_generate_refuses_a_directory_of_other_files_before_any_work(tmp_path, monkeypatch):
+    (tmp_path / "notes.txt").write_text("mine")
+    monkeypatch.setattr(asv.dataset, "_record_one", lambda job: pytest.fail("work started"))
+    with pytest.raises(ConfigurationError, match="not a dataset"):
+        generate(tmp_path, small(5), progress=False)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_flipped_bytes_are_refused_or_harmless(two_seeds, tmp_path):
+    """A flipped byte anywhere in the first 600 bytes (zip headers, header.json's deflate
+    stream) and at 150 random places after: DatasetError naming the file, or, where the byte
+    does not matter (a zip timestamp), the same data. Never zlib.error or another crash."""
+    a, _ = two_seeds
+    data = _copy(a, tmp_path / "data")
+    good = load(a, "train")
+    original = (a / "train.npz").read_bytes()
+    rng = np.random.default_rng(0)
+    offsets = [*range(600), *rng.integers(600, len(original), 150)]
+    refused = 0
+    for offset in offsets:
+        damaged = bytearray(original)
+        damaged[offset] ^= 0xFF
+        (data / "train.npz").write_bytes(bytes(damaged))
+        try:
+            demos = load(data, "train")
+        except DatasetError as exc:
+            assert "train.npz" in str(exc) and "\n" not in str(exc)
+            refused += 1
+            continue
+        assert _same(demos, good), f"byte {offset} changed the data without an error"
+    assert refused > len(offsets) // 2
+
+
+def test_old_schema_is_refused_with_how_to_fix(two_seeds, tmp_path):
+    a, _ = two_seeds
+    data = _copy(a, tmp_path / "data")
+    manifest = json.loads((data / "manifest.json").read_text())
+    manifest["schema_version"] = 1
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match="schema version 1 .*regenerate"):
+        load(data, "train")
+
+
+def test_negative_seed_is_refused():
+    with pytest.raises(DatasetError, match="seed"):
+        GenerationConfig(seed=-1)
