@@ -231,20 +231,32 @@ def _turn_profile(angle, duration, times, cfg):
     return done / abs(angle)
 
 
-def _arc_length_at(times, s, v):
+def _arc_length_at(times, s, v, max_accel):
     """Arc length reached at ``times`` under the speed profile ``v`` sampled at ``s``.
 
     Between samples the acceleration is constant, a_k = (v_{k+1}^2 - v_k^2) / (2 ds_k), so
     s(t) = s_k + v_k tau + a_k tau^2 / 2 exactly: a linear interpolation of position over time
     would put velocity steps (and force spikes) where the vessel starts from rest.
+
+    An interval with the vessel at rest at both ends (two stops closer than one sample
+    spacing) has no such profile (its time would be ds / 0): it is a rest-to-rest hop,
+    ``max_accel`` for the first half of ``2 sqrt(ds / max_accel)`` and braking for the second
+    (peak speed ``sqrt(max_accel ds)``).
     """
     ds = np.diff(s)
-    dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-12)
+    v_sum = v[:-1] + v[1:]
+    hop = v_sum <= 0.0
+    dt = np.where(hop, 2 * np.sqrt(ds / max_accel), 2 * ds / np.where(hop, 1.0, v_sum))
     t_knots = np.concatenate([[0.0], np.cumsum(dt)])
     accel = (v[1:] ** 2 - v[:-1] ** 2) / (2 * np.maximum(ds, 1e-12))
     k = np.clip(np.searchsorted(t_knots, times, side="right") - 1, 0, len(ds) - 1)
     tau = np.clip(times - t_knots[k], 0.0, dt[k])
-    return np.minimum(s[k] + v[k] * tau + 0.5 * accel[k] * tau**2, s[-1]), float(t_knots[-1])
+    cruise = s[k] + v[k] * tau + 0.5 * accel[k] * tau**2
+    rest = dt[k] - tau
+    hopped = s[k] + np.where(
+        tau <= 0.5 * dt[k], 0.5 * max_accel * tau**2, ds[k] - 0.5 * max_accel * rest**2
+    )
+    return np.minimum(np.where(hop[k], hopped, cruise), s[-1]), float(t_knots[-1])
 
 
 def _timed_samples(start_heading, pieces, cfg):
@@ -277,9 +289,9 @@ def _timed_samples(start_heading, pieces, cfg):
         turn_to(tangent[i0], pos[i0])
         seg = slice(i0, i1 + 1)
         s_seg = s[seg] - s[i0]
-        _, duration = _arc_length_at(np.zeros(1), s_seg, v[seg])
+        _, duration = _arc_length_at(np.zeros(1), s_seg, v[seg], cfg.max_accel)
         tt = np.append(np.arange(cfg.dt, duration, cfg.dt), duration)
-        s_t, _ = _arc_length_at(tt, s_seg, v[seg])
+        s_t, _ = _arc_length_at(tt, s_seg, v[seg], cfg.max_accel)
         times.append(clock + tt)
         xs.append(np.interp(s_t, s_seg, pos[seg, 0]))
         ys.append(np.interp(s_t, s_seg, pos[seg, 1]))
