@@ -13,11 +13,18 @@ keys (SI units; ``null`` where undefined):
 
 ``outcome``, ``docked``, ``time_to_dock_s`` (null unless docked), ``duration_s``,
 ``final_pos_err_m``, ``final_heading_err_deg``, ``final_speed_mps``, ``energy`` (integral of
-``|tau|^2 dt`` of the applied force, N^2 s), ``steps``, ``solver_failures``, ``max_iter_steps``,
-``fallback_plan_steps``, ``fallback_brake_steps``, ``solve_ms_median``, ``solve_ms_p95`` (the
-whole ``act`` call: features, network, soft value, field fit, solve), ``parts_ms_median``
-(per part), ``min_clearance_m``, ``max_abs_tau`` (3,), ``tau_limits_ok``, ``slack_max_m``,
-``controller``, ``seed``, ``goal_bay``, ``figure``, ``message``.
+``|tau|^2 dt`` of the applied force, N^2 s), ``steps``, ``solver_failures`` (steps whose
+diagnostics flag a failed solve), ``max_iter_steps``, ``fallback_plan_steps``,
+``fallback_brake_steps``, ``step_ms_median``, ``step_ms_p95``, ``step_ms_max`` (wall time of
+the whole ``act`` call: features, network, soft value, field fit, solve), ``solve_ms_median``,
+``solve_ms_p95``, ``solve_ms_max`` (the controller's reported ``solve_ms``, the optimiser
+alone; the ``act`` time for a controller that reports none), ``parts_ms_median`` (per part),
+``min_clearance_m``, ``max_abs_tau`` (3,) and ``tau_limits_ok`` (of the COMMANDED force,
+before the plant saturates it: false when the controller asked for more than the thrusters
+give), ``slack_max_m``, ``controller``, ``seed``, ``goal_bay``, ``figure``, ``message``.
+Energy, clearance, failures and timings are :mod:`benchmarks.metrics`' definitions, the same
+as in ``asvdock bench``'s rows; the disturbance is seeded by the scenario as there, so
+``dock --index I`` repeats the benchmark's episode on scenario ``I``.
 """
 
 from __future__ import annotations
@@ -34,13 +41,15 @@ MAP_PANELS = 4  # reward maps drawn
 
 
 def register(subparsers: Any) -> None:
+    from asv.cli import seed_arg  # noqa: PLC0415 - asv.cli imports this module
+
     """Add the ``dock`` subcommand (argument declarations only; imports happen on run)."""
     dock = subparsers.add_parser("dock", help="run one closed-loop docking episode")
     which = dock.add_mutually_exclusive_group(required=True)
-    which.add_argument("--seed", type=int, help="scenario seed (asv.harbour.make_scenario)")
-    which.add_argument("--index", type=int, help="scenario index in a dataset split")
+    which.add_argument("--seed", type=seed_arg, help="scenario seed (asv.harbour.make_scenario)")
+    which.add_argument("--index", type=seed_arg, help="scenario index in a dataset split")
     dock.add_argument("--split", default="test", choices=("train", "test"))
-    dock.add_argument("--dataset-seed", type=int, default=0, help="dataset seed for --index")
+    dock.add_argument("--dataset-seed", type=seed_arg, default=0, help="dataset seed for --index")
     dock.add_argument(
         "--controller", required=True, help="registered controller name or NMPC config file"
     )
@@ -69,12 +78,15 @@ def _build(name: str, model: str | None, record: bool) -> Any:
 
 def run_dock(args: argparse.Namespace) -> int:
     """Run the episode, write the figure and the summary; 0 whatever the outcome."""
-    from asv.cli import write_json  # noqa: PLC0415
+    from asv.cli import check_json_option, check_output_dir, write_json  # noqa: PLC0415
     from asv.dataset import scenario_seed  # noqa: PLC0415
     from asv.errors import ConfigurationError  # noqa: PLC0415
     from asv.harbour import make_scenario  # noqa: PLC0415
     from asv.sim import Disturbance, PlantConfig, run_episode  # noqa: PLC0415
 
+    if args.out:
+        check_output_dir(args.out, "--out")
+    check_json_option(args.json)
     if args.index is not None:
         if args.index < 0:
             raise ConfigurationError(f"--index must be >= 0, got {args.index}")
@@ -86,8 +98,10 @@ def run_dock(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.max_time) and args.max_time > 0):
         raise ConfigurationError(f"--max-time must be > 0 s, got {args.max_time}")
     scenario = make_scenario(seed)
+    # Seeded by the scenario, as in the benchmark: every controller meets the same gusts.
+    disturbance = Disturbance.named(args.disturbance, seed=scenario.seed)
+    plant = PlantConfig(max_time=args.max_time, disturbance=disturbance)
     controller = _build(args.controller, args.model, record=bool(args.out))
-    plant = PlantConfig(max_time=args.max_time, disturbance=Disturbance.named(args.disturbance))
     episode = run_episode(scenario, controller, plant)
     label = getattr(controller, "name", args.controller)
     summary = episode_summary(scenario, episode, controller, plant)
@@ -104,22 +118,30 @@ def run_dock(args: argparse.Namespace) -> int:
 
 def _title(s: dict) -> str:
     t = f"{s['controller']} seed {s['seed']}: {s['outcome']} after {s['duration_s']:.1f} s"
+    step = "n/a" if s["step_ms_median"] is None else f"{s['step_ms_median']:.1f} ms"
     return (
         f"{t}, final error {s['final_pos_err_m']:.3f} m / {s['final_heading_err_deg']:.1f} deg, "
-        f"step {s['solve_ms_median']:.1f} ms median, {s['solver_failures']} solver failures"
+        f"step {step} median, {s['solver_failures']} solver failures"
     )
 
 
 def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) -> dict:
-    """The documented summary of one episode (see the module docstring)."""
+    """The documented summary of one episode (see the module docstring).
+
+    ``controller`` is unused (kept for callers): everything is read from the episode record.
+    """
     import numpy as np  # noqa: PLC0415
 
     from asv.vessel import CYBERSHIP_II  # noqa: PLC0415
+    from benchmarks import metrics  # noqa: PLC0415
 
     eta, nu, tau = episode.eta, episode.nu, episode.tau
     pos_err, head_err = scenario.target_errors(eta[-1])
-    step_ms = 1e3 * np.asarray(episode.step_seconds, dtype=float)
     diag = episode.diagnostics
+    step_ms = 1e3 * np.asarray(episode.step_seconds, dtype=float)
+    solve_ms = np.asarray(diag["solve_ms"], dtype=float) if "solve_ms" in diag else step_ms
+    step_stats = metrics.percentiles(step_ms)
+    solve_stats = metrics.percentiles(solve_ms)
 
     def count(key: str, value: float) -> int:
         return int(np.sum(diag[key] == value)) if key in diag else 0
@@ -129,12 +151,10 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
         if key in diag and len(diag[key]):
             parts[key.removesuffix("_ms")] = float(np.median(diag[key]))
     tau_max = np.asarray(CYBERSHIP_II.tau_max)
-    max_abs = np.abs(tau).max(axis=0) if len(tau) else np.zeros(3)
-    stride = max(1, len(eta) // 300)
-    clear = [scenario.clearance(p) for p in eta[::stride]] + [scenario.clearance(eta[-1])]
-    failures = getattr(controller, "failures", None)
-    if failures is None:
-        failures = int(diag["solver_failures"][-1]) if len(diag.get("solver_failures", [])) else 0
+    # The commanded force: the plant saturates what it applies, so the applied force is always
+    # within the limits and could not tell a controller that asks for too much.
+    tau_cmd = np.asarray(episode.tau_cmd, dtype=float).reshape(-1, 3)
+    max_abs = np.abs(tau_cmd).max(axis=0) if len(tau_cmd) else np.zeros(3)
     return {
         "outcome": episode.outcome,
         "docked": episode.outcome == "docked",
@@ -143,18 +163,22 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
         "final_pos_err_m": float(pos_err),
         "final_heading_err_deg": float(math.degrees(head_err)),
         "final_speed_mps": float(math.hypot(nu[-1, 0], nu[-1, 1])),
-        "energy": float(np.sum(tau * tau) * plant.dt),
+        "energy": metrics.control_energy(tau, plant.dt),
         "steps": int(len(tau)),
-        "solver_failures": int(failures),
+        "solver_failures": metrics.count_solver_failures(diag),
         "max_iter_steps": count("status", 1.0),
         "fallback_plan_steps": count("fallback", 1.0),
         "fallback_brake_steps": count("fallback", 2.0),
-        "solve_ms_median": float(np.median(step_ms)) if len(step_ms) else 0.0,
-        "solve_ms_p95": float(np.percentile(step_ms, 95)) if len(step_ms) else 0.0,
+        "step_ms_median": step_stats[0],
+        "step_ms_p95": step_stats[1],
+        "step_ms_max": step_stats[2],
+        "solve_ms_median": solve_stats[0],
+        "solve_ms_p95": solve_stats[1],
+        "solve_ms_max": solve_stats[2],
         "parts_ms_median": parts,
-        "min_clearance_m": float(min(clear)),
+        "min_clearance_m": metrics.min_clearance(scenario, eta),
         "max_abs_tau": [float(v) for v in max_abs],
-        "tau_limits_ok": bool(np.all(max_abs <= tau_max + 1e-12)),
+        "tau_limits_ok": bool(np.all(max_abs <= tau_max + 1e-9)),
         "slack_max_m": float(np.max(diag["slack_max_m"])) if "slack_max_m" in diag else 0.0,
         "goal_bay": int(scenario.goal_bay),
         "message": episode.message,
