@@ -213,7 +213,7 @@ def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> 
         if isinstance(exc, pickle.UnpicklingError):
             why = "not a torch file of tensors and plain data"
         else:
-            why = f"{type(exc).__name__}: {_first_line(exc)}"
+            why = f"{type(exc).__name__}: {_one_line(exc)}"
         raise ConfigurationError(
             f"{path}: not a readable reward model checkpoint ({why}); pass a file written by "
             "asvdock train"
@@ -248,7 +248,9 @@ def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRe
     try:
         network.load_state_dict(payload["state_dict"])
     except RuntimeError as exc:
-        raise ConfigurationError(f"{path}: weights do not fit the network ({exc})") from exc
+        raise ConfigurationError(
+            f"{path}: weights do not fit the network ({_one_line(exc)})"
+        ) from exc
     stats = payload["normaliser"]
     norm = FeatureNormaliser(tuple(stats["mean"]), tuple(stats["std"]))
     return LearnedRewardModel(
@@ -264,10 +266,9 @@ def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRe
 _ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 
 
-def _first_line(exc: BaseException, limit: int = 160) -> str:
-    """The first non-blank line of ``exc``'s text without ANSI escape codes, at most ``limit``."""
-    lines = [ln.strip() for ln in _ANSI.sub("", str(exc)).splitlines() if ln.strip()]
-    text = lines[0] if lines else "no message"
+def _one_line(exc: BaseException, limit: int = 240) -> str:
+    """``exc``'s text as one line without ANSI escape codes, cut to ``limit`` characters."""
+    text = " ".join(_ANSI.sub("", str(exc)).split()) or "no message"
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 

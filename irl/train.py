@@ -61,6 +61,14 @@ class TrainConfig:
     val_every: int = 0  # batches between validations; 0 = once per epoch
 
     def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "val_every", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigurationError(f"TrainConfig.{name} must be an integer, got {value!r}")
+        if self.val_every < 0 or self.seed < 0:
+            raise ConfigurationError(
+                f"TrainConfig.val_every and seed must be >= 0, got {self.val_every}, {self.seed}"
+            )
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.weight_decay < 0:
             raise ConfigurationError(
                 f"epochs, batch_size, lr must be positive and weight_decay >= 0; got "

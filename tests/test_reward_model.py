@@ -7,6 +7,7 @@ Hand-chosen states use scenario seed 0 (goal bay 1: x in [3.8, 6.8], y in [4, 7]
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -206,8 +207,14 @@ def _payload(path):
     return torch.load(path, map_location="cpu", weights_only=True)
 
 
+@contextlib.contextmanager
 def _raises_naming(path):
-    return pytest.raises(ConfigurationError, match=re.escape(str(path)))
+    """ConfigurationError naming ``path`` in one line, without terminal escape codes (torch's
+    own text for a bad file runs over many lines with ANSI colour codes)."""
+    with pytest.raises(ConfigurationError, match=re.escape(str(path))) as info:
+        yield info
+    message = str(info.value)
+    assert "\n" not in message and "\x1b" not in message, message
 
 
 class TestCheckpointRoundTrip:

@@ -115,3 +115,24 @@ def test_evaluation_keys_and_handcrafted_baseline(trained):
     assert set(result) == {"nll_per_step", "hausdorff_m", "modified_hausdorff_m", "n_samples"}
     assert result["n_samples"] == len(test)
     assert 0 <= result["modified_hausdorff_m"] <= result["hausdorff_m"]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"epochs": 0},
+        {"epochs": -2},
+        {"epochs": 1.5},
+        {"epochs": True},
+        {"batch_size": 0},
+        {"val_every": -1},
+        {"seed": -1},
+        {"lr": 0.0},
+        {"val_fraction": 1.0},
+    ],
+)
+def test_train_config_refuses_what_cannot_train(kwargs):
+    from asv.errors import ConfigurationError
+
+    with pytest.raises(ConfigurationError):
+        TrainConfig(**kwargs)
