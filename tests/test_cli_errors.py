@@ -151,6 +151,22 @@ def snapshot(root: Path) -> dict[str, tuple[int, int]]:
     return out
 
 
+def assert_bad_input(argv: list[str], message: str, root: Path, capsys) -> None:
+    """Run ``asvdock argv`` in-process: status 2, one line ``asvdock: error: ...`` containing
+    ``message`` (no escape codes), and nothing under ``root`` created or changed.
+
+    For other test files' rows too (``from test_cli_errors import assert_bad_input``).
+    """
+    before = snapshot(root)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("asvdock: error: ") and message in lines[0], lines[0]
+    assert "\x1b" not in lines[0]
+    assert snapshot(root) == before
+
+
 @pytest.mark.parametrize(("argv", "message"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     places, tmp_path, capsys, argv, message
@@ -158,14 +174,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     if "{ro}" in argv and places["ro"] is None:
         pytest.skip("no directory here refuses writes")
     argv = [a.format(**places) for a in argv.split()]
-    before = snapshot(tmp_path)
-    assert main(argv) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.splitlines()
-    assert len(lines) == 1, captured.err
-    assert lines[0].startswith("asvdock: error: ") and message in lines[0], lines[0]
-    assert "\x1b" not in lines[0]
-    assert snapshot(tmp_path) == before
+    assert_bad_input(argv, message, tmp_path, capsys)
     if places["ro"] == "/sys":
         assert not any(Path(a).exists() for a in argv if a.startswith("/sys/"))
 
