@@ -25,6 +25,7 @@ from asv.errors import AsvError, ConfigurationError
 __all__ = [
     "build_parser",
     "check_figure_file",
+    "check_json_option",
     "check_output_dir",
     "check_output_file",
     "main",
