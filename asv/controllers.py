@@ -14,7 +14,7 @@ from collections.abc import Callable
 from asv.errors import ConfigurationError
 
 # Modules that register controllers when imported.
-PROVIDERS: tuple[str, ...] = ("asv.expert", "mpc.controller")
+PROVIDERS: tuple[str, ...] = ("asv.expert", "mpc.controller", "benchmarks.oracle")
 
 _REGISTRY: dict[str, Callable[..., object]] = {}
 _loaded = False

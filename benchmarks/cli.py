@@ -17,7 +17,7 @@ def _controllers(text: str) -> tuple[str, ...]:
 
 def register(subparsers) -> None:
     """Declare ``asvdock bench`` (heavy imports happen when it runs)."""
-    from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES
+    from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES, ENGINES
 
     p = subparsers.add_parser(
         "bench",
@@ -43,7 +43,25 @@ def register(subparsers) -> None:
     )
     p.add_argument("--disturbance", default="calm", choices=DISTURBANCES)
     p.add_argument("--model", help="reward model checkpoint (default: the shipped model)")
-    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="worker processes")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=DEFAULT_WORKERS,
+        help="episodes run in parallel: worker processes, or Ray CPUs of a local Ray runtime "
+        "(default: %(default)s; never more than there are episodes to run)",
+    )
+    p.add_argument(
+        "--engine",
+        default="local",
+        choices=ENGINES,
+        help="where episodes run: 'local' worker processes or 'ray' tasks (default: "
+        "%(default)s); the rows are the same",
+    )
+    p.add_argument(
+        "--address",
+        help="with --engine ray: the Ray cluster to join (for example 'auto' or HOST:6379); "
+        "default: start a local Ray runtime for the run",
+    )
     p.add_argument("--out", default="out/bench", help="result directory (default: %(default)s)")
     p.add_argument("--json", help="write the summary here too")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle row")
@@ -65,6 +83,7 @@ def register(subparsers) -> None:
 def _bench(args: argparse.Namespace) -> int:
     from asv.cli import write_json
     from benchmarks.docking import EXPERT, ORACLE, BenchConfig, run_benchmark
+    from benchmarks.outputs import check_output_file
     from benchmarks.report import markdown_table
 
     config = BenchConfig(
@@ -78,6 +97,8 @@ def _bench(args: argparse.Namespace) -> int:
         max_time=args.max_time,
         providers=tuple(args.provider),
     )
+    if args.json:
+        check_output_file(args.json, "--json")
     summary = run_benchmark(
         config,
         args.out,
@@ -86,6 +107,8 @@ def _bench(args: argparse.Namespace) -> int:
         fresh=args.fresh,
         figures=not args.no_figures,
         gif=not args.no_gif,
+        engine=args.engine,
+        address=args.address,
     )
     run = summary["run"]
     if run["moved_stale_results_to"]:

@@ -461,6 +461,12 @@ class OracleController:
 
 @register("oracle")
 def _build_oracle(**options) -> OracleController:
-    """The registry's ``oracle`` (calm water, plans its own warm start); options go to the class."""
-    options.pop("model", None)  # the oracle needs no reward model
+    """The registry's ``oracle``: options go to :class:`OracleController`.
+
+    With no options it works alone (calm water, plans its own warm start with the expert's
+    planner, seeded by the scenario). The benchmark passes ``config`` (an
+    :class:`OracleConfig`), ``current`` (the plant's, m/s) and ``warm_path`` (the expert's
+    planned path, (P, 2) m). ``model`` is accepted and ignored: the oracle needs no reward model.
+    """
+    options.pop("model", None)
     return OracleController(**options)

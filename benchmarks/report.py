@@ -19,14 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks import metrics
-from benchmarks.docking import (
-    EXPERT,
-    ORACLE,
-    SCHEMA_VERSION,
-    BenchConfig,
-    EpisodeRecord,
-    scenario_of,
-)
+from benchmarks.config import BenchConfig, scenario_of
+from benchmarks.records import EXPERT, ORACLE, SCHEMA_VERSION, EpisodeRecord
 
 #: Per-controller summary keys, in the table's order (docs/benchmark.md explains each).
 CONTROLLER_KEYS = (

@@ -2,3 +2,4 @@
 
 DISTURBANCES = ("calm", "current", "gusts")  # the names of asv.sim.Disturbance.named presets
 DEFAULT_CONTROLLERS = ("mpc-learned", "mpc-handcrafted")  # besides the expert and the oracle
+ENGINES = ("local", "ray")  # where episodes run (benchmarks.engines)

@@ -24,7 +24,9 @@ from benchmarks.report import CONTROLLER_KEYS, EPISODE_COLUMNS
 
 GO = "test-bench-go-straight"
 RAISES_IN_ACT = "test-bench-raises-in-act"
+BAD_DIAGNOSTICS = "test-bench-bad-diagnostics"
 FACTORY_RAISES = "test-bench-factory-raises"
+FACTORY_REFUSES = "test-bench-factory-refuses"
 RESETS = {"count": 0}
 
 # The keys issue 5 names for every controller of --json.
@@ -82,14 +84,32 @@ def _raises(**options):
     return RaisesInAct()
 
 
+class BadDiagnostics(GoStraight):
+    """Diagnostics the simulator cannot turn into numbers: the episode raises outside the
+    controller's calls, which the runner records as runner_error."""
+
+    def step_diagnostics(self) -> dict:
+        return {"solve_ms": "not a number"}
+
+
+@register(BAD_DIAGNOSTICS)
+def _bad_diagnostics(**options):
+    return BadDiagnostics()
+
+
 @register(FACTORY_RAISES)
 def _factory_raises(**options):
     raise ValueError("cannot build this controller")
 
 
+@register(FACTORY_REFUSES)
+def _factory_refuses(**options):
+    raise ConfigurationError(f"model {options.get('model')!r} does not fit")
+
+
 CONFIG = BenchConfig(
     scenarios=2,
-    controllers=(GO, RAISES_IN_ACT, FACTORY_RAISES),
+    controllers=(GO, RAISES_IN_ACT, BAD_DIAGNOSTICS),
     oracle=True,
     max_time=80.0,
     providers=(__name__,),
@@ -107,7 +127,7 @@ def test_tiny_benchmark_has_every_documented_key_and_file(tiny):
     out, summary = tiny
     text = (out / "summary.json").read_text()
     loaded = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
-    assert loaded["rows"] == ["expert", "oracle", GO, RAISES_IN_ACT, FACTORY_RAISES]
+    assert loaded["rows"] == ["expert", "oracle", GO, RAISES_IN_ACT, BAD_DIAGNOSTICS]
     for name in loaded["rows"]:
         block = loaded["controllers"][name]
         assert set(DOCUMENTED_KEYS) <= set(CONTROLLER_KEYS) == set(block)
@@ -139,10 +159,10 @@ def test_raising_controllers_are_recorded_and_the_run_goes_on(tiny):
     for i in range(2):
         act = rows[(i, RAISES_IN_ACT)]
         assert act["outcome"] == "controller_error" and "solver exploded" in act["message"]
-        built = rows[(i, FACTORY_RAISES)]
-        assert built["outcome"] == "runner_error" and "cannot build" in built["message"]
-        assert built["status"] == "error"
-    assert summary["controllers"][FACTORY_RAISES]["error_rate"] == 1.0
+        bad = rows[(i, BAD_DIAGNOSTICS)]
+        assert bad["outcome"] == "runner_error" and "not a number" in bad["message"]
+        assert bad["status"] == "error"
+    assert summary["controllers"][BAD_DIAGNOSTICS]["error_rate"] == 1.0
     assert summary["controllers"][GO]["episodes"] == 2  # rows after the failures still ran
 
 
@@ -215,6 +235,22 @@ def test_unknown_controller_fails_before_running(tmp_path):
     with pytest.raises(ConfigurationError, match="no-such-controller"):
         run_episodes(config, tmp_path, workers=1, progress=False)
     assert not (tmp_path / "episodes.jsonl").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "error", "match"),
+    [
+        (FACTORY_REFUSES, ConfigurationError, f"controller '{FACTORY_REFUSES}'.*'/some.pt'"),
+        (FACTORY_RAISES, ValueError, "cannot build this controller"),  # a bug: not disguised
+    ],
+)
+def test_a_controller_that_cannot_be_built_fails_before_any_episode(tmp_path, name, error, match):
+    config = BenchConfig(scenarios=2, controllers=(GO, name), model="/some.pt")
+    config = dataclasses.replace(config, providers=(__name__,))
+    before = RESETS["count"]
+    with pytest.raises(error, match=match):
+        run_episodes(config, tmp_path / "out", workers=1, progress=False)
+    assert RESETS["count"] == before and not (tmp_path / "out").exists()
 
 
 def test_cli_writes_json_and_rejects_bad_input(tmp_path, capsys):

@@ -1,0 +1,93 @@
+"""What a benchmark run measures (:class:`BenchConfig`), and the scenario and plant of an
+episode, rebuilt from the configuration alone (so a worker needs nothing else)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+
+from asv.errors import ConfigurationError
+from benchmarks.oracle import OracleConfig
+from benchmarks.records import EXPERT, ORACLE
+from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What a benchmark run measures. Fields in :meth:`result_settings` determine results."""
+
+    scenarios: int = 10  # the first N scenarios of the split
+    seed: int = 0  # dataset seed the scenarios are rebuilt from
+    split: str = "test"
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS  # besides the expert (always run)
+    oracle: bool = True  # run the oracle row
+    disturbance: str = "calm"  # a preset of asv.sim.Disturbance.named
+    model: str | None = None  # reward checkpoint for learned controllers; None: shipped model
+    max_time: float = 150.0  # s, episode time limit
+    dt: float = 0.1  # s, control period
+    sample_dt: float = 0.5  # s, trajectory sampling for similarity metrics and stored traces
+    providers: tuple[str, ...] = ()  # extra modules that register controllers (imported first)
+    oracle_config: OracleConfig = field(default_factory=OracleConfig)
+
+    def __post_init__(self) -> None:
+        from asv.dataset import SPLIT_IDS
+
+        if self.seed < 0:
+            raise ConfigurationError(f"--seed must be >= 0, got {self.seed}")
+        if self.scenarios < 1:
+            raise ConfigurationError(f"--scenarios must be >= 1, got {self.scenarios}")
+        if self.split not in SPLIT_IDS:
+            raise ConfigurationError(f"unknown split {self.split!r}; known: {sorted(SPLIT_IDS)}")
+        if self.disturbance not in DISTURBANCES:
+            raise ConfigurationError(
+                f"unknown disturbance {self.disturbance!r}; known: {', '.join(DISTURBANCES)}"
+            )
+        for name in ("max_time", "dt", "sample_dt"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigurationError(f"{name} must be positive, got {value}")
+        if self.sample_dt < self.dt:
+            raise ConfigurationError(f"sample_dt {self.sample_dt} must be >= dt {self.dt}")
+        bad = [c for c in self.controllers if c in (EXPERT, ORACLE) or not c]
+        if bad or len(set(self.controllers)) != len(self.controllers):
+            raise ConfigurationError(
+                f"controllers {list(self.controllers)} must be distinct names other than "
+                f"{EXPERT!r} and {ORACLE!r} (those two rows are set by the runner)"
+            )
+
+    @property
+    def rows(self) -> tuple[str, ...]:
+        """Controllers in table order: expert, oracle (when on), then the others."""
+        return (EXPERT, *((ORACLE,) if self.oracle else ()), *self.controllers)
+
+    def result_settings(self) -> dict:
+        """The settings an episode's result depends on (checked before resuming)."""
+        return {
+            "seed": self.seed,
+            "split": self.split,
+            "disturbance": self.disturbance,
+            "model": self.model,
+            "max_time": self.max_time,
+            "dt": self.dt,
+            "sample_dt": self.sample_dt,
+            "oracle_config": json.loads(json.dumps(dataclasses.asdict(self.oracle_config))),
+        }
+
+
+def scenario_of(config: BenchConfig, index: int):
+    """Scenario ``index`` of the configured split (the dataset's, attempt 0)."""
+    from asv.dataset import scenario_seed
+    from asv.harbour import make_scenario
+
+    return make_scenario(scenario_seed(config.seed, config.split, index))
+
+
+def plant_of(config: BenchConfig, scenario):
+    """The plant of every episode on ``scenario``: the disturbance is seeded by the scenario,
+    so every controller meets the same realisation."""
+    from asv.sim import Disturbance, PlantConfig
+
+    dist = Disturbance.named(config.disturbance, seed=scenario.seed)
+    return PlantConfig(dt=config.dt, max_time=config.max_time, disturbance=dist)
