@@ -35,6 +35,7 @@ from asv.atomic import atomic_write
 from asv.errors import DatasetError
 from asv.expert import RrtStarPdExpert
 from asv.harbour import HarbourConfig, Scenario, make_scenario, scenario_from_dict, scenario_to_dict
+from asv.parallel import WorkerDied, run_jobs
 from asv.planner import PlannerConfig
 from asv.sim import Episode, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselParams
@@ -172,7 +173,9 @@ def generate(
         Directory to write ``train.npz``, ``test.npz`` and ``manifest.json`` into.
     config : GenerationConfig, optional
     workers : int
-        Worker processes; the split files are byte-identical for any value.
+        Worker processes; the split files are byte-identical for any value. A demonstration
+        whose worker process dies is recorded again in a fresh worker (same seed, same bytes);
+        a second death is a :class:`~asv.errors.DatasetError` (:func:`asv.parallel.run_jobs`).
     progress : bool
         Show a progress bar (tqdm, on stderr).
     """
@@ -185,20 +188,23 @@ def generate(
     start = time.perf_counter()
     jobs = [(config, "train", i) for i in range(config.n_train)]
     jobs += [(config, "test", i) for i in range(config.n_test)]
-    results: list[tuple[dict, list[str]]] = []
+    done: dict[int, tuple[dict, list[str]]] = {}
     bar = tqdm(total=len(jobs), desc="expert demonstrations", unit="demo", disable=not progress)
-    if workers == 1:
-        for job in jobs:
-            results.append(_record_one(job))
-            bar.update()
-    else:
-        import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for result in pool.imap(_record_one, jobs, chunksize=2):
-                results.append(result)
-                bar.update()
-    bar.close()
+    def collect(index: int, result) -> None:
+        # A worker that died twice on the same demonstration (its seed does not change, so a
+        # second death is no accident): a dataset with a hole would shift every index.
+        if isinstance(result, WorkerDied):
+            _, split, i = jobs[index]
+            raise DatasetError(f"{split}[{i}]: {result.message} twice while recording it")
+        done[index] = result
+        bar.update()
+
+    try:
+        run_jobs(_record_one, jobs, workers, collect, retries=1)
+    finally:
+        bar.close()
+    results = [done[i] for i in range(len(jobs))]
 
     manifest_splits = {}
     for split, n in (("train", config.n_train), ("test", config.n_test)):
