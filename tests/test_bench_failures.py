@@ -28,8 +28,10 @@ from benchmarks.store import EpisodeStore
 
 INTERRUPTS = "test-bench-interrupts"
 KILLS = "test-bench-kills-its-process"
+KILLS_ONCE = "test-bench-kills-its-process-once"
 INTERRUPT_SEED = "ASV_TEST_INTERRUPT_SEED"
 KILL_SEED = "ASV_TEST_KILL_SEED"
+KILL_ONCE = "ASV_TEST_KILL_ONCE_DIR"  # with KILL_SEED: die only while no marker file is there
 
 
 class Approach:
@@ -65,8 +67,21 @@ class Kills(Approach):
         os.kill(os.getpid(), signal.SIGKILL)  # a segfault in native code looks the same
 
 
+class KillsOnce(Kills):
+    """Kills its process on the first attempt only (a marker file in KILL_ONCE remembers)."""
+
+    def reset(self, scenario) -> None:
+        super().reset(scenario)
+        once = os.environ.get(KILL_ONCE)
+        if self.armed and once:
+            marker = os.path.join(once, f"killed-{scenario.seed}")
+            self.armed = not os.path.exists(marker)
+            open(marker, "w").close()
+
+
 register(INTERRUPTS)(lambda **options: Interrupts())
 register(KILLS)(lambda **options: Kills())
+register(KILLS_ONCE)(lambda **options: KillsOnce())
 
 
 def _config(controller: str, scenarios: int = 3, **changes) -> BenchConfig:
@@ -114,16 +129,21 @@ def test_ctrl_c_stops_the_run_and_a_resume_redoes_the_interrupted_episode(
 
 @pytest.mark.slow
 def test_a_worker_that_dies_costs_one_error_row_and_the_run_goes_on(tmp_path, monkeypatch):
-    config = _config(KILLS, scenarios=2)
+    config = dataclasses.replace(_config(KILLS, scenarios=2), controllers=(KILLS, KILLS_ONCE))
     monkeypatch.setenv(KILL_SEED, _seed(config, 1))
-    result = run_episodes(config, tmp_path, workers=2, progress=False)
+    (tmp_path / "markers").mkdir()
+    monkeypatch.setenv(KILL_ONCE, str(tmp_path / "markers"))
+    result = run_episodes(config, tmp_path / "out", workers=2, progress=False)
     rows = {r.key: r for r in result.records}
-    dead = rows[(1, KILLS)]
+    dead = rows[(1, KILLS)]  # died on the first attempt and on the retry
     assert dead.outcome == "runner_error" and dead.status == "error"
     assert dead.message == "worker process died (signal SIGKILL)"
+    retried = rows[(1, KILLS_ONCE)]  # died once: the retry ran the whole episode
+    assert (tmp_path / "markers" / f"killed-{_seed(config, 1)}").exists()
+    assert retried.outcome == "timeout" and retried.n_steps == 80
     assert rows[(0, KILLS)].outcome == "timeout" and rows[(0, KILLS)].n_steps == 80
     assert rows[(1, EXPERT)].n_steps == 80
-    assert result.ran == 4 and len(_keys(tmp_path / "episodes.jsonl")) == 4
+    assert result.ran == 6 and len(_keys(tmp_path / "out" / "episodes.jsonl")) == 6
     assert not mp.active_children()
 
 
