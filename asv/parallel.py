@@ -1,7 +1,8 @@
 """Run independent jobs in worker processes that may die, without hanging and without losing
 the other jobs' results.
 
-:func:`run_jobs` is the one process pool of the project (``asvdock generate`` and ``asvdock
+:class:`ProcessPool` (and :func:`run_jobs`, one run of it) is the one process pool of the
+project (``asvdock generate`` and ``asvdock
 bench`` use it). Each worker is a 'spawn' process (no state inherited from the parent) that
 takes one job at a time over its own pipe, so when a worker dies (SIGKILL, a segfault in
 native code, ``os._exit``) the parent knows exactly which job it was running and how it died.
@@ -32,12 +33,15 @@ _STOP_TIMEOUT_S = 5.0  # s a worker gets to exit after the stop message, then it
 class WorkerDied:
     """The result of a job whose worker process died (after the retries)."""
 
-    exitcode: int  # the process's exit status; negative: killed by that signal
+    exitcode: int | None  # the process's exit status; negative: killed by that signal
+    detail: str | None = None  # how it died, when there is no exit status (a Ray worker)
 
     @property
     def message(self) -> str:
         """``worker process died (signal SIGKILL)`` or ``worker process died (exit code 3)``."""
-        if self.exitcode < 0:
+        if self.exitcode is None:
+            how = self.detail or "unknown cause"
+        elif self.exitcode < 0:
             try:
                 how = f"signal {signal.Signals(-self.exitcode).name}"
             except ValueError:
@@ -47,14 +51,14 @@ class WorkerDied:
         return f"worker process died ({how})"
 
 
-def _serve(conn: Connection, fn: Callable[[Any], Any]) -> None:
-    """A worker's loop: (index, job) in, (kind, index, payload) out, until ``None`` arrives."""
+def _serve(conn: Connection) -> None:
+    """A worker's loop: (index, fn, job) in, (kind, index, payload) out, until ``None``."""
     try:
         while True:
             message = conn.recv()
             if message is None:
                 return
-            index, job = message
+            index, fn, job = message
             try:
                 reply = ("ok", index, fn(job))
             except KeyboardInterrupt:
@@ -73,9 +77,9 @@ def _serve(conn: Connection, fn: Callable[[Any], Any]) -> None:
 
 
 class _Worker:
-    def __init__(self, ctx, fn: Callable[[Any], Any]) -> None:
+    def __init__(self, ctx) -> None:
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_serve, args=(child, fn), daemon=True)
+        self.process = ctx.Process(target=_serve, args=(child,), daemon=True)
         self.process.start()
         child.close()
         self.job: tuple[int, Any] | None = None  # (index, job) it is running
@@ -95,57 +99,88 @@ class _Worker:
         self.conn.close()
 
 
-def run_jobs(
-    fn: Callable[[Any], Any],
-    jobs: Sequence[Any],
-    workers: int,
-    on_result: Callable[[int, Any], None],
-    retries: int = 1,
-) -> None:
-    """Call ``fn(job)`` for every job, in ``workers`` processes, and hand each result over.
+class ProcessPool:
+    """Worker processes that run jobs and are kept from one :meth:`run` to the next.
+
+    A context manager: on exit the workers are stopped (terminated when the block raised).
 
     Parameters
     ----------
-    fn : callable
-        A module-level function (it is imported by name in the workers).
-    jobs : sequence
-        Picklable jobs.
     workers : int
-        Worker processes; 1 runs every job in this process (a dying job then ends the run).
-        No more processes are started than there are jobs.
-    on_result : callable
-        ``on_result(index, result)`` in this process, as each job finishes (in completion
-        order, not job order); ``result`` is a :class:`WorkerDied` when the job's worker died
-        ``retries + 1`` times.
+        Most worker processes; a run of fewer jobs starts no more than it has jobs, and a run
+        of one job (or ``workers`` 1) runs it in this process (a dying job then ends the run).
     retries : int
         How often a job whose worker died is run again in a fresh worker.
-
-    Raises
-    ------
-    KeyboardInterrupt
-        Ctrl-C, or raised by a job: every worker is terminated first.
-    Exception
-        Whatever ``fn`` raised in a worker (the other workers are stopped first).
     """
-    if workers <= 1 or len(jobs) <= 1:
-        for index, job in enumerate(jobs):
-            on_result(index, fn(job))
-        return
-    ctx = mp.get_context("spawn")
-    pending = deque(enumerate(jobs))
-    deaths: dict[int, int] = {}
-    pool: list[_Worker] = []
-    clean = False
-    try:
-        pool = [_Worker(ctx, fn) for _ in range(min(workers, len(jobs)))]
+
+    def __init__(self, workers: int, retries: int = 1) -> None:
+        self.workers = workers
+        self.retries = retries
+        self._ctx = mp.get_context("spawn")
+        self._pool: list[_Worker] = []
+
+    def __enter__(self) -> ProcessPool:
+        return self
+
+    def __exit__(self, exc_type, *rest) -> None:
+        self.close(force=exc_type is not None)
+
+    def close(self, force: bool = False) -> None:
+        """Stop every worker (``force``: terminate them at once)."""
+        pool, self._pool = self._pool, []
+        for worker in pool:
+            worker.stop(force)
+
+    def run(
+        self,
+        fn: Callable[[Any], Any],
+        jobs: Sequence[Any],
+        on_result: Callable[[int, Any], None],
+    ) -> None:
+        """Call ``fn(job)`` for every job and hand each result over.
+
+        Parameters
+        ----------
+        fn : callable
+            A module-level function (it is imported by name in the workers).
+        jobs : sequence
+            Picklable jobs.
+        on_result : callable
+            ``on_result(index, result)`` in this process, as each job finishes (in completion
+            order, not job order); ``result`` is a :class:`WorkerDied` when the job's worker
+            died ``retries + 1`` times.
+
+        Raises
+        ------
+        KeyboardInterrupt
+            Ctrl-C, or raised by a job: every worker is terminated first.
+        Exception
+            Whatever ``fn`` raised in a worker (every worker is terminated first).
+        """
+        if self.workers <= 1 or len(jobs) <= 1:
+            for index, job in enumerate(jobs):
+                on_result(index, fn(job))
+            return
+        try:
+            self._run(fn, jobs, on_result)
+        except BaseException:
+            self.close(force=True)
+            raise
+
+    def _run(self, fn, jobs, on_result) -> None:
+        pending = deque(enumerate(jobs))
+        deaths: dict[int, int] = {}
+        pool = self._pool
+        while len(pool) < min(self.workers, len(jobs)):
+            pool.append(_Worker(self._ctx))
         while True:
             for worker in pool:
                 if worker.job is None and pending:
                     worker.job = pending.popleft()
-                    worker.conn.send(worker.job)
+                    worker.conn.send((worker.job[0], fn, worker.job[1]))
             busy = [w for w in pool if w.job is not None]
             if not busy:
-                break
+                return
             ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
             for worker in busy:
                 if worker.conn not in ready and worker.process.sentinel not in ready:
@@ -161,12 +196,12 @@ def run_jobs(
                     worker.stop(force=True)
                     pool.remove(worker)
                     deaths[index] = deaths.get(index, 0) + 1
-                    if deaths[index] <= retries:
+                    if deaths[index] <= self.retries:
                         pending.appendleft((index, job))
                     else:
-                        on_result(index, WorkerDied(-1 if code is None else code))
+                        on_result(index, WorkerDied(code))
                     if pending:
-                        pool.append(_Worker(ctx, fn))
+                        pool.append(_Worker(self._ctx))
                     continue
                 worker.job = None
                 if kind == "interrupt":
@@ -174,7 +209,18 @@ def run_jobs(
                 if kind == "error":
                     raise payload
                 on_result(index, payload)
-        clean = True
-    finally:
-        for worker in pool:
-            worker.stop(force=not clean)
+
+
+def run_jobs(
+    fn: Callable[[Any], Any],
+    jobs: Sequence[Any],
+    workers: int,
+    on_result: Callable[[int, Any], None],
+    retries: int = 1,
+) -> None:
+    """Call ``fn(job)`` for every job in a :class:`ProcessPool` of ``workers`` processes.
+
+    See :meth:`ProcessPool.run` for ``fn``, ``jobs``, ``on_result`` and what it raises.
+    """
+    with ProcessPool(workers, retries) as pool:
+        pool.run(fn, jobs, on_result)

@@ -5,7 +5,7 @@ a callback as it finishes (:meth:`Engine.run`); a job whose worker process died 
 retry) comes back as :class:`asv.parallel.WorkerDied`. Engines are context managers: what they
 start (processes, a Ray runtime) is stopped on exit.
 
-* ``local``: :func:`asv.parallel.run_jobs`, 'spawn' worker processes on this machine.
+* ``local``: :class:`asv.parallel.ProcessPool`, 'spawn' worker processes on this machine.
 * ``ray``: Ray tasks, on a local Ray runtime started for the run or on an existing cluster
   (``address``); see :mod:`benchmarks.ray_engine`. Ray is imported only by this engine.
 """
@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from asv.errors import ConfigurationError
-from asv.parallel import run_jobs
+from asv.parallel import ProcessPool
 from benchmarks.settings import ENGINES
 
 
@@ -36,22 +36,29 @@ class Engine(Protocol):
 
 
 class LocalEngine:
-    """Worker processes on this machine (``workers`` 1: in this process)."""
+    """Worker processes on this machine (``workers`` 1: in this process), kept for the whole
+    run: the benchmark's expert phase and the phase after it share them."""
 
     name = "local"
 
     def __init__(self, workers: int, retries: int = 1) -> None:
         self.workers = workers
         self.retries = retries
+        self._pool: ProcessPool | None = None
 
     def __enter__(self) -> LocalEngine:
+        self._pool = ProcessPool(self.workers, self.retries)
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        return None
+    def __exit__(self, exc_type, *rest) -> None:
+        if self._pool is not None:
+            self._pool.close(force=exc_type is not None)
+            self._pool = None
 
     def run(self, fn, jobs, on_result) -> None:
-        run_jobs(fn, jobs, self.workers, on_result, retries=self.retries)
+        if self._pool is None:
+            raise RuntimeError("LocalEngine.run outside its with block")
+        self._pool.run(fn, jobs, on_result)
 
 
 def make_engine(name: str, workers: int, address: str | None = None) -> Engine:

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from asv.parallel import WorkerDied, run_jobs
+import asv.parallel
+from asv.parallel import ProcessPool, WorkerDied, run_jobs
 
 
 def square(job):
@@ -95,3 +96,21 @@ def test_an_exception_in_a_job_propagates_and_stops_the_workers():
 def test_worker_died_messages():
     assert WorkerDied(-signal.SIGSEGV).message == "worker process died (signal SIGSEGV)"
     assert WorkerDied(1).message == "worker process died (exit code 1)"
+
+
+def test_a_pool_keeps_its_workers_from_one_run_to_the_next(monkeypatch):
+    started = []
+
+    class Counted(asv.parallel._Worker):
+        def __init__(self, *args, **kwargs):
+            started.append(1)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(asv.parallel, "_Worker", Counted)
+    got = []
+    with ProcessPool(3) as pool:
+        pool.run(square, [1, 2], lambda i, r: got.append(r))  # two jobs: two workers
+        pool.run(square, [3, 4, 5, 6], lambda i, r: got.append(r))  # one more
+        pool.run(square, [7], lambda i, r: got.append(r))  # one job: in this process
+    assert sorted(got) == [1, 4, 9, 16, 25, 36, 49] and len(started) == 3
+    assert not mp.active_children()
