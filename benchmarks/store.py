@@ -107,7 +107,8 @@ class EpisodeStore:
     so the file is moved aside to ``episodes.<old code>.jsonl`` (``episodes.<old code>.2.jsonl``
     and so on when that name is taken) and the run starts afresh. A torn last line (a run killed
     mid-write) is dropped, but only once the header shows that the file is ours: a file that is
-    not a results file is refused untouched. A malformed line elsewhere is an error.
+    not a results file is refused untouched, with ``fresh`` too. A malformed line elsewhere is
+    an error.
     """
 
     def __init__(self, path: Path, settings: dict, code: str, fresh: bool = False) -> None:
@@ -115,7 +116,9 @@ class EpisodeStore:
         self.records: dict[tuple[int, str], EpisodeRecord] = {}
         self.moved_stale_to: Path | None = None
         path.parent.mkdir(parents=True, exist_ok=True)
-        if not fresh and path.exists() and path.stat().st_size > 0:
+        if fresh and path.exists() and path.stat().st_size > 0:
+            self._header(path.read_bytes())  # --fresh discards results, nothing else
+        elif path.exists() and path.stat().st_size > 0:
             old_code = self._load(settings)
             if old_code == code:
                 return
@@ -136,9 +139,8 @@ class EpisodeStore:
             f.flush()
             os.fsync(f.fileno())
 
-    def _load(self, settings: dict) -> str:
-        """Read the rows of an existing file; returns the code fingerprint of its header."""
-        raw = self.path.read_bytes()
+    def _header(self, raw: bytes) -> dict:
+        """The header of a results file's bytes; refuses (and leaves alone) any other file."""
         first = raw.find(b"\n")
         try:
             header = json.loads(raw[:first]) if first > 0 else None
@@ -146,8 +148,15 @@ class EpisodeStore:
             header = None
         if not isinstance(header, dict) or header.get("magic") != MAGIC:
             raise ConfigurationError(
-                f"{self.path}: not a benchmark results file; use another --out or --fresh"
+                f"{self.path}: not a benchmark results file (left as it is); use another "
+                "--out or move the file away"
             )
+        return header
+
+    def _load(self, settings: dict) -> str:
+        """Read the rows of an existing file; returns the code fingerprint of its header."""
+        raw = self.path.read_bytes()
+        header = self._header(raw)
         if header.get("schema_version") != SCHEMA_VERSION:
             raise ConfigurationError(
                 f"{self.path}: schema version {header.get('schema_version')!r} is not "

@@ -178,9 +178,10 @@ def test_a_file_that_is_not_ours_is_refused_untouched(tmp_path):
     path = tmp_path / "episodes.jsonl"
     for junk in (b"\x00\x01 junk without a newline", b"junk\nmore junk without a newline"):
         path.write_bytes(junk)
-        with pytest.raises(ConfigurationError, match="not a benchmark results file"):
-            EpisodeStore(path, {}, "code")
-        assert path.read_bytes() == junk
+        for fresh in (False, True):
+            with pytest.raises(ConfigurationError, match="not a benchmark results file"):
+                EpisodeStore(path, {}, "code", fresh=fresh)
+            assert path.read_bytes() == junk
 
 
 def _row(scenario: int):
