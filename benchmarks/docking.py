@@ -26,6 +26,7 @@ episodes in flight are not recorded, so a resume runs them again.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 import sys
@@ -296,7 +297,7 @@ def _run_locked(
             engine.run(run_job, jobs, done)
 
     try:
-        with engine:
+        with contextlib.nullcontext() if not pending else engine:  # no Ray start for nothing
             run([EpisodeJob(config, i, EXPERT) for i, c in pending if c == EXPERT])
             others = []
             for i, c in pending:

@@ -99,3 +99,16 @@ def test_a_second_benchmark_into_the_same_out_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err == f"asvdock: error: another benchmark is writing {out} (pid {os.getpid()})\n"
     assert sorted(p.name for p in out.iterdir()) == [".lock"]
+
+
+def test_parsing_bench_options_does_not_import_ray():
+    """Ray is imported by --engine ray only when the run starts: `asvdock --help` stays fast."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from asv.cli import build_parser; "
+        "build_parser().parse_args(['bench', '--engine', 'ray', '--address', 'auto']); "
+        "assert 'ray' not in sys.modules, 'ray imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
