@@ -240,16 +240,20 @@ def test_demo_nll_gradient_is_svf_difference():
 
 
 def test_float32_default_no_nan_and_finite_gradients():
-    reward = torch.randn(2, 6, 7, requires_grad=True)
+    # Seeded: an unseeded draw made this test depend on which tests ran before it.
+    gen = torch.Generator().manual_seed(7)
+    reward = torch.randn(2, 6, 7, generator=gen, requires_grad=True)
     values, log_pi = mdp.soft_value_iteration(reward, 10)
     assert values.dtype == torch.float32 and log_pi.dtype == torch.float32
     assert not torch.isnan(log_pi).any() and torch.isfinite(values).all()
     torch.testing.assert_close(log_pi.exp().sum(2), torch.ones(2, 11, 6, 7))
-    (values[:, -1].sum() + log_pi.exp().mul(torch.randn_like(log_pi)).sum()).backward()
+    weights = torch.randn(log_pi.shape, generator=gen)
+    (values[:, -1].sum() + log_pi.exp().mul(weights).sum()).backward()
     assert torch.isfinite(reward.grad).all()
     mu = mdp.expected_svf(log_pi.detach(), torch.tensor([[0, 0], [5, 6]]), 10)
     assert mu.dtype == torch.float32
-    torch.testing.assert_close(mu.sum((1, 2)), torch.full((2,), 11.0))
+    # 11 steps of float32 sums over 42 cells: round-off of a few 1e-6 relative.
+    torch.testing.assert_close(mu.sum((1, 2)), torch.full((2,), 11.0), rtol=1e-5, atol=0)
 
 
 # --------------------------------------------------------------------------------------------
