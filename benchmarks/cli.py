@@ -81,9 +81,9 @@ def register(subparsers) -> None:
 
 
 def _bench(args: argparse.Namespace) -> int:
+    from asv.atomic import check_output_file
     from asv.cli import write_json
     from benchmarks.docking import EXPERT, ORACLE, BenchConfig, run_benchmark
-    from benchmarks.outputs import check_output_file
     from benchmarks.report import markdown_table
 
     config = BenchConfig(

@@ -38,12 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
+from asv.atomic import check_output_dir
 from asv.errors import AsvError, ConfigurationError
 from asv.parallel import WorkerDied
 from benchmarks import metrics, report
 from benchmarks.config import BenchConfig, plant_of, scenario_of
 from benchmarks.engines import make_engine
-from benchmarks.outputs import check_output_dir
 from benchmarks.records import (  # noqa: F401 (re-exported: existing users import them here)
     ARRAY_FIELDS,
     EXPERT,
@@ -331,7 +331,7 @@ def _run_locked(
 def _prepare(config: BenchConfig, out_dir: str | Path, workers: int, engine: str, address):
     """Everything that can be checked before an episode runs; returns the engine."""
     runner = make_engine(engine, workers, address)
-    check_output_dir(out_dir)
+    check_output_dir(out_dir, "--out")
     check_controllers(config)
     return runner
 
