@@ -1,6 +1,6 @@
 """Tests of asv.harbour against geometry computed by hand or with shapely directly.
 
-The reference layout below is written again from the paper's description (section II of the paper: eight
+The reference layout below is written again from the paper's description (eight
 3 m x 3 m bays, four per side, directly opposite across an 8 m waterway, rectangular piers
 between them) and the frame conventions in the module docstring; it never calls
 ``harbour_bays`` or ``static_structure``.
