@@ -64,7 +64,8 @@ __all__ = [
     "spec_to_toml",
 ]
 
-SOLVERS = ("ipopt", "fatrop", "sqpmethod")
+SOLVERS = ("ipopt", "fatrop", "sqpmethod", "rti")
+QP_SOLVERS = ("hpipm",)
 
 
 def _number(where: str, value: Any, minimum: float | None = None, strict: bool = False) -> float:
@@ -131,6 +132,15 @@ class SolverConfig:
         Compiler flags for ``jit``.
     options : tuple of (key, value)
         Extra plugin options passed verbatim, e.g. ``(("ipopt.linear_solver", "mumps"),)``.
+    qp_solver : str or None
+        ``"rti"`` only: the QP solver of the real-time iteration (``"hpipm"``, the default).
+    hessian_floor : float or None
+        ``"rti"`` only: smallest eigenvalue kept in each stage's Hessian block (default 1e-4).
+
+    With ``name = "rti"`` (:mod:`mpc.rti`) the problem is the stage-wise OCP of
+    :mod:`mpc.ocp`, one SQP iteration per control step, with IPOPT (the other options above)
+    as the first solve of an episode and the fallback; ``feasibility_tol`` is then the
+    largest constraint violation of an accepted RTI iterate.
     """
 
     name: str = "ipopt"
@@ -145,8 +155,16 @@ class SolverConfig:
     jit: bool = False
     jit_flags: tuple[str, ...] = ("-O1",)
     options: tuple[tuple[str, Any], ...] = ()
+    qp_solver: str | None = None
+    hessian_floor: float | None = None
 
     def __post_init__(self) -> None:
+        if self.qp_solver is not None and self.qp_solver not in QP_SOLVERS:
+            raise ConfigurationError(
+                f"solver.qp_solver {self.qp_solver!r} unknown; known: {QP_SOLVERS}"
+            )
+        if self.hessian_floor is not None:
+            _number("solver.hessian_floor", self.hessian_floor, 0.0, strict=True)
         if self.name not in SOLVERS:
             raise ConfigurationError(f"solver.name {self.name!r} unknown; known: {SOLVERS}")
         _integer("solver.max_iter", self.max_iter, 0)
@@ -259,6 +277,10 @@ class MpcConfig:
         Smallest spread used to normalise a map (reward units), so a flat map stays flat.
     braking_gain : (3,) floats
         Fallback braking force per unit of velocity, N s/m, N s/m, N m s/rad (saturated).
+    map_every : int or None
+        Recompute the reward and value fields every this many control steps, the work
+        spread over the first steps of each period (:class:`mpc.map_schedule.
+        StagedFieldSource`); None (default): every step.
     max_consecutive_failures : int
         Failed solves in a row that the fallback (the previous plan, then braking) bridges;
         the next one makes ``act`` raise :class:`asv.errors.SolverFailure` (the simulator's
@@ -278,6 +300,7 @@ class MpcConfig:
     spread_floor: float = 1e-6
     braking_gain: tuple[float, float, float] = (20.0, 30.0, 10.0)
     max_consecutive_failures: int = 50
+    map_every: int | None = None
     solver: SolverConfig = field(default_factory=SolverConfig)
     constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
 
@@ -304,10 +327,22 @@ class MpcConfig:
             self, "braking_gain", _numbers("mpc.braking_gain", self.braking_gain, 3, 0.0, False)
         )
         _integer("mpc.max_consecutive_failures", self.max_consecutive_failures, 0)
+        if self.map_every is not None:
+            _integer("mpc.map_every", self.map_every, 1)
         if not isinstance(self.solver, SolverConfig):
             raise ConfigurationError(f"mpc.solver must be a SolverConfig, got {self.solver!r}")
         if not isinstance(self.constraints, ConstraintConfig):
             raise ConfigurationError("mpc.constraints must be a ConstraintConfig")
+        if self.map_every is not None and self.solver.name != "rti":
+            raise ConfigurationError(
+                f"mpc.map_every ({self.map_every}) needs solver.name 'rti', got "
+                f"{self.solver.name!r}"
+            )
+        if self.solver.name == "rti" and self.constraints.collision == "soft":
+            raise ConfigurationError(
+                "solver 'rti' needs constraints.collision 'hard' or 'off' (a slack per stage "
+                "couples two stages of the OCP)"
+            )
         if self.solver.name == "fatrop" and self.constraints.collision == "soft":
             raise ConfigurationError(
                 "solver 'fatrop' needs constraints.collision 'hard' or 'off' (the soft "

@@ -151,8 +151,7 @@ class NmpcController:
             value_grid=self.fields.value_grid if self.fields else None,
         )
         self.constraints = _constraints(cfg.constraints) + list(extra_constraints)
-        self.nlp = build_nlp(self.model, self.context, self.terms, self.constraints)
-        self.solver = NlpSolver(self.nlp, cfg.solver)
+        self.nlp, self.solver = self._build_problem()
         self.build_seconds = time.perf_counter() - t0
 
         lay = self.nlp.layout
@@ -295,6 +294,11 @@ class NmpcController:
         return tau
 
     # ------------------------------------------------------------------------- helpers
+    def _build_problem(self) -> tuple[Any, NlpSolver]:
+        """The NLP and its solver (a subclass may transcribe the problem differently)."""
+        nlp = build_nlp(self.model, self.context, self.terms, self.constraints)
+        return nlp, NlpSolver(nlp, self.config.solver)
+
     @property
     def _frac(self) -> float:
         return self.config.control_period / self.config.dt
@@ -447,4 +451,8 @@ def make_controller(
         raise ConfigurationError(
             f"unknown controller option(s) {unknown}; known: {sorted(allowed)}"
         )
+    if spec.mpc.solver.name == "rti":
+        from mpc.rti_controller import RtiController  # noqa: PLC0415 - it imports this module
+
+        return RtiController(spec, model=model, vessel=vessel, **options)
     return NmpcController(spec, model=model, vessel=vessel, **options)

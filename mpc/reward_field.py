@@ -19,6 +19,7 @@ model is actually used, so controllers without map terms never load it.
 from __future__ import annotations
 
 import time
+from collections.abc import Generator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -77,18 +78,40 @@ class RewardFieldSource:
     ) -> FieldMaps:
         """The maps and fitted fields for ``state`` (6,) with past positions ``history``
         (K, 2) m; the soft value only when ``value``."""
+        stages = self.stages(scenario, state, history, value)
+        while True:
+            try:
+                next(stages)
+            except StopIteration as done:
+                return done.value
+
+    def stages(
+        self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool
+    ) -> Generator[str, None, FieldMaps]:
+        """:meth:`compute` in four parts: a generator that yields the name of each of the
+        first three parts once done (features, network, value) and returns the
+        :class:`FieldMaps` after the fourth (the fits; ``seconds`` holds every part's time),
+        so that a caller can spread the work over several control steps
+        (:class:`mpc.map_schedule.StagedFieldSource`)."""
         import torch  # noqa: PLC0415 - only controllers with a reward model need torch
 
         from irl.mdp import soft_value_last  # noqa: PLC0415 - irl.mdp imports torch
 
+        state = np.array(state, dtype=float)
         t0 = time.perf_counter()
         feats = self.model.features(scenario, state, history)
         t1 = time.perf_counter()
+        yield "features"
+        t1b = time.perf_counter()
         with torch.no_grad():
             reward = self.model.reward_maps(feats[None])[0].to(torch.float64).numpy()
         t2 = time.perf_counter()
+        yield "network"
+        t2b = time.perf_counter()
         v_map = soft_value_last(reward, self.value_horizon, self.model.discount) if value else None
         t3 = time.perf_counter()
+        yield "value"
+        t3b = time.perf_counter()
         xs, ys = self.model.grid.cell_centres((float(state[0]), float(state[1])))
         cell = tuple(self.model.grid.world_to_cell(np.asarray(state[:2]), state[:2])[0])
         floor = self.config.spread_floor
@@ -105,7 +128,12 @@ class RewardFieldSource:
             centre=grid_centre(xs, ys),
             reward_coeffs=coeffs_to_vector(r_c),
             value_coeffs=None if v_c is None else coeffs_to_vector(v_c),
-            seconds={"features": t1 - t0, "network": t2 - t1, "value": t3 - t2, "fit": t4 - t3},
+            seconds={
+                "features": t1 - t0,
+                "network": t2 - t1b,
+                "value": t3 - t2b,
+                "fit": t4 - t3b,
+            },
         )
 
 

@@ -1,0 +1,204 @@
+"""Real-time iteration (SQP-RTI) for the stage-wise OCP of :mod:`mpc.ocp`.
+
+One SQP iteration per control period, split in two (Diehl's real-time iteration):
+
+* :meth:`RtiSolver.prepare` (before the measurement): at the warm start ``w_bar`` (the last
+  plan shifted by one control period) and its multipliers, evaluate the objective gradient,
+  the constraints, their Jacobian and the Hessian of the Lagrangian, and convexify the
+  Hessian stage by stage (eigenvalues clipped at ``hessian_floor``: the learned fields and
+  the heading terms make it indefinite). No measured state is used here.
+* :meth:`RtiSolver.feedback` (once the state is known): the only new numbers are the bounds
+  (the measured state fixes ``z_0``); one QP in the step ``dw`` with HPIPM (a Riccati-based
+  interior point solver for stage-wise QPs), ``w = w_bar + dw``, the QP's multipliers are
+  the new multipliers.
+
+A feedback step counts as failed when the QP solver fails, the result is not finite, or the
+new iterate violates a nonlinear constraint (dynamics gaps, collision rows, bounds) by more
+than ``max_violation``: the controller then solves the same OCP with IPOPT.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from mpc.model import NlpProblem
+from mpc.ocp import NZ, path_rows_per_stage
+from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult
+
+__all__ = ["PreparedQp", "RtiSolver"]
+
+QP_SOLVERS = ("hpipm",)
+
+
+@dataclass(frozen=True)
+class PreparedQp:
+    """The QP of one RTI step, linearised at ``w_bar`` (everything but the bounds)."""
+
+    w_bar: np.ndarray  # (n,) linearisation point
+    p: np.ndarray  # parameters
+    h: ca.DM  # convexified Hessian of the Lagrangian (block-diagonal by stage)
+    grad: np.ndarray  # objective gradient at w_bar
+    a: ca.DM  # constraint Jacobian at w_bar
+    lba: np.ndarray  # lbg - g(w_bar)
+    uba: np.ndarray  # ubg - g(w_bar)
+    lam_g: np.ndarray  # multipliers the Hessian was taken with (QP warm start)
+    f_bar: float  # objective at w_bar
+
+
+class RtiSolver:
+    """QP data functions and the QP solver of one stage-wise OCP (:func:`mpc.ocp.build_ocp`).
+
+    Parameters
+    ----------
+    problem : NlpProblem
+        With an :class:`mpc.ocp.AugmentedLayout`.
+    qp_solver : str
+        ``"hpipm"``.
+    hessian_floor : float
+        Smallest eigenvalue kept in each stage's Hessian block.
+    max_violation : float
+        Largest constraint violation of an accepted iterate (m, m/s, rad, N).
+    """
+
+    def __init__(
+        self,
+        problem: NlpProblem,
+        qp_solver: str = "hpipm",
+        hessian_floor: float = 1e-4,
+        max_violation: float = 1e-2,
+    ) -> None:
+        self.problem = problem
+        self.hessian_floor = float(hessian_floor)
+        self.max_violation = float(max_violation)
+        w, p, f, g = problem.w, problem.p, problem.f, problem.g
+        lam = ca.SX.sym("lam", g.shape[0])
+        hess, _ = ca.hessian(f + ca.dot(lam, g), w)
+        self._data = ca.Function(
+            "rti_data",
+            [w, p, lam],
+            [ca.tril(hess), ca.gradient(f, w), g, ca.jacobian(g, w), f],
+        )
+        self._check = ca.Function("rti_check", [w, p], [g, f])
+        lay = problem.layout
+        n, size = lay.horizon, lay.size
+        # Stage k's variables [z_k, u_k] are contiguous (the terminal block is z_N alone):
+        # the Hessian is block-diagonal by stage. Its nonzeros are scattered into a stack of
+        # (N+1) square blocks (the terminal one padded), convexified in one batched eigh,
+        # and gathered back into the QP's block-diagonal sparsity.
+        m = lay.block
+        self._n_blocks, self._m = n + 1, m
+        r, c = self._data.sparsity_out(0).get_triplet()
+        r, c = np.asarray(r), np.asarray(c)
+        if np.any(r // m != c // m):
+            raise ValueError("the OCP's Hessian couples two stages; it is not stage-wise")
+        self._h_lower = (r // m) * m * m + (r % m) * m + (c % m)
+        self._h_upper = (r // m) * m * m + (c % m) * m + (r % m)
+        rows, cols = [], []
+        for k in range(n + 1):
+            width = min(m, size - k * m)
+            for j in range(width):  # column-major: column j, then its rows
+                for i in range(width):
+                    rows.append(k * m + i)
+                    cols.append(k * m + j)
+        self._h_sparsity = ca.Sparsity.triplet(size, size, rows, cols)
+        rr, cc = (np.asarray(v) for v in self._h_sparsity.get_triplet())
+        self._h_gather = (rr // m) * m * m + (rr % m) * m + (cc % m)
+        self._pad = np.zeros((n + 1, m, m), dtype=bool)
+        self._pad[n, size - n * m :, :] = True
+        self._pad[n, :, size - n * m :] = True
+        self._a_sparsity = self._data.sparsity_out(3)
+        if qp_solver not in QP_SOLVERS:
+            raise ValueError(f"unknown QP solver {qp_solver!r}; known: {QP_SOLVERS}")
+        opts = {
+            "N": n,
+            "nx": [NZ] * (n + 1),
+            "nu": [lay.block - NZ] * n + [0],
+            "ng": path_rows_per_stage(problem),
+            "print_time": False,
+            "error_on_fail": False,
+            # HPIPM's own default tolerances are out of reach in double precision here (it
+            # stops at iter_max with a converged iterate): 1e-6 on every residual.
+            "hpipm": {"iter_max": 50, "mode": "speed", "res_g_max": 1e-6, "res_b_max": 1e-6,
+                      "res_d_max": 1e-6, "res_m_max": 1e-6},
+        }  # fmt: skip
+        self.qp = ca.conic(
+            "rti_qp", qp_solver, {"h": self._h_sparsity, "a": self._a_sparsity}, opts
+        )
+
+    # --------------------------------------------------------------------------- phases
+    def prepare(self, w_bar: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> PreparedQp:
+        """Linearise at ``w_bar`` with multipliers ``lam_g`` and parameters ``p``."""
+        hess, grad, g, jac, f = self._data(w_bar, p, lam_g)
+        vals = np.array(hess.nonzeros())
+        blocks = np.zeros((self._n_blocks, self._m, self._m))
+        blocks.flat[self._h_upper] = vals
+        blocks.flat[self._h_lower] = vals
+        blocks[self._pad] = 0.0
+        eig, vec = np.linalg.eigh(blocks)
+        convex = (vec * np.maximum(eig, self.hessian_floor)[:, None, :]) @ vec.transpose(0, 2, 1)
+        g = np.asarray(g).reshape(-1)
+        nlp = self.problem
+        return PreparedQp(
+            w_bar=np.asarray(w_bar, dtype=float),
+            p=np.asarray(p, dtype=float),
+            h=ca.DM(self._h_sparsity, convex.flat[self._h_gather]),
+            grad=np.asarray(grad).reshape(-1),
+            a=jac,
+            lba=nlp.lbg - g,
+            uba=nlp.ubg - g,
+            lam_g=np.asarray(lam_g, dtype=float),
+            f_bar=float(f),
+        )
+
+    def feedback(self, prep: PreparedQp, lbx: np.ndarray, ubx: np.ndarray) -> SolveResult:
+        """One QP with the variable bounds ``lbx``, ``ubx`` (the measured state among them).
+
+        Returns a :class:`mpc.solver.SolveResult` (``iterations`` counts the QP's).
+        """
+        start = time.perf_counter()
+        try:
+            sol = self.qp(
+                h=prep.h, g=prep.grad, a=prep.a, lba=prep.lba, uba=prep.uba,
+                lbx=lbx - prep.w_bar, ubx=ubx - prep.w_bar,
+            )  # fmt: skip
+            error = ""
+        except RuntimeError as exc:  # CasADi's errors from inside the QP solver
+            sol, error = None, f"{type(exc).__name__}: {exc}"
+        stats = self.qp.stats()
+        iterations = int(stats.get("iter_count", 0) or 0)
+        if sol is None or not stats.get("success", False):
+            seconds = time.perf_counter() - start
+            reason = error or f"QP failed: {stats.get('return_status', '')}"
+            return SolveResult(STATUS_FAILED, reason, iterations=iterations, seconds=seconds)
+        w = prep.w_bar + np.asarray(sol["x"]).reshape(-1)
+        g, f = self._check(w, prep.p)
+        g = np.asarray(g).reshape(-1)
+        seconds = time.perf_counter() - start
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
+            return SolveResult(STATUS_FAILED, "non-finite RTI iterate", seconds=seconds)
+        nlp = self.problem
+        viol = max(
+            float(np.max(np.maximum(nlp.lbg - g, 0.0), initial=0.0)),
+            float(np.max(np.maximum(g - nlp.ubg, 0.0), initial=0.0)),
+            float(np.max(np.maximum(lbx - w, 0.0), initial=0.0)),
+            float(np.max(np.maximum(w - ubx, 0.0), initial=0.0)),
+        )
+        if viol > self.max_violation:
+            return SolveResult(
+                STATUS_FAILED, f"RTI iterate violates its constraints by {viol:.3g}",
+                iterations=iterations, seconds=seconds,
+            )  # fmt: skip
+        return SolveResult(
+            STATUS_OK,
+            "rti",
+            w=w,
+            lam_x=np.asarray(sol["lam_x"]).reshape(-1),
+            lam_g=np.asarray(sol["lam_a"]).reshape(-1),
+            cost=float(f),
+            iterations=iterations,
+            seconds=seconds,
+        )
