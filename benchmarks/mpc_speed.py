@@ -1,10 +1,16 @@
 """Per-step time of the NMPC variants, split into its parts, and what the solver options do.
 
-Run as ``python -m benchmarks.mpc_speed [--model M] [--sweep] [--json PATH]``.
+Run as ``python -m benchmarks.mpc_speed [--model M] [--json PATH]`` for the real-time
+comparison: whole closed-loop episodes of ``mpc-learned`` (IPOPT) and ``mpc-learned-rt``
+(real-time iteration) on the same first ``--scenarios`` (10) test-split scenarios, one variant
+after the other in one process: the whole step's median / p95 / max, its preparation and
+feedback phases, and the docking results (``--suboptimality`` adds the RTI step's cost
+against IPOPT's on the same states).
 
-Each configuration runs closed-loop episodes (``asv.sim.run_episode``, calm water) from the
-spawn of the first ``--scenarios`` test-split scenarios for ``--seconds`` each, so every solve
-is warm-started as in use, and reports the median and 95th percentile (ms) of:
+``--parts [--sweep] [--jit]`` times the parts instead: each configuration runs closed-loop
+episodes (``asv.sim.run_episode``, calm water) from the spawn of the first ``--scenarios``
+test-split scenarios for ``--seconds`` each, so every solve is warm-started as in use, and
+reports the median and 95th percentile (ms) of:
 
 * ``features``: the feature maps (:func:`irl.features.feature_maps`);
 * ``network``: the reward network;
@@ -188,6 +194,114 @@ def run_case(case: Case, model: str, scenarios: list, seconds: float) -> dict:
     }
 
 
+RT_PARTS = ("step", "prep", "feedback", "solve", "features", "network", "value", "fit")
+
+
+def _pct(values) -> dict[str, float]:
+    v = np.asarray(values, float)
+    if v.size == 0:
+        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+        "max": float(np.max(v)),
+    }
+
+
+def run_realtime(variant: str, model: str, scenarios: list, disturbance: str = "calm") -> dict:
+    """Whole closed-loop episodes of one variant: step time split, outcomes, times to dock."""
+    from asv.sim import Disturbance, PlantConfig, run_episode  # noqa: PLC0415
+    from mpc.controller import make_controller  # noqa: PLC0415
+
+    t0 = time.perf_counter()
+    ctl = make_controller(variant, model=model)
+    build_s = time.perf_counter() - t0
+    parts: dict[str, list] = {p: [] for p in RT_PARTS}
+    episodes = []
+    for scenario in scenarios:
+        plant = PlantConfig(disturbance=Disturbance.named(disturbance, seed=scenario.seed))
+        ep = run_episode(scenario, ctl, plant)
+        d = ep.diagnostics
+        parts["step"].extend(1e3 * ep.step_seconds)
+        for p in RT_PARTS[1:]:
+            parts[p].extend(d.get(f"{p}_ms", []))
+        episodes.append(
+            {
+                "seed": scenario.seed,
+                "outcome": ep.outcome,
+                "time_s": ep.duration,
+                "rti_steps": int(np.sum(d.get("rti", np.zeros(0)))),
+                "steps": len(ep.step_seconds),
+                "ipopt_fallbacks": int(d["ipopt_fallbacks"][-1]) if "ipopt_fallbacks" in d else 0,
+                "solver_failures": int(ctl.failures),
+            }
+        )
+    docked = [e["time_s"] for e in episodes if e["outcome"] == "docked"]
+    return {
+        "variant": variant,
+        "disturbance": disturbance,
+        "build_s": build_s,
+        "ms": {p: _pct(v) for p, v in parts.items()},
+        "episodes": episodes,
+        "docked": len(docked),
+        "collisions": sum(e["outcome"] == "collision" for e in episodes),
+        "median_time_to_dock_s": float(np.median(docked)) if docked else float("nan"),
+    }
+
+
+def suboptimality(model: str, scenarios: list, every: int = 5) -> dict:
+    """The RTI step's cost against IPOPT's on the same OCP, start, parameters and bounds,
+    at every ``every``-th RTI step of closed-loop episodes of ``mpc-learned-rt``."""
+    from asv.sim import run_episode  # noqa: PLC0415
+    from mpc.controller import make_controller  # noqa: PLC0415
+
+    ctl = make_controller("mpc-learned-rt", model=model)
+    ctl.reference_every = every
+    log = []
+    for scenario in scenarios:
+        run_episode(scenario, ctl)
+        log.extend(ctl.reference_log)
+    rti = np.array([r["rti_cost"] for r in log])
+    ref = np.array([r["ipopt_cost"] for r in log])
+    # Relative to the cost's own scale at that state (costs cross zero: the learned terms).
+    gap = (rti - ref) / np.maximum(np.abs(ref), 1.0)
+    return {
+        "states": len(log),
+        "cost_gap": _pct(gap),
+        "rti_below_ipopt": int(np.sum(rti < ref - 1e-9)),
+        "u0_diff_ratio": _pct([r["u0_diff"] for r in log]),
+    }
+
+
+def realtime_table(results: list[dict]) -> str:
+    """Markdown: step time split (median / p95 / max, ms) and docking per variant."""
+    head = (
+        "| variant | disturbance | whole step | preparation | feedback | solve/QP | docked |"
+        " collisions | median time to dock s | RTI steps | IPOPT fallbacks |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    rows = [head]
+    for r in results:
+        cells = []
+        for p in ("step", "prep", "feedback", "solve"):
+            s = r["ms"][p]
+            cells.append(
+                "-"
+                if not s["median"] > 0
+                else f"{s['median']:.2f} / {s['p95']:.2f} / {s['max']:.1f}"
+            )
+        eps = r["episodes"]
+        rti = sum(e["rti_steps"] for e in eps)
+        total = sum(e["steps"] for e in eps)
+        rows.append(
+            f"| {r['variant']} | {r['disturbance']} | " + " | ".join(cells) + f" | "
+            f"{r['docked']} / {len(eps)} | {r['collisions']} | "
+            f"{r['median_time_to_dock_s']:.1f} | {rti} / {total} | "
+            f"{sum(e['ipopt_fallbacks'] for e in eps)} |"
+        )
+    return "\n".join(rows)
+
+
 def table(results: list[dict]) -> str:
     """A Markdown table of the results (median / p95 in ms)."""
     head = (
@@ -212,7 +326,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--model", default="default", help="reward model: default, handcrafted, random or a path"
     )
-    parser.add_argument("--scenarios", type=int, default=2, help="test-split scenarios")
+    parser.add_argument(
+        "--scenarios",
+        type=int,
+        default=None,
+        help="test-split scenarios (default: 10 for the real-time comparison, 2 for --parts)",
+    )
+    parser.add_argument(
+        "--parts",
+        action="store_true",
+        help="time the parts of mpc-handcrafted, mpc-learned and mpc-learned-fast over "
+        "--seconds of closed loop (instead of the real-time comparison)",
+    )
+    parser.add_argument(
+        "--variants",
+        default="mpc-learned,mpc-learned-rt",
+        help="real-time comparison: the variants, comma-separated",
+    )
+    parser.add_argument(
+        "--disturbance", default="calm", help="real-time comparison: calm, current or gusts"
+    )
+    parser.add_argument(
+        "--suboptimality",
+        action="store_true",
+        help="also compare RTI steps with IPOPT on the same states (untimed)",
+    )
     parser.add_argument("--seconds", type=float, default=12.0, help="simulated s per episode")
     parser.add_argument("--sweep", action="store_true", help="also time the option variants")
     parser.add_argument("--jit", action="store_true", help="also time JIT-compiled variants")
@@ -227,7 +365,43 @@ def main(argv: list[str] | None = None) -> int:
     from asv.harbour import make_scenario  # noqa: PLC0415
 
     torch.set_num_threads(1)
-    scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(args.scenarios)]
+    machine = {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "load_average": list(os.getloadavg()),
+        "torch_threads": torch.get_num_threads(),
+        "casadi": casadi.__version__,
+        "torch": torch.__version__,
+    }
+    if not (args.parts or args.sweep or args.jit):
+        n = args.scenarios or 10
+        scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(n)]
+        results = []
+        for variant in args.variants.split(","):
+            r = run_realtime(variant, args.model, scenarios, args.disturbance)
+            results.append(r)
+            s = r["ms"]
+            print(
+                f"{variant}: step {s['step']['median']:.2f} / {s['step']['p95']:.2f} / "
+                f"{s['step']['max']:.1f} ms, docked {r['docked']} / {n}, median time to dock "
+                f"{r['median_time_to_dock_s']:.1f} s, times "
+                f"{[round(e['time_s'], 1) for e in r['episodes']]}",
+                flush=True,
+            )
+        payload = {"machine": machine, "args": vars(args), "realtime": results}
+        if args.suboptimality:
+            payload["suboptimality"] = sub = suboptimality(args.model, scenarios)
+            print(f"RTI against IPOPT on {sub['states']} states: {sub}")
+        machine["load_average_end"] = list(os.getloadavg())
+        print()
+        print(realtime_table(results))
+        print(f"\nmachine: {machine}")
+        if args.json:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
+        return 0
+    scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(args.scenarios or 2)]
     cases = BASE + (SWEEP if args.sweep else []) + (JIT if args.jit else [])
     if args.only:
         cases = [c for c in cases if args.only in c.label]
@@ -242,15 +416,6 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['iterations_median']:.0f} iterations, {r['solver_failures']} failures",
             flush=True,
         )
-    machine = {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "load_average": list(os.getloadavg()),
-        "torch_threads": torch.get_num_threads(),
-        "casadi": casadi.__version__,
-        "torch": torch.__version__,
-    }
     print()
     print(table(results))
     print(f"\nmachine: {machine}")
