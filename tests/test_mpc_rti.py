@@ -256,8 +256,11 @@ def test_feedback_uses_the_prepared_qp_and_the_measured_state_only(warm_controll
     expected = ctl.rti.feedback(prepared.qp, lbx, ubx)
     for key, value in frozen.items():  # feedback changes nothing it was prepared with
         np.testing.assert_array_equal(getattr(prepared.qp, key), value)
+    previous = ctl._tau_prev.copy()
     tau = ctl.act(0.5, measured)
     d = ctl.step_diagnostics()
+    # The plan starts from the previous command (the smoothness term's tau_{-1}).
+    np.testing.assert_allclose(ctl._plan.w[ctl._tau_prev_idx], previous, atol=1e-9)
     assert d["rti"] == 1.0 and d["prep_ms"] > 0 and d["feedback_ms"] > 0
     u0 = ctl.nlp.layout.u_index(0)
     np.testing.assert_allclose(tau, np.clip(expected.w[u0], -TAU_MAX, TAU_MAX), atol=1e-12)
