@@ -4,11 +4,14 @@ The maps change slowly (they are drawn around the vessel, which moves at most 0.
 0.1 s control period), and their fields live in world coordinates (the coefficients come
 with the grid centre), so a field computed a few steps ago is still a field of the same
 harbour around nearly the same place. :class:`StagedFieldSource` recomputes the fields every
-``every`` control steps from the state at the start of that period, one part per step
-(features, network, soft value, fits: :meth:`mpc.reward_field.RewardFieldSource.stages`), and
-hands out the last finished fields meanwhile. So no step pays for the whole pipeline, and
-most steps pay for none of it. The fields' normalisation (zero at the vessel's cell when they
-were drawn) only shifts them by a constant, which no optimum depends on.
+``every`` control steps from the state at the start of that period, ``ceil(4 / every)`` of
+its four parts per step (features, network, soft value, fits:
+:meth:`mpc.reward_field.RewardFieldSource.stages`), so that it ends within its period, and
+hands out the last finished fields meanwhile. So no step pays for the whole pipeline, and some
+pay for none of it. In between, the fields are moved with the vessel (``follow``): the learned
+reward is drawn around the vessel and pulls it ahead, and a field left where it was drawn is a
+target the vessel reaches and slows down at. The fields' normalisation (zero at the vessel's
+cell when they were drawn) only shifts them by a constant, which no optimum depends on.
 """
 
 from __future__ import annotations
@@ -38,6 +41,9 @@ class StagedFieldSource:
     source : RewardFieldSource
     every : int
         Control steps per refresh (>= 1; 1 recomputes the whole pipeline at every step).
+    follow : bool
+        Move the fields in use by the vessel's displacement since they were drawn (their
+        centre follows the ``state`` given to :meth:`compute`).
 
     Notes
     -----
@@ -67,7 +73,7 @@ class StagedFieldSource:
     def compute(
         self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool
     ) -> FieldMaps:
-        """The fields to use now; advances the refresh in progress by one part."""
+        """The fields to use now; advances the refresh in progress by ``ceil(4 / every)`` parts."""
         if self._maps is None:
             self._maps = self.source.compute(scenario, state, history, value)
             self._drawn_xy = np.array(state[:2], dtype=float)
