@@ -194,7 +194,9 @@ def run_case(case: Case, model: str, scenarios: list, seconds: float) -> dict:
     }
 
 
-RT_PARTS = ("step", "prep", "feedback", "solve", "features", "network", "value", "fit")
+RT_PARTS = (
+    "step", "step_cpu", "prep", "feedback", "solve", "features", "network", "value", "fit"
+)  # fmt: skip
 
 
 def _pct(values) -> dict[str, float]:
@@ -276,14 +278,14 @@ def suboptimality(model: str, scenarios: list, every: int = 5) -> dict:
 def realtime_table(results: list[dict]) -> str:
     """Markdown: step time split (median / p95 / max, ms) and docking per variant."""
     head = (
-        "| variant | disturbance | whole step | preparation | feedback | solve/QP | docked |"
-        " collisions | median time to dock s | RTI steps | IPOPT fallbacks |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|"
+        "| variant | disturbance | whole step | step CPU | preparation | feedback | solve/QP |"
+        " docked | collisions | median time to dock s | RTI steps | IPOPT fallbacks |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
     for r in results:
         cells = []
-        for p in ("step", "prep", "feedback", "solve"):
+        for p in ("step", "step_cpu", "prep", "feedback", "solve"):
             s = r["ms"][p]
             cells.append(
                 "-"
@@ -384,7 +386,9 @@ def main(argv: list[str] | None = None) -> int:
             s = r["ms"]
             print(
                 f"{variant}: step {s['step']['median']:.2f} / {s['step']['p95']:.2f} / "
-                f"{s['step']['max']:.1f} ms, docked {r['docked']} / {n}, median time to dock "
+                f"{s['step']['max']:.1f} ms (CPU {s['step_cpu']['median']:.2f} / "
+                f"{s['step_cpu']['p95']:.2f} / {s['step_cpu']['max']:.1f}), "
+                f"docked {r['docked']} / {n}, median time to dock "
                 f"{r['median_time_to_dock_s']:.1f} s, times "
                 f"{[round(e['time_s'], 1) for e in r['episodes']]}",
                 flush=True,

@@ -87,7 +87,7 @@ class RtiController(NmpcController):
 
     def act(self, t: float, state: np.ndarray) -> np.ndarray:
         """Force (3,) for ``state``: the feedback phase, then the next step's preparation."""
-        t_start = time.perf_counter()
+        t_start, cpu_start = time.perf_counter(), time.process_time()
         self._used_rti = False
         self._feedback_s = 0.0
         tau = super().act(t, state)
@@ -95,6 +95,7 @@ class RtiController(NmpcController):
         self._diag.update(
             {
                 "step_ms": 1e3 * (time.perf_counter() - t_start),
+                "step_cpu_ms": 1e3 * (time.process_time() - cpu_start),
                 "prep_ms": 1e3 * prep_s,
                 "feedback_ms": 1e3 * self._feedback_s,
                 "rti": float(self._used_rti),
@@ -162,6 +163,23 @@ class RtiController(NmpcController):
         w0 = qp.w_bar.copy()
         w0[self._x_idx[0]] = x_init
         return self.solver.solve(w0, qp.p, lbx, ubx, prep.lam_x, qp.lam_g, warm=True)
+
+    def _reference(self, prep: _Prepared, x_init, lbx, ubx, result: SolveResult) -> None:
+        """IPOPT on the same OCP, start, parameters and bounds as this RTI step (untimed
+        bookkeeping for :attr:`reference_log`)."""
+        w0 = prep.qp.w_bar.copy()
+        w0[self._x_idx[0]] = x_init
+        ref = self.solver.solve(w0, prep.qp.p, lbx, ubx, prep.lam_x, prep.qp.lam_g, warm=True)
+        if ref.failed:
+            return
+        u0 = self.nlp.layout.u_index(0)
+        self.reference_log.append(
+            {
+                "rti_cost": result.cost,
+                "ipopt_cost": ref.cost,
+                "u0_diff": float(np.max(np.abs(result.w[u0] - ref.w[u0]) / self._tau_max)),
+            }
+        )
 
     def _bounds(self, inputs: StepInputs) -> tuple[np.ndarray, np.ndarray]:
         lbx, ubx = super()._bounds(inputs)

@@ -270,6 +270,25 @@ def test_feedback_uses_the_prepared_qp_and_the_measured_state_only(warm_controll
     np.testing.assert_array_equal(ctl._prepared.qp.w_bar[ctl._tau_prev_idx], tau)
 
 
+def test_reference_log_compares_rti_steps_with_ipopt_on_the_same_states():
+    ctl = rt_controller()
+    ctl.reference_every = 2
+    scenario = make_scenario(scenario_seed(0, "test", 3))
+    ctl.reset(scenario)
+    state = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
+    model = PredictionModel(CYBERSHIP_II, 0.1, 2)
+    for k in range(9):
+        state = model.step(state, ctl.act(0.1 * k, state))
+    log = ctl.reference_log
+    assert len(log) == 4  # RTI steps 0, 2, 4, 6 of the 8 after the first (IPOPT) step
+    for entry in log:
+        # One RTI step is close to IPOPT's solution (to tol 1e-4) of the same problem; it may
+        # cost a little less, being a little infeasible.
+        gap = abs(entry["rti_cost"] - entry["ipopt_cost"])
+        assert gap < 1e-2 * max(1.0, abs(entry["ipopt_cost"]))
+        assert entry["u0_diff"] < 0.05
+
+
 def test_a_failed_rti_step_falls_back_to_ipopt():
     ctl = rt_controller()
     scenario = make_scenario(scenario_seed(0, "test", 3))
