@@ -25,13 +25,13 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from asv.errors import ConfigurationError
+from mpc.config import QP_SOLVERS
 from mpc.model import NlpProblem
 from mpc.ocp import NZ, path_rows_per_stage
 from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult
 
 __all__ = ["PreparedQp", "RtiSolver"]
-
-QP_SOLVERS = ("hpipm",)
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,9 @@ class RtiSolver:
         r, c = self._data.sparsity_out(0).get_triplet()
         r, c = np.asarray(r), np.asarray(c)
         if np.any(r // m != c // m):
-            raise ValueError("the OCP's Hessian couples two stages; it is not stage-wise")
+            raise ConfigurationError(
+                "the OCP's Hessian couples two stages: build it with mpc.ocp.build_ocp"
+            )
         self._h_lower = (r // m) * m * m + (r % m) * m + (c % m)
         self._h_upper = (r // m) * m * m + (c % m) * m + (r % m)
         rows, cols = [], []
@@ -112,7 +114,7 @@ class RtiSolver:
         self._pad[n, :, size - n * m :] = True
         self._a_sparsity = self._data.sparsity_out(3)
         if qp_solver not in QP_SOLVERS:
-            raise ValueError(f"unknown QP solver {qp_solver!r}; known: {QP_SOLVERS}")
+            raise ConfigurationError(f"unknown QP solver {qp_solver!r}; known: {QP_SOLVERS}")
         opts = {
             "N": n,
             "nx": [NZ] * (n + 1),

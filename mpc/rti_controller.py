@@ -9,13 +9,17 @@
   period, computes the parameters for the next instant (target, term gates and half-planes
   from the shifted plan's first node, the fields) and linearises the QP. The next ``act``
   then only sets the measured state into the bounds and solves that QP (*feedback*);
-* with ``mpc.map_every`` the fields are refreshed every that many steps, one part of the
-  pipeline per step (:class:`mpc.map_schedule.StagedFieldSource`).
+* with ``mpc.map_every`` the fields are refreshed every that many steps, a few parts of the
+  pipeline per step, and moved with the vessel in between
+  (:class:`mpc.map_schedule.StagedFieldSource`); the maps are drawn around the predicted
+  state with the predicted position appended to the position history, as the IPOPT variant
+  draws them at the next step.
 
 Diagnostics add ``prep_ms`` (the preparation done at the end of this step for the next one,
-map work included), ``feedback_ms`` (measurement to force: bounds, QP, checks), ``rti`` (1 if
-this step's plan came from the RTI step, 0 if from IPOPT) and ``ipopt_fallbacks`` (RTI steps
-that failed and were solved by IPOPT in this episode). ``step_ms`` is the whole ``act`` call,
+map work included; ``features_ms`` etc. are that map work), ``feedback_ms`` (measurement to
+force: bounds, QP, checks), ``rti`` (1 if this step's plan came from the RTI step, 0 if from
+IPOPT) and ``ipopt_fallbacks`` (RTI steps that failed and were solved by IPOPT in this
+episode). ``step_ms`` and ``step_cpu_ms`` are the whole ``act`` call (wall and process time),
 preparation included.
 """
 
@@ -29,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from mpc.controller import NmpcController
 from mpc.map_schedule import StagedFieldSource
 from mpc.model import StepInputs, shift_rows
 from mpc.ocp import build_ocp
@@ -36,9 +41,6 @@ from mpc.rti import PreparedQp, RtiSolver
 from mpc.solver import NlpSolver, SolveResult
 
 __all__ = ["RtiController"]
-
-# The controller module imports this one lazily (make_controller), so this import is safe.
-from mpc.controller import NmpcController  # noqa: E402
 
 
 @dataclass(frozen=True)
