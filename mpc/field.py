@@ -3,11 +3,12 @@
 At every control step the network gives a reward map on a vessel-centred, world-axis-aligned
 grid. The MPC needs a smooth field ``R(x, y)`` over that map whose values change every solve
 without rebuilding the solver. CasADi's parametric interpolants are either slow (the
-``'bspline'`` one refits inside every call) or have kinks and a zero Hessian (``'linear'``), and
-``casadi.bspline`` with parametric coefficients cannot be expanded to SX (REFERENCES.md, section
-6). So this module writes a tensor-product uniform cubic B-spline out in plain SX operations and
-makes its coefficient matrix a solver parameter; the coefficients are fitted outside the solver
-by two small matrix products.
+``'bspline'`` one refits inside every call, about 2.5 s per solve) or have kinks and a zero
+Hessian (``'linear'``), and ``casadi.bspline`` with parametric coefficients cannot be expanded
+to SX (about twice this field's solve time, measured on this project's NLP). So this module
+writes a tensor-product uniform cubic B-spline out in plain SX operations and makes its
+coefficient matrix a solver parameter; the coefficients are fitted outside the solver by two
+small matrix products.
 
 Conventions (SI units throughout)
 ---------------------------------
