@@ -9,7 +9,10 @@ The controller protocol is deliberately tiny (like Gymnasium's ``Env``, the othe
 
 The plant integrates the vessel model generated from the one symbolic definition in
 :mod:`asv.vessel`, with what a controller does not know: actuator saturation (always), optional
-first-order thruster lag, a constant current and random force gusts (seeded). Outcomes are kept
+first-order thruster lag, a constant current and random force gusts (seeded), plant parameters
+that differ from the controllers' model (mass and damping scale factors) and measurement noise
+(seeded: the controller is given the noisy state, while the plant and the outcome checks use
+the true one). :mod:`asv.conditions` names such plant conditions. Outcomes are kept
 apart: ``docked``, ``collision``, ``timeout``, ``planner_failure``, ``solver_failure`` (the
 controller's optimiser left it without a usable control: :class:`asv.errors.SolverFailure`),
 ``controller_error`` (any other exception, a bug included) and ``invalid_state`` (NaN or
@@ -18,6 +21,7 @@ infinite state or force).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -88,6 +92,63 @@ class Disturbance:
         return presets[name]
 
 
+#: Random streams of the plant, each seeded by ``(seed, stream)`` so that turning noise on does
+#: not change the gusts (those keep ``default_rng(seed)``, the stream of earlier versions).
+NOISE_STREAM = 1
+
+
+def _nonnegative(owner: str, name: str, value: object) -> None:
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if not ok or not math.isfinite(value) or value < 0:
+        raise ConfigurationError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """Gaussian noise on the state a controller is given; all off by default.
+
+    One independent draw per control step and component (``numpy.random.default_rng((seed,
+    NOISE_STREAM))``); the heading is wrapped after the noise is added.
+    """
+
+    position: float = 0.0  # m, std of x and of y
+    heading: float = 0.0  # rad, std of psi
+    velocity: float = 0.0  # m/s, std of u and of v
+    yaw_rate: float = 0.0  # rad/s, std of r
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("position", "heading", "velocity", "yaw_rate"):
+            _nonnegative("MeasurementNoise", name, getattr(self, name))
+
+    @property
+    def std(self) -> np.ndarray:
+        """Std per state component [x, y, psi, u, v, r] (6,)."""
+        p, h, v, r = self.position, self.heading, self.velocity, self.yaw_rate
+        return np.array([p, p, h, v, v, r], dtype=float)
+
+
+def scaled_vessel(vessel: VesselParams, mass_scale: float, damping_scale: float) -> VesselParams:
+    """``vessel`` with its whole inertia (rigid body and added mass) and its damping scaled.
+
+    ``mass_scale`` multiplies m, Iz and every added-mass derivative (xg is kept, so
+    ``M = M_RB + M_A`` is scaled by exactly that factor, and the Coriolis matrix, built from M,
+    with it); ``damping_scale`` multiplies every damping derivative, so ``D(nu)`` is scaled by
+    exactly that factor. Geometry, force limits and thruster lag are kept.
+    """
+    if mass_scale == 1.0 and damping_scale == 1.0:
+        return vessel
+    mass = ("m", "Iz", "X_udot", "Y_vdot", "Y_rdot", "N_vdot", "N_rdot")
+    damping = tuple(
+        f.name
+        for f in dataclasses.fields(VesselParams)
+        if f.name[0] in "XYN" and "dot" not in f.name
+    )
+    changes = {name: getattr(vessel, name) * mass_scale for name in mass}
+    changes.update({name: getattr(vessel, name) * damping_scale for name in damping})
+    return dataclasses.replace(vessel, **changes)
+
+
 @dataclass(frozen=True)
 class PlantConfig:
     """How the plant is simulated."""
@@ -98,6 +159,10 @@ class PlantConfig:
     thrust_time_constant: float | None = None  # s; None takes the vessel's own value
     disturbance: Disturbance = field(default_factory=Disturbance)
     tolerance: DockingTolerance = field(default_factory=DockingTolerance)
+    # The plant's vessel against the controllers' (see scaled_vessel); 1.0: the same.
+    mass_scale: float = 1.0
+    damping_scale: float = 1.0
+    noise: MeasurementNoise = field(default_factory=MeasurementNoise)
 
     def __post_init__(self) -> None:
         finite = math.isfinite(self.dt) and math.isfinite(self.max_time)
@@ -110,6 +175,10 @@ class PlantConfig:
         lag = self.thrust_time_constant
         if lag is not None and not (math.isfinite(lag) and lag >= 0):
             raise ConfigurationError(f"thrust_time_constant must be >= 0, got {lag}")
+        for name in ("mass_scale", "damping_scale"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigurationError(f"PlantConfig.{name} must be > 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -159,10 +228,16 @@ class Plant:
     and a learning agent meet the same saturation, thruster lag, current and gusts (the gusts
     drawn from ``numpy.random.default_rng(disturbance.seed)`` in the same order).
 
+    The plant's vessel is ``vessel`` scaled by the config's ``mass_scale`` and ``damping_scale``
+    (:func:`scaled_vessel`; :attr:`vessel`); the nominal one is :attr:`nominal`, the model the
+    controllers are built on. :attr:`state` is the true state; :meth:`measure` gives the state
+    a controller is told, with the config's measurement noise.
+
     Parameters
     ----------
     config : PlantConfig, optional
     vessel : VesselParams
+        The nominal vessel (the controllers' model).
 
     Examples
     --------
@@ -174,11 +249,12 @@ class Plant:
 
     def __init__(self, config: PlantConfig | None = None, vessel: VesselParams = CYBERSHIP_II):
         self.config = config or PlantConfig()
-        self.vessel = vessel
-        self.model = vessel_model(vessel)
         cfg = self.config
+        self.nominal = vessel
+        self.vessel = scaled_vessel(vessel, cfg.mass_scale, cfg.damping_scale)
+        self.model = vessel_model(self.vessel)
         self.lag = (
-            vessel.thrust_time_constant
+            self.vessel.thrust_time_constant
             if cfg.thrust_time_constant is None
             else (cfg.thrust_time_constant)
         )
@@ -198,7 +274,7 @@ class Plant:
     def reset(self, scenario: Scenario, state: np.ndarray | None = None) -> np.ndarray:
         """Put the vessel at the scenario's spawn at rest (or at ``state`` (6,)); a copy back.
 
-        Restarts time, the thruster's internal force and the gust generator.
+        Restarts time, the thruster's internal force and the gust and noise generators.
         """
         self.scenario = scenario
         if state is None:
@@ -206,6 +282,7 @@ class Plant:
         self.state = np.array(state, dtype=float).reshape(6)
         self.k = 0
         self._rng = np.random.default_rng(self.config.disturbance.seed)
+        self._noise_rng = np.random.default_rng((self.config.noise.seed, NOISE_STREAM))
         self._gust = np.zeros(3)
         self._tau_actual = np.zeros(3)
         return self.state.copy()
@@ -241,6 +318,16 @@ class Plant:
         self.k += 1
         return np.array(applied)
 
+    def measure(self) -> np.ndarray:
+        """The state (6,) as a controller measures it: :attr:`state` plus the configured noise
+        (a new draw at every call; an exact copy when the noise is off), heading wrapped."""
+        std = self.config.noise.std
+        if not std.any():
+            return self.state.copy()
+        measured = self.state + self._noise_rng.normal(0.0, 1.0, 6) * std
+        measured[2] = wrap_angle(float(measured[2]))
+        return measured
+
     def in_collision(self) -> bool:
         """The footprint touches an obstacle or leaves the basin."""
         return self.scenario.in_collision(self.state)
@@ -262,7 +349,9 @@ def run_episode(
     obstacles at every step), timeout, or an error. A controller that raises is recorded as
     ``controller_error`` (``planner_failure`` when its planner gave up, ``solver_failure`` when
     its optimiser did), never propagated; ``KeyboardInterrupt`` always propagates. The plant is
-    a :class:`Plant`.
+    a :class:`Plant`: the controller's ``act`` is given :meth:`Plant.measure` (the noisy
+    state), while the outcome checks and the recorded trajectory are the true state.
+    ``vessel`` is the nominal vessel; the plant's own is scaled as ``plant`` says.
     """
     sim = Plant(plant, vessel)
     dt = sim.config.dt
@@ -290,7 +379,7 @@ def run_episode(
                 break
             s0 = time.perf_counter()
             try:
-                cmd = np.asarray(controller.act(t, sim.state.copy()), dtype=float).reshape(3)
+                cmd = np.asarray(controller.act(t, sim.measure()), dtype=float).reshape(3)
             except SolverFailure as exc:
                 outcome, message = "solver_failure", f"act at t={t:.2f}: {exc}"
                 break

@@ -1,0 +1,293 @@
+"""Named plant conditions: what the plant applies and the controllers never see.
+
+A :class:`Condition` is a frozen record with a name: a current (speed, and a fixed direction or
+one drawn per scenario from a seeded generator), force gusts, a thruster lag, plant parameters
+that differ from the controllers' model (mass and damping scale factors) and measurement noise.
+:meth:`Condition.plant_config` turns it into the :class:`asv.sim.PlantConfig` of one scenario;
+only the plant is built from that, so a controller meets the condition but is never given it.
+
+:data:`ROBUSTNESS` is the robustness suite's matrix of conditions (``asvdock bench --suite
+robustness``); :func:`load_conditions` reads more, combinations included, from a TOML file;
+:data:`PRESETS` are the conditions of ``asvdock bench --disturbance calm|current|gusts``, which
+give exactly the plants those presets always gave.
+
+Examples
+--------
+>>> from asv.conditions import Condition
+>>> c = Condition("current+lag", current_speed=0.1, thrust_time_constant=0.3)
+>>> plant = c.plant_config(seed=7)  # the current's direction is drawn from seed 7
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from asv.errors import ConfigurationError
+from asv.sim import Disturbance, MeasurementNoise, PlantConfig
+
+#: Stream of the current's direction: ``default_rng((scenario seed, CURRENT_STREAM))``. The
+#: direction depends on the scenario only, so the current conditions of one scenario differ in
+#: speed alone.
+CURRENT_STREAM = 2
+
+#: Yaw-rate noise of the suite's noise condition, rad/s (0.57 deg/s): the same share of the
+#: vessel's yaw-rate range (about 0.5 rad/s) as 0.01 m/s of its 0.58 m/s top speed, a little
+#: below the noise of a MEMS gyro sampled at 10 Hz.
+YAW_RATE_NOISE = 0.01
+
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")  # also a directory name of the suite's results
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One plant condition (SI units); the defaults are calm water and the nominal vessel.
+
+    Raises
+    ------
+    asv.errors.ConfigurationError
+        A field that is not a finite number, out of range (negative speeds, stds or lag,
+        scale factors <= 0, a gust period <= 0) or a name that is empty or holds other
+        characters than letters, digits and ``_ . + -``; the message names the field and value.
+    """
+
+    name: str
+    current_speed: float = 0.0  # m/s, constant current in the world frame
+    # deg, direction the current flows to (from the x axis, counter-clockwise); None: drawn
+    # uniformly per scenario from default_rng((scenario seed, CURRENT_STREAM)).
+    current_direction_deg: float | None = None
+    gust_std: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N, N, N m, body-frame gust std
+    gust_period: float = 2.0  # s, a new gust force is drawn this often
+    thrust_time_constant: float | None = None  # s, first-order thruster lag; None: the vessel's
+    mass_scale: float = 1.0  # plant's M (rigid body and added mass) / the controllers'
+    damping_scale: float = 1.0  # plant's D(nu) / the controllers'
+    position_noise: float = 0.0  # m, std of the measured x and y
+    heading_noise: float = 0.0  # rad, std of the measured psi
+    velocity_noise: float = 0.0  # m/s, std of the measured u and v
+    yaw_rate_noise: float = 0.0  # rad/s, std of the measured r
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not _NAME.fullmatch(self.name):
+            raise ConfigurationError(
+                f"Condition.name must be letters, digits and _ . + - (not starting with a "
+                f"sign), got {self.name!r}"
+            )
+        try:
+            gust = tuple(_number(self, "gust_std", g) for g in self.gust_std)
+        except TypeError:
+            gust = ()
+        if len(gust) != 3:
+            raise ConfigurationError(
+                f"condition {self.name!r}: gust_std must be 3 numbers (N, N, N m), got "
+                f"{self.gust_std!r}"
+            )
+        object.__setattr__(self, "gust_std", gust)
+        for f in dataclasses.fields(self):
+            if f.name in ("name", "gust_std"):
+                continue
+            value = getattr(self, f.name)
+            if value is None and f.name in ("current_direction_deg", "thrust_time_constant"):
+                continue
+            object.__setattr__(self, f.name, _number(self, f.name, value))
+        positive = ("gust_period", "mass_scale", "damping_scale")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ConfigurationError(
+                    f"condition {self.name!r}: {name} must be > 0, got {getattr(self, name)!r}"
+                )
+        for name in (
+            "current_speed",
+            "thrust_time_constant",
+            "position_noise",
+            "heading_noise",
+            "velocity_noise",
+            "yaw_rate_noise",
+        ):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise ConfigurationError(
+                    f"condition {self.name!r}: {name} must be >= 0, got {value!r}"
+                )
+        if min(gust) < 0:
+            raise ConfigurationError(
+                f"condition {self.name!r}: gust_std must be >= 0, got {self.gust_std!r}"
+            )
+
+    def current(self, seed: int) -> tuple[float, float]:
+        """World-frame current [Vx, Vy] (m/s) of the scenario with ``seed``.
+
+        Rounded to 1e-12 m/s, so that a direction of 90 deg is exactly north (and the preset's
+        0.05 m/s east, 0.05 m/s south is exactly that).
+        """
+        if self.current_speed == 0:
+            return (0.0, 0.0)
+        if self.current_direction_deg is None:
+            angle = float(np.random.default_rng((seed, CURRENT_STREAM)).uniform(-math.pi, math.pi))
+        else:
+            angle = math.radians(self.current_direction_deg)
+        speed = self.current_speed
+        vx, vy = round(speed * math.cos(angle), 12), round(speed * math.sin(angle), 12)
+        return (vx + 0.0, vy + 0.0)  # + 0.0 turns a rounded -0.0 into 0.0
+
+    def plant_config(self, seed: int, dt: float = 0.1, max_time: float = 150.0) -> PlantConfig:
+        """The plant of the scenario with ``seed``: gusts, noise and the current's direction
+        seeded by it, so every controller meets the same realisation there."""
+        return PlantConfig(
+            dt=dt,
+            max_time=max_time,
+            thrust_time_constant=self.thrust_time_constant,
+            disturbance=Disturbance(
+                current=self.current(seed),
+                gust_std=self.gust_std,
+                gust_period=self.gust_period,
+                seed=seed,
+            ),
+            mass_scale=self.mass_scale,
+            damping_scale=self.damping_scale,
+            noise=MeasurementNoise(
+                position=self.position_noise,
+                heading=self.heading_noise,
+                velocity=self.velocity_noise,
+                yaw_rate=self.yaw_rate_noise,
+                seed=seed,
+            ),
+        )
+
+    def describe(self) -> str:
+        """The fields that differ from calm water, as ``key=value`` text (``calm`` if none)."""
+        calm = Condition("calm")
+        parts = []
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name != "name" and value != getattr(calm, f.name):
+                parts.append(f"{f.name}={_short(value)}")
+        if self.current_speed and self.current_direction_deg is None:
+            parts.append("current direction per scenario")
+        return ", ".join(parts) or "calm"
+
+
+def _number(condition: Condition, name: str, value: object) -> float:
+    is_number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not is_number or not math.isfinite(value):
+        raise ConfigurationError(
+            f"condition {condition.name!r}: {name} must be a finite number, got {value!r}"
+        )
+    return float(value)
+
+
+def _short(value: object) -> str:
+    if isinstance(value, tuple):
+        return "(" + ", ".join(_short(v) for v in value) + ")"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+#: Conditions of the ``--disturbance`` presets (:meth:`asv.sim.Disturbance.named`): their plant
+#: configs equal the presets' exactly, so the benchmark's rows do not change.
+PRESETS: dict[str, Condition] = {
+    "calm": Condition("calm"),
+    "current": Condition(
+        "current", current_speed=math.hypot(0.05, 0.05), current_direction_deg=-45.0
+    ),
+    "gusts": Condition("gusts", gust_std=(0.3, 0.2, 0.1)),
+}
+
+#: The robustness suite: calm; a current of 0.05, 0.10 and 0.15 m/s from a direction drawn per
+#: scenario; the gusts preset; thruster lag 0.3 and 0.6 s; the plant's mass and damping both
+#: x0.7 and x1.3; measurement noise (0.02 m, 1 deg, 0.01 m/s, :data:`YAW_RATE_NOISE`).
+ROBUSTNESS: tuple[Condition, ...] = (
+    Condition("calm"),
+    Condition("current-0.05", current_speed=0.05),
+    Condition("current-0.10", current_speed=0.10),
+    Condition("current-0.15", current_speed=0.15),
+    PRESETS["gusts"],
+    Condition("lag-0.3", thrust_time_constant=0.3),
+    Condition("lag-0.6", thrust_time_constant=0.6),
+    Condition("mass-damping-0.7", mass_scale=0.7, damping_scale=0.7),
+    Condition("mass-damping-1.3", mass_scale=1.3, damping_scale=1.3),
+    Condition(
+        "noise",
+        position_noise=0.02,
+        heading_noise=math.radians(1.0),
+        velocity_noise=0.01,
+        yaw_rate_noise=YAW_RATE_NOISE,
+    ),
+)
+
+#: Named suites of ``asvdock bench --suite``.
+SUITES: dict[str, tuple[Condition, ...]] = {"robustness": ROBUSTNESS}
+
+
+def load_conditions(path: str | Path) -> tuple[Condition, ...]:
+    """Read conditions from a TOML file: a list of tables ``[[condition]]``, each with a
+    ``name`` and any :class:`Condition` fields (SI units, angles in rad except
+    ``current_direction_deg``), so a table can combine several effects.
+
+    Example file::
+
+        [[condition]]
+        name = "current-0.10+lag-0.3"
+        current_speed = 0.10
+        thrust_time_constant = 0.3
+
+        [[condition]]
+        name = "east-current"
+        current_speed = 0.1
+        current_direction_deg = 0.0
+
+    Raises
+    ------
+    asv.errors.ConfigurationError
+        One line naming the file: it cannot be read or is not TOML, it has keys other than
+        ``condition`` or no condition, a table has an unknown key or a bad value, or two
+        tables share a name.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigurationError(f"{path}: cannot read conditions ({exc})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigurationError(f"{path}: not a TOML file ({exc})") from exc
+    extra = sorted(set(data) - {"condition"})
+    if extra:
+        raise ConfigurationError(
+            f"{path}: unknown top-level key(s) {extra}; conditions are [[condition]] tables"
+        )
+    tables = data.get("condition")
+    if not isinstance(tables, list) or not tables:
+        raise ConfigurationError(f"{path}: no [[condition]] table")
+    known = {f.name for f in dataclasses.fields(Condition)}
+    conditions: list[Condition] = []
+    for number, table in enumerate(tables, start=1):
+        where = f"{path}: condition {number}"
+        if not isinstance(table, dict):
+            raise ConfigurationError(f"{where} is not a table")
+        unknown = sorted(set(table) - known)
+        if unknown:
+            raise ConfigurationError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+        if "name" not in table:
+            raise ConfigurationError(f"{where} has no name")
+        values = dict(table)
+        if isinstance(values.get("gust_std"), list):
+            values["gust_std"] = tuple(values["gust_std"])
+        try:
+            conditions.append(Condition(**values))
+        except ConfigurationError as exc:
+            raise ConfigurationError(f"{where}: {exc}") from exc
+    check_distinct(conditions, str(path))
+    return tuple(conditions)
+
+
+def check_distinct(conditions: list[Condition] | tuple[Condition, ...], where: str) -> None:
+    """Refuse two conditions with one name (their results would share a directory)."""
+    seen: set[str] = set()
+    for c in conditions:
+        if c.name in seen:
+            raise ConfigurationError(f"{where}: condition name {c.name!r} appears twice")
+        seen.add(c.name)
