@@ -17,7 +17,14 @@ def _controllers(text: str) -> tuple[str, ...]:
 
 def register(subparsers) -> None:
     """Declare ``asvdock bench`` (heavy imports happen when it runs)."""
-    from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES, ENGINES
+    from benchmarks.settings import (
+        DEFAULT_CONTROLLERS,
+        DISTURBANCES,
+        ENGINES,
+        QUICK_SCENARIOS,
+        SUITE_SCENARIOS,
+        SUITES,
+    )
 
     p = subparsers.add_parser(
         "bench",
@@ -30,7 +37,10 @@ def register(subparsers) -> None:
         ),
     )
     p.add_argument(
-        "--scenarios", type=int, default=DEFAULT_SCENARIOS, help="first N scenarios of the split"
+        "--scenarios",
+        type=int,
+        help=f"first N scenarios of the split (default: {DEFAULT_SCENARIOS}; with --suite "
+        f"{SUITE_SCENARIOS} per condition, --quick {QUICK_SCENARIOS})",
     )
     p.add_argument("--seed", type=int, default=0, help="dataset seed the scenarios come from")
     p.add_argument("--split", default="test", choices=("train", "test"))
@@ -41,7 +51,27 @@ def register(subparsers) -> None:
         help="comma-separated controller names besides the expert (default: %(default)s); "
         "'expert' and 'oracle' are accepted and change nothing",
     )
-    p.add_argument("--disturbance", default="calm", choices=DISTURBANCES)
+    p.add_argument(
+        "--disturbance", choices=DISTURBANCES, help="plant preset (default: calm; not with --suite)"
+    )
+    p.add_argument(
+        "--suite",
+        choices=SUITES,
+        help="run a matrix of plant conditions x controllers instead (see docs/benchmark.md)",
+    )
+    p.add_argument(
+        "--conditions",
+        metavar="FILE",
+        help="TOML file of [[condition]] tables: run them after --suite's, or alone",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"with --suite: {QUICK_SCENARIOS} scenarios per condition",
+    )
+    p.add_argument(
+        "--oracle", action="store_true", help="with --suite: add the oracle row (off by default)"
+    )
     p.add_argument("--model", help="reward model checkpoint (default: the shipped model)")
     p.add_argument(
         "--workers",
@@ -62,7 +92,7 @@ def register(subparsers) -> None:
         help="with --engine ray: the Ray cluster to join (for example 'auto' or HOST:6379); "
         "default: start a local Ray runtime for the run",
     )
-    p.add_argument("--out", default="out/bench", help="result directory (default: %(default)s)")
+    p.add_argument("--out", help="result directory (default: out/bench; with a suite out/suite)")
     p.add_argument("--json", help="write the summary here too")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle row")
     p.add_argument("--max-time", type=float, default=150.0, help="episode time limit, s")
@@ -86,22 +116,32 @@ def _bench(args: argparse.Namespace) -> int:
     from benchmarks.docking import EXPERT, ORACLE, BenchConfig, run_benchmark
     from benchmarks.report import markdown_table
 
+    suite = args.suite is not None or args.conditions is not None
+    _check_suite_options(args, suite)
+    scenarios = args.scenarios
+    if scenarios is None:
+        from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS
+
+        scenarios = (QUICK_SCENARIOS if args.quick else SUITE_SCENARIOS) if suite else None
+        scenarios = DEFAULT_SCENARIOS if scenarios is None else scenarios
     config = BenchConfig(
-        scenarios=args.scenarios,
+        scenarios=scenarios,
         seed=args.seed,
         split=args.split,
         controllers=tuple(c for c in args.controllers if c not in (EXPERT, ORACLE)),
-        oracle=not args.no_oracle,
-        disturbance=args.disturbance,
+        oracle=args.oracle if suite else not args.no_oracle,
+        disturbance=args.disturbance or "calm",
         model=args.model,
         max_time=args.max_time,
         providers=tuple(args.provider),
     )
     if args.json:
         check_output_file(args.json, "--json")
+    if suite:
+        return _suite(args, config)
     summary = run_benchmark(
         config,
-        args.out,
+        args.out or "out/bench",
         workers=args.workers,
         progress=not args.no_progress,
         fresh=args.fresh,
@@ -114,6 +154,54 @@ def _bench(args: argparse.Namespace) -> int:
     if run["moved_stale_results_to"]:
         print(f"results of other code moved to {run['moved_stale_results_to']}; ran afresh")
     print(markdown_table(summary))
+    print(
+        f"{run['episodes_run']} episodes run, {run['episodes_resumed']} resumed, in "
+        f"{run['episodes_wall_time_s']:.0f} s; report {summary['files']['report_md']}"
+    )
+    write_json(args.json, summary)
+    return 0
+
+
+def _check_suite_options(args: argparse.Namespace, suite: bool) -> None:
+    from asv.errors import ConfigurationError
+
+    if suite and args.disturbance is not None:
+        raise ConfigurationError(
+            "--disturbance is a plant preset: a suite sets the plant per condition"
+        )
+    if suite and args.no_oracle and args.oracle:
+        raise ConfigurationError("--oracle and --no-oracle contradict each other")
+    if not suite:
+        given = [o for o, on in (("--quick", args.quick), ("--oracle", args.oracle)) if on]
+        if given:
+            raise ConfigurationError(f"{' and '.join(given)} only go with --suite or --conditions")
+    if args.quick and args.scenarios is not None:
+        raise ConfigurationError("--quick sets the scenarios per condition: drop --scenarios")
+
+
+def _suite(args: argparse.Namespace, config) -> int:
+    from asv.cli import write_json
+    from asv.conditions import SUITES, load_conditions
+    from benchmarks.suite import SuiteConfig, run_suite, suite_table
+
+    conditions = SUITES[args.suite] if args.suite else ()
+    if args.conditions:
+        conditions = (*conditions, *load_conditions(args.conditions))
+    name = "+".join(n for n in (args.suite, args.conditions and "file") if n)
+    summary = run_suite(
+        SuiteConfig(conditions=tuple(conditions), bench=config, name=name),
+        args.out or "out/suite",
+        workers=args.workers,
+        progress=not args.no_progress,
+        fresh=args.fresh,
+        figures=not args.no_figures,
+        engine=args.engine,
+        address=args.address,
+    )
+    run = summary["run"]
+    for moved in run["moved_stale_results_to"]:
+        print(f"results of other code moved to {moved}; ran afresh")
+    print(suite_table(summary))
     print(
         f"{run['episodes_run']} episodes run, {run['episodes_resumed']} resumed, in "
         f"{run['episodes_wall_time_s']:.0f} s; report {summary['files']['report_md']}"

@@ -8,6 +8,7 @@ import json
 import math
 from dataclasses import dataclass, field
 
+from asv.conditions import PRESETS, Condition
 from asv.errors import ConfigurationError
 from benchmarks.oracle import OracleConfig
 from benchmarks.records import EXPERT, ORACLE
@@ -30,6 +31,9 @@ class BenchConfig:
     sample_dt: float = 0.5  # s, trajectory sampling for similarity metrics and stored traces
     providers: tuple[str, ...] = ()  # extra modules that register controllers (imported first)
     oracle_config: OracleConfig = field(default_factory=OracleConfig)
+    # The plant condition (asv.conditions); None: the --disturbance preset's. The robustness
+    # suite runs one BenchConfig per condition.
+    condition: Condition | None = None
 
     def __post_init__(self) -> None:
         from asv.dataset import SPLIT_IDS
@@ -43,6 +47,10 @@ class BenchConfig:
         if self.disturbance not in DISTURBANCES:
             raise ConfigurationError(
                 f"unknown disturbance {self.disturbance!r}; known: {', '.join(DISTURBANCES)}"
+            )
+        if self.condition is not None and not isinstance(self.condition, Condition):
+            raise ConfigurationError(
+                f"condition must be an asv.conditions.Condition, got {self.condition!r}"
             )
         for name in ("max_time", "dt", "sample_dt"):
             value = getattr(self, name)
@@ -62,9 +70,18 @@ class BenchConfig:
         """Controllers in table order: expert, oracle (when on), then the others."""
         return (EXPERT, *((ORACLE,) if self.oracle else ()), *self.controllers)
 
+    @property
+    def plant_condition(self) -> Condition:
+        """The condition every episode's plant is built from."""
+        return self.condition if self.condition is not None else PRESETS[self.disturbance]
+
     def result_settings(self) -> dict:
-        """The settings an episode's result depends on (checked before resuming)."""
-        return {
+        """The settings an episode's result depends on (checked before resuming).
+
+        A set ``condition`` adds its fields (key ``condition``); without one the key is absent,
+        so results of ``--disturbance`` runs written before conditions existed still resume.
+        """
+        settings = {
             "seed": self.seed,
             "split": self.split,
             "disturbance": self.disturbance,
@@ -74,6 +91,9 @@ class BenchConfig:
             "sample_dt": self.sample_dt,
             "oracle_config": json.loads(json.dumps(dataclasses.asdict(self.oracle_config))),
         }
+        if self.condition is not None:
+            settings["condition"] = json.loads(json.dumps(dataclasses.asdict(self.condition)))
+        return settings
 
 
 def scenario_of(config: BenchConfig, index: int):
@@ -85,9 +105,6 @@ def scenario_of(config: BenchConfig, index: int):
 
 
 def plant_of(config: BenchConfig, scenario):
-    """The plant of every episode on ``scenario``: the disturbance is seeded by the scenario,
-    so every controller meets the same realisation."""
-    from asv.sim import Disturbance, PlantConfig
-
-    dist = Disturbance.named(config.disturbance, seed=scenario.seed)
-    return PlantConfig(dt=config.dt, max_time=config.max_time, disturbance=dist)
+    """The plant of every episode on ``scenario``: the condition's gusts, noise and current
+    direction are seeded by the scenario, so every controller meets the same realisation."""
+    return config.plant_condition.plant_config(scenario.seed, config.dt, config.max_time)

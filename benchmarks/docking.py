@@ -193,6 +193,7 @@ def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> Ep
         solver_failures=metrics.count_solver_failures(episode.diagnostics),
         frechet_to_expert_m=frechet,
         dtw_to_expert_m=dtw,
+        longest_stall_s=metrics.longest_stall(episode.t, episode.eta, episode.nu, scenario.target),
         ocp_time_s=ocp.get("ocp_time_s"),
         ocp_iterations=ocp.get("ocp_iterations"),
         ocp_status=ocp.get("ocp_status"),

@@ -95,6 +95,60 @@ def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(total) / len(path)
 
 
+#: A stall: ground speed |(u, v)| below STALL_SPEED (m/s) while farther than STALL_DISTANCE (m)
+#: from the docking target.
+STALL_SPEED = 0.02
+STALL_DISTANCE = 0.3
+
+
+def longest_stall(
+    t: np.ndarray,
+    eta: np.ndarray,
+    nu: np.ndarray,
+    target: tuple[float, float] | np.ndarray,
+    speed: float = STALL_SPEED,
+    distance: float = STALL_DISTANCE,
+) -> float:
+    """Longest time (s) the vessel sat still away from the target.
+
+    A stall is a run of consecutive samples with ``|(u, v)| < speed`` and a hull centre more
+    than ``distance`` from ``target``; it lasts from its first sample to its last (a single
+    sample: 0 s). The run from the start at rest is the vessel getting under way, not a stall,
+    unless it never gets faster than ``speed`` in the whole episode.
+
+    Parameters
+    ----------
+    t : (N,) array
+        Sample times, s.
+    eta, nu : (N, 3) arrays
+        Poses [x m, y m, psi rad] and body velocities [u m/s, v m/s, r rad/s].
+    target : (2,) or (3,) sequence
+        Docking target; its x, y (m) are used.
+
+    Returns
+    -------
+    float
+        Duration of the longest stall, s; 0.0 when there is none.
+    """
+    t = np.asarray(t, dtype=float)
+    eta, nu = np.asarray(eta, dtype=float), np.asarray(nu, dtype=float)
+    ground_speed = np.hypot(nu[:, 0], nu[:, 1])
+    far = np.hypot(eta[:, 0] - target[0], eta[:, 1] - target[1]) > distance
+    stalled = (ground_speed < speed) & far
+    moving = ground_speed >= speed
+    if moving.any():
+        stalled[: int(np.argmax(moving))] = False
+    longest, start = 0.0, None
+    for k, still in enumerate(stalled):
+        if still and start is None:
+            start = k
+        if start is not None and (not still or k == len(stalled) - 1):
+            end = k if still else k - 1
+            longest = max(longest, float(t[end] - t[start]))
+            start = None
+    return longest
+
+
 def min_clearance(scenario: Scenario, eta: np.ndarray) -> float:
     """Least footprint-to-obstacle distance (m) over the poses ``eta`` (N, 3); 0 when touching."""
     return float(min(scenario.clearance(pose) for pose in np.asarray(eta)))

@@ -75,6 +75,7 @@ class EpisodeRecord:
     solver_failures: int  # steps whose diagnostics flag a solver failure
     frechet_to_expert_m: float | None  # discrete Frechet distance to the expert's trajectory
     dtw_to_expert_m: float | None  # mean matched distance on the DTW path to the expert's
+    longest_stall_s: float | None = None  # longest time still away from the target (metrics)
     ocp_time_s: float | None = None  # oracle only: duration of the OCP solution, s
     ocp_iterations: int | None = None  # oracle only: IPOPT iterations
     ocp_status: str | None = None  # oracle only: IPOPT return status

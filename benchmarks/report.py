@@ -39,6 +39,7 @@ CONTROLLER_KEYS = (
     "final_heading_err_deg_median",
     "min_clearance_m_median",
     "min_clearance_m_min",
+    "longest_stall_s_max",
     "solve_ms_median",
     "solve_ms_p95",
     "solve_ms_max",
@@ -67,6 +68,7 @@ EPISODE_COLUMNS = (
     "final_pos_err_m",
     "final_heading_err_deg",
     "min_clearance_m",
+    "longest_stall_s",
     "solver_failures",
     "frechet_to_expert_m",
     "dtw_to_expert_m",
@@ -150,6 +152,7 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
     solve = _pooled(records, "solve_ms", fallback="step_ms")
     step = _pooled(records, "step_ms")
     clearances = [r.min_clearance_m for r in records if r.min_clearance_m is not None]
+    stalls = [r.longest_stall_s for r in records if r.longest_stall_s is not None]
     out = {
         "episodes": len(records),
         "docked": len(docked),
@@ -166,6 +169,7 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
         "final_heading_err_deg_median": med("final_heading_err_deg"),
         "min_clearance_m_median": med("min_clearance_m"),
         "min_clearance_m_min": min(clearances) if clearances else None,
+        "longest_stall_s_max": max(stalls) if stalls else None,
         "solve_ms_median": solve[0],
         "solve_ms_p95": solve[1],
         "solve_ms_max": solve[2],
@@ -253,7 +257,8 @@ def markdown_table(summary: dict) -> str:
     head = (
         "| controller | episodes | success | collision | timeout | error | time to dock (s) "
         "| ratio to oracle | path (m) | energy (N^2 s) | pos err (m) | heading err (deg) "
-        "| min clearance (m) | solve ms median | solve ms p95 | solver failures "
+        "| min clearance (m) | longest stall (s) | solve ms median | solve ms p95 "
+        "| solver failures "
         "| Frechet to expert (m) |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -276,6 +281,7 @@ def markdown_table(summary: dict) -> str:
                     _fmt(s["final_pos_err_m_median"], 3),
                     _fmt(s["final_heading_err_deg_median"], 2),
                     _fmt(s["min_clearance_m_median"], 2),
+                    _fmt(s["longest_stall_s_max"], 1),
                     _fmt(s["solve_ms_median"], 2),
                     _fmt(s["solve_ms_p95"], 2),
                     str(s["solver_failures"]),

@@ -3,3 +3,6 @@
 DISTURBANCES = ("calm", "current", "gusts")  # the names of asv.sim.Disturbance.named presets
 DEFAULT_CONTROLLERS = ("mpc-learned", "mpc-handcrafted")  # besides the expert and the oracle
 ENGINES = ("local", "ray")  # where episodes run (benchmarks.engines)
+SUITES = ("robustness",)  # the names of asv.conditions.SUITES
+SUITE_SCENARIOS = 20  # scenarios per condition of a suite
+QUICK_SCENARIOS = 5  # with --quick
