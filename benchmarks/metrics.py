@@ -95,10 +95,14 @@ def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(total) / len(path)
 
 
-#: A stall: ground speed |(u, v)| below STALL_SPEED (m/s) while farther than STALL_DISTANCE (m)
-#: from the docking target.
+#: A stall: ground speed |(u, v)| below STALL_SPEED (m/s) and |r| below STALL_YAW_RATE (rad/s)
+#: for at least STALL_MIN_S (s), farther than STALL_DISTANCE (m) from the docking target. The
+#: yaw-rate and duration bounds keep manoeuvres out: a turn on the spot, and the passage through
+#: zero speed when the vessel reverses (about 0.5 s at its accelerations), are not sitting still.
 STALL_SPEED = 0.02
+STALL_YAW_RATE = 0.02
 STALL_DISTANCE = 0.3
+STALL_MIN_S = 1.0
 
 
 def longest_stall(
@@ -108,13 +112,15 @@ def longest_stall(
     target: tuple[float, float] | np.ndarray,
     speed: float = STALL_SPEED,
     distance: float = STALL_DISTANCE,
+    yaw_rate: float = STALL_YAW_RATE,
+    min_duration: float = STALL_MIN_S,
 ) -> float:
     """Longest time (s) the vessel sat still away from the target.
 
-    A stall is a run of consecutive samples with ``|(u, v)| < speed`` and a hull centre more
-    than ``distance`` from ``target``; it lasts from its first sample to its last (a single
-    sample: 0 s). The run from the start at rest is the vessel getting under way, not a stall,
-    unless it never gets faster than ``speed`` in the whole episode.
+    A stall is a run of consecutive samples with ``|(u, v)| < speed``, ``|r| < yaw_rate`` and a
+    hull centre more than ``distance`` from ``target``, lasting (from its first sample to its
+    last) at least ``min_duration``. The run from the start at rest is the vessel getting under
+    way, not a stall, unless it never moves faster than ``speed`` in the whole episode.
 
     Parameters
     ----------
@@ -134,7 +140,7 @@ def longest_stall(
     eta, nu = np.asarray(eta, dtype=float), np.asarray(nu, dtype=float)
     ground_speed = np.hypot(nu[:, 0], nu[:, 1])
     far = np.hypot(eta[:, 0] - target[0], eta[:, 1] - target[1]) > distance
-    stalled = (ground_speed < speed) & far
+    stalled = (ground_speed < speed) & (np.abs(nu[:, 2]) < yaw_rate) & far
     moving = ground_speed >= speed
     if moving.any():
         stalled[: int(np.argmax(moving))] = False
@@ -144,7 +150,9 @@ def longest_stall(
             start = k
         if start is not None and (not still or k == len(stalled) - 1):
             end = k if still else k - 1
-            longest = max(longest, float(t[end] - t[start]))
+            duration = float(t[end] - t[start])
+            if duration >= min_duration - 1e-9:
+                longest = max(longest, duration)
             start = None
     return longest
 

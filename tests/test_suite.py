@@ -195,7 +195,19 @@ def test_longest_stall_on_a_hand_made_trajectory():
     # A stall that lasts to the end counts to the last sample.
     t, eta, nu = _trajectory([(1.0, 0.1), (2.0, 0.0)])
     assert longest_stall(t, eta, nu, (0.0, 0.0)) == pytest.approx(1.9)
-    # A vessel that never moves stalls for the whole episode.
+    # Shorter than a second (a reversal through zero speed) or turning on the spot: not still.
+    t, eta, nu = _trajectory([(1.0, 0.1), (0.9, 0.0), (1.0, 0.1), (3.0, 0.0)])
+    assert longest_stall(t, eta, nu, (0.0, 0.0)) == pytest.approx(2.9)
+    assert longest_stall(t, eta, nu, (0.0, 0.0), min_duration=0.5) == pytest.approx(2.9)
+    nu[-30:, 2] = 0.05  # the last 3 s turning at 0.05 rad/s
+    assert longest_stall(t, eta, nu, (0.0, 0.0)) == 0.0
+    assert longest_stall(t, eta, nu, (0.0, 0.0), min_duration=0.5) == pytest.approx(0.8)
+    nu[-30:, 2] = -0.019  # ... at 0.019 rad/s it is sitting still
+    assert longest_stall(t, eta, nu, (0.0, 0.0)) == pytest.approx(2.9)
+    # Waiting at the spawn before getting under way is not a stall ...
+    t, eta, nu = _trajectory([(2.0, 0.0), (1.0, 0.1)])
+    assert longest_stall(t, eta, nu, (0.0, 0.0)) == 0.0
+    # ... but a vessel that never moves stalls for the whole episode.
     t, eta, nu = _trajectory([(4.0, 0.0)])
     assert longest_stall(t, eta, nu, (0.0, 0.0)) == pytest.approx(3.9)
     assert longest_stall(t, eta, nu, (5.1, 0.0)) == 0.0  # ... unless it is on the target

@@ -1,0 +1,259 @@
+"""Disturbance observer: an extended Kalman filter on the vessel model with a current and a
+force bias, the estimate an offset-free NMPC needs (issue 9; not wired into the NMPC yet).
+
+States (11,): ``z = [x, y, psi, u, v, r, Vx, Vy, bX, bY, bN]``: the vessel state (m, rad,
+m/s, rad/s), a constant, irrotational current in the world frame (m/s) and a slowly varying
+force bias in the body frame (N, N, N m). The process model is the one symbolic definition of
+the dynamics, :meth:`asv.vessel.VesselModel.rk4_step_function`, with the current as its
+``current`` input and the bias as its ``tau_ext`` input (nothing is retyped here); the current
+and the bias are random walks. The measurement is the full state ``y = [x, y, psi, u, v, r]``
+with Gaussian noise; the heading's innovation is wrapped.
+
+Each control period the caller hands the force that acted over the period just ended and the
+measurement at its end (:meth:`DisturbanceObserver.update`): the filter predicts with the model
+(Jacobian by CasADi's AD of the same expression) and corrects (Joseph form).
+
+Noise covariances and time constant (:class:`ObserverConfig`)
+----------------------------------------------------------
+* Measurement ``R = diag(sp^2, sp^2, sh^2, sv^2, sv^2, sr^2)``: by default the suite's noise
+  condition, 0.02 m, 1 deg, 0.01 m/s, 0.01 rad/s: the filter assumes sensors this noisy even
+  when they are better.
+* Vessel states: a small model-error noise per step (``eta_process_std`` 1e-4 m or rad,
+  ``nu_process_std`` 1e-4 m/s or rad/s): the model is trusted; what it misses is the bias's job.
+* Bias random walk, designed for a time constant ``T_b`` (default 5 s). A bias ``b`` enters
+  ``M nu_dot = ... + b`` and ``nu`` is measured with noise of spectral density
+  ``r = sv^2 dt``; the steady Kalman filter of that integrator chain (a random walk of
+  intensity ``q`` through 1/M into a measured integrator) has the poles of a second-order
+  Butterworth filter of natural frequency ``w0 = (q / (M^2 r))^(1/4)``, so its estimation error
+  decays like ``exp(-t / T)`` with ``T = 1 / (zeta w0) = sqrt(2) / w0``. Solving for ``q``:
+  ``q_i = 4 M_ii^2 sv_i^2 dt / T_b^4`` (N^2/s; per step ``q_i dt``), with ``M_ii`` the diagonal of
+  M and ``sv_i`` the velocity noise of DOF i. For CyberShip II with the defaults: 2.1e-3,
+  2.7e-3 N and 1.3e-4 N m per step (std).
+* Current random walk, time constant ``T_c`` (default 10 s: a current changes slower than a
+  bias is allowed to): near rest a current acts as the force ``d_i V_i`` with ``d_i`` the
+  linear damping of surge and sway, so ``q_c = 4 M^2 sv^2 dt / (d^2 T_c^4)`` with the mean of
+  surge and sway for ``M`` and ``d``.
+* Initial covariance: the measurement's for the vessel states, ``initial_current_std``
+  (0.2 m/s) and ``initial_bias_std`` (1 N, 1 N, 0.5 N m) for the disturbances (zero initial
+  estimates).
+
+Measured (tests/test_observer.py, CyberShip II, dt 0.1 s, a vessel that moves and turns, a
+current of (0.08, -0.05) m/s and a bias of (0.3, -0.2, 0.05) N, N, N m): noise-free, the
+errors fall below 0.01 m/s and 0.05 N within 40 s and stay there; with the suite's noise the
+errors averaged over the last 20 s of 90 s are below 0.02 m/s and 0.1 N.
+
+Why the offset is zero
+----------------------
+Offset-free MPC (Pannocchia and Rawlings 2003; Maeder, Borrelli and Morari 2009) adds as many
+integrating disturbances as measured outputs, so that any steady state of the plant can be
+explained by the model with some constant disturbance. Here the outputs are the six states,
+but at a steady state of the closed loop the measured pose is constant, so the true velocity is
+zero (``eta_dot = R(psi) nu``): the three velocity outputs carry no steady information, and
+what must be explained is a pose at rest under some constant force balance. The body-frame
+bias has three integrating states, one per DOF of force, as many as the outputs that are free
+at a steady state, so for every plant steady state ``(y, tau)`` there is a model steady state
+``z*`` with ``h(z*) = y`` (``nu = 0``, ``b = -tau - current force``). If the estimate is
+stationary, the filter's fixed point is unique (its error dynamics are stable), ``z*`` is one,
+so the estimate is ``z*`` and the innovation is zero: the model's pose equals the measured pose,
+and an NMPC that brings the model's predicted steady pose to the target brings the vessel there.
+Near rest the current and the bias both act as forces and only their sum is observable (the
+split comes from motion and turning: the current is fixed in the world, the bias in the body);
+the unobservable difference does not change the prediction at rest, so it does not create an
+offset, but its covariance grows like ``q t`` while the vessel holds still.
+
+Examples
+--------
+>>> import numpy as np
+>>> from mpc.observer import DisturbanceObserver
+>>> obs = DisturbanceObserver()
+>>> obs.reset(np.zeros(6))
+>>> estimate = obs.update(np.zeros(3), np.zeros(6))  # force over the period, measurement
+>>> obs.current.shape, obs.bias.shape
+((2,), (3,))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from asv.errors import ConfigurationError
+from asv.vessel import CYBERSHIP_II, VesselParams, vessel_model, wrap_angle
+
+NZ = 11  # [eta (3), nu (3), current (2), bias (3)]
+NY = 6  # measured: the vessel state
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Settings of :class:`DisturbanceObserver` (the future ``[observer]`` section of an NMPC
+    variant's TOML file); see the module docstring for the design."""
+
+    enabled: bool = True  # the NMPC uses the estimate (for when it is wired in)
+    bias_time_constant: float = 5.0  # s, T_b
+    current_time_constant: float = 10.0  # s, T_c
+    position_std: float = 0.02  # m, measurement noise the filter assumes
+    heading_std: float = math.radians(1.0)  # rad
+    velocity_std: float = 0.01  # m/s
+    yaw_rate_std: float = 0.01  # rad/s
+    eta_process_std: float = 1e-4  # m (rad) per step, model error of the pose
+    nu_process_std: float = 1e-4  # m/s (rad/s) per step, model error of the velocity
+    initial_current_std: float = 0.2  # m/s
+    initial_bias_std: tuple[float, float, float] = (1.0, 1.0, 0.5)  # N, N, N m
+    substeps: int = 2  # RK4 sub-steps of the prediction per period
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigurationError(
+                f"observer.enabled must be true or false, got {self.enabled!r}"
+            )
+        try:
+            initial = tuple(float(v) for v in self.initial_bias_std)
+        except (TypeError, ValueError):
+            initial = ()
+        if len(initial) != 3 or not all(math.isfinite(v) and v > 0 for v in initial):
+            raise ConfigurationError(
+                f"observer.initial_bias_std must be 3 numbers > 0, got {self.initial_bias_std!r}"
+            )
+        object.__setattr__(self, "initial_bias_std", initial)
+        for f in fields(self):
+            if f.name in ("enabled", "initial_bias_std", "substeps"):
+                continue
+            value = getattr(self, f.name)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not ok or not math.isfinite(value) or value <= 0:
+                raise ConfigurationError(f"observer.{f.name} must be a number > 0, got {value!r}")
+        if (
+            isinstance(self.substeps, bool)
+            or int(self.substeps) != self.substeps
+            or self.substeps < 1
+        ):
+            raise ConfigurationError(
+                f"observer.substeps must be an integer >= 1, got {self.substeps!r}"
+            )
+
+
+class DisturbanceObserver:
+    """EKF over the vessel state, a world-frame current and a body-frame force bias.
+
+    Parameters
+    ----------
+    config : ObserverConfig, optional
+    vessel : VesselParams
+        The model the filter predicts with (the controller's, not the plant's).
+    dt : float
+        Control period, s: one :meth:`update` per period.
+    """
+
+    def __init__(
+        self,
+        config: ObserverConfig | None = None,
+        vessel: VesselParams = CYBERSHIP_II,
+        dt: float = 0.1,
+    ) -> None:
+        self.config = cfg = config or ObserverConfig()
+        if not (math.isfinite(dt) and dt > 0):
+            raise ConfigurationError(f"observer dt must be > 0 s, got {dt!r}")
+        self.dt = float(dt)
+        self.model = vessel_model(vessel)
+        z, tau = ca.SX.sym("z", NZ), ca.SX.sym("tau", 3)
+        step = self.model.rk4_step_function(self.dt, cfg.substeps)
+        z_next = ca.vertcat(step(z[:6], tau, z[6:8], z[8:11]), z[6:11])
+        self._predict = ca.Function("observer_predict", [z, tau], [z_next, ca.jacobian(z_next, z)])
+        # Body-frame force the disturbance estimate adds at a state: M (f(x, 0, c, b) - f(x)).
+        f = self.model.continuous_function()
+        added = ca.mtimes(
+            ca.DM(self.model.mass_matrix()),
+            (
+                f(z[:6], ca.DM.zeros(3), z[6:8], z[8:11])
+                - f(z[:6], ca.DM.zeros(3), ca.DM.zeros(2), ca.DM.zeros(3))
+            )[3:],
+        )
+        self._force = ca.Function("observer_force", [z], [added])
+        self.R = np.diag(self._measurement_std() ** 2)
+        self.Q = np.diag(self._process_variance())
+        self.H = np.hstack([np.eye(NY), np.zeros((NY, NZ - NY))])
+        self.z = np.zeros(NZ)
+        self.P = np.eye(NZ)
+
+    # ------------------------------------------------------------------------- design
+    def _measurement_std(self) -> NDArray[np.float64]:
+        c = self.config
+        p, h, v, r = c.position_std, c.heading_std, c.velocity_std, c.yaw_rate_std
+        return np.array([p, p, h, v, v, r])
+
+    def _process_variance(self) -> NDArray[np.float64]:
+        """Per-step variances (11,) from the time constants (module docstring)."""
+        c, dt = self.config, self.dt
+        m = self.model.mass_diagonal()
+        sv = np.array([c.velocity_std, c.velocity_std, c.yaw_rate_std])
+        q_bias = 4.0 * m**2 * sv**2 * dt / c.bias_time_constant**4 * dt
+        d = self.model.linear_damping_diagonal()[:2].mean()
+        q_current = 4.0 * m[:2].mean() ** 2 * c.velocity_std**2 * dt
+        q_current = q_current / (d**2 * c.current_time_constant**4) * dt
+        return np.concatenate(
+            [
+                np.full(3, c.eta_process_std**2),
+                np.full(3, c.nu_process_std**2),
+                np.full(2, q_current),
+                q_bias,
+            ]
+        )
+
+    # ---------------------------------------------------------------------------- use
+    def reset(self, measured: ArrayLike) -> None:
+        """Start from a measured state (6,) with zero current and bias estimates."""
+        y = np.asarray(measured, dtype=float).reshape(NY)
+        c = self.config
+        self.z = np.concatenate([y, np.zeros(5)])
+        self.P = np.diag(
+            np.concatenate(
+                [self._measurement_std() ** 2, np.full(2, c.initial_current_std**2)]
+                + [np.asarray(c.initial_bias_std) ** 2]
+            )
+        )
+
+    def update(self, tau: ArrayLike, measured: ArrayLike) -> NDArray[np.float64]:
+        """Predict over one period under ``tau`` (3,) (N, N, N m, the force over the period that
+        just ended) and correct with the measured state (6,) at its end; returns the estimate
+        (11,) (a copy)."""
+        tau = np.asarray(tau, dtype=float).reshape(3)
+        y = np.asarray(measured, dtype=float).reshape(NY)
+        z_pred, A = self._predict(self.z, tau)
+        z_pred = np.asarray(z_pred, dtype=float).reshape(NZ)
+        A = np.asarray(A, dtype=float)
+        P = A @ self.P @ A.T + self.Q
+        innovation = y - self.H @ z_pred
+        innovation[2] = wrap_angle(float(innovation[2]))
+        S = self.H @ P @ self.H.T + self.R
+        K = np.linalg.solve(S, self.H @ P).T  # P H^T S^-1 (S and P symmetric)
+        self.z = z_pred + K @ innovation
+        self.z[2] = wrap_angle(float(self.z[2]))
+        I_KH = np.eye(NZ) - K @ self.H
+        self.P = I_KH @ P @ I_KH.T + K @ self.R @ K.T
+        self.innovation = innovation
+        return self.z.copy()
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """Estimated vessel state (6,)."""
+        return self.z[:6].copy()
+
+    @property
+    def current(self) -> NDArray[np.float64]:
+        """Estimated world-frame current [Vx, Vy] (2,), m/s."""
+        return self.z[6:8].copy()
+
+    @property
+    def bias(self) -> NDArray[np.float64]:
+        """Estimated body-frame force bias [bX N, bY N, bN N m] (3,)."""
+        return self.z[8:11].copy()
+
+    def disturbance_force(self) -> NDArray[np.float64]:
+        """Body-frame force (3,) the estimated current and bias add at the estimated state:
+        ``M (f(x, 0, c, b) - f(x, 0, 0, 0))`` for the velocity rows of the model's ``f``."""
+        return np.asarray(self._force(self.z), dtype=float).reshape(3)
