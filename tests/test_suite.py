@@ -188,7 +188,7 @@ def test_longest_stall_on_a_hand_made_trajectory():
     # Near the target the stops are docking, not stalls.
     assert longest_stall(t, eta, nu, (eta[30, 0], 0.0)) == 0.0
     # The speed threshold is strict, and sway counts as much as surge.
-    t, eta, nu = _trajectory([(1.0, 0.1), (1.0, 0.02), (1.0, 0.1)])
+    t, eta, nu = _trajectory([(1.0, 0.1), (2.0, 0.02), (1.0, 0.1)])
     assert longest_stall(t, eta, nu, (0.0, 0.0)) == 0.0
     sway = np.column_stack([np.zeros(len(nu)), nu[:, 0], np.zeros(len(nu))])
     assert longest_stall(t, eta, sway, (0.0, 0.0)) == 0.0
@@ -232,3 +232,47 @@ def test_suite_options_that_do_not_fit_exit_2_with_one_line(tmp_path, capsys):
     ]
     for argv, message in cases:
         assert_bad_input(["bench", *argv, "--out", out, "--no-progress"], message, tmp_path, capsys)
+
+
+def test_the_command_line_builds_the_suite_it_says(tmp_path, monkeypatch, capsys):
+    import benchmarks.suite as suite_module
+    from asv.cli import main
+
+    seen = []
+
+    def fake_run_suite(config, out, **options):
+        seen.append((config, out, options))
+        return {
+            "run": {
+                "moved_stale_results_to": [],
+                "episodes_run": 0,
+                "episodes_resumed": 0,
+                "episodes_wall_time_s": 0.0,
+            },
+            "files": {"report_md": "report.md"},
+        }
+
+    monkeypatch.setattr(suite_module, "run_suite", fake_run_suite)
+    monkeypatch.setattr(suite_module, "suite_table", lambda summary: "")
+    extra = tmp_path / "more.toml"
+    extra.write_text(
+        '[[condition]]\nname = "c+l"\ncurrent_speed = 0.1\nthrust_time_constant = 0.3\n'
+    )
+    for argv, scenarios, n_conditions, oracle in [
+        (["--suite", "robustness", "--quick"], 5, 10, False),
+        (["--suite", "robustness"], 20, 10, False),
+        (["--suite", "robustness", "--scenarios", "7", "--oracle"], 7, 10, True),
+        (["--suite", "robustness", "--conditions", str(extra)], 20, 11, False),
+        (["--conditions", str(extra), "--quick"], 5, 1, False),
+    ]:
+        assert main(["bench", *argv, "--no-progress", "--workers", "3"]) == 0
+        config, out, options = seen.pop()
+        assert config.bench.scenarios == scenarios and len(config.conditions) == n_conditions
+        assert config.bench.oracle is oracle and out == "out/suite"
+        assert config.bench.controllers == ("mpc-learned", "mpc-handcrafted")
+        assert options["workers"] == 3
+    capsys.readouterr()
+    clash = tmp_path / "clash.toml"
+    clash.write_text('[[condition]]\nname = "calm"\n')
+    assert main(["bench", "--suite", "robustness", "--conditions", str(clash)]) == 2
+    assert "'calm' appears twice" in capsys.readouterr().err
