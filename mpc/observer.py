@@ -37,10 +37,15 @@ Noise covariances and time constant (:class:`ObserverConfig`)
   (0.2 m/s) and ``initial_bias_std`` (1 N, 1 N, 0.5 N m) for the disturbances (zero initial
   estimates).
 
-Measured (tests/test_observer.py, CyberShip II, dt 0.1 s, a vessel that moves and turns, a
-current of (0.08, -0.05) m/s and a bias of (0.3, -0.2, 0.05) N, N, N m): noise-free, the
-errors fall below 0.01 m/s and 0.05 N within 40 s and stay there; with the suite's noise the
-errors averaged over the last 20 s of 90 s are below 0.02 m/s and 0.1 N.
+Measured (tests/test_observer.py: CyberShip II, dt 0.1 s, an independent plant with the exact
+``|.|`` and 4 RK4 sub-steps, a vessel that moves and turns, a current of (0.08, -0.05) m/s and
+a bias of (0.3, -0.2, 0.05) N, N, N m, zero initial estimates). Noise-free: the largest bias
+error is 44 % of its initial value at t = T_b = 5 s and 6 % at 15 s; from t = 8.3 s on the
+current is within 0.01 m/s and the bias within 0.05 N (N m); after 90 s the errors are 2e-4 m/s
+and 6e-4 N. With the suite's noise: from t = 20 s on the errors stay below 0.015 m/s and
+0.051 N; over the last 20 s of 90 s they average 0.0018 m/s and 0.011 N. One update costs about
+0.3 ms. The tests assert looser bounds (0.01 m/s and 0.05 N from 2 T_b; with noise 0.02 m/s
+and 0.1 N from 2 T_c, averages below 0.005 m/s and 0.03 N over the last 20 s).
 
 Why the offset is zero
 ----------------------
