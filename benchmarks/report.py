@@ -258,7 +258,7 @@ def markdown_table(summary: dict) -> str:
         "| controller | episodes | success | collision | timeout | error | time to dock (s) "
         "| ratio to oracle | path (m) | energy (N^2 s) | pos err (m) | heading err (deg) "
         "| min clearance (m) | longest stall (s) | solve ms median | solve ms p95 "
-        "| solver failures "
+        "| step ms median | step ms p95 | solver failures "
         "| Frechet to expert (m) |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -284,6 +284,8 @@ def markdown_table(summary: dict) -> str:
                     _fmt(s["longest_stall_s_max"], 1),
                     _fmt(s["solve_ms_median"], 2),
                     _fmt(s["solve_ms_p95"], 2),
+                    _fmt(s["step_ms_median"], 2),
+                    _fmt(s["step_ms_p95"], 2),
                     str(s["solver_failures"]),
                     _fmt(s["frechet_to_expert_m_median"], 2),
                 ]
