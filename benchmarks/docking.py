@@ -400,15 +400,6 @@ def run_benchmark(
     with results_lock(out):
         result = _run_locked(config, out, runner, progress, fresh)
         summary = report.summarise(result.records, config)
-        summary["run"] = {
-            "engine": result.engine,
-            "workers": result.workers,
-            "episodes_run": result.ran,
-            "episodes_resumed": result.resumed,
-            "episodes_wall_time_s": round(result.wall_time_s, 3),
-            "code": result.code,
-            "moved_stale_results_to": result.moved_stale_to,
-            **report.machine_info(),
-        }
+        summary["run"] = report.run_info(result, result.moved_stale_to)
         report.write_outputs(out, summary, result.records, config, figures=figures, gif=gif)
     return summary

@@ -91,6 +91,24 @@ EPISODE_COLUMNS = (
 _COLOURS = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
 
+def run_info(result, moved_stale_to) -> dict:
+    """The summary's ``run`` block: how this invocation went, and on which machine.
+
+    ``result`` is a run result with ``engine``, ``workers``, ``ran``, ``resumed``,
+    ``wall_time_s`` and ``code`` (one for ``asvdock bench``, one for the suite).
+    """
+    return {
+        "engine": result.engine,
+        "workers": result.workers,
+        "episodes_run": result.ran,
+        "episodes_resumed": result.resumed,
+        "episodes_wall_time_s": round(result.wall_time_s, 3),
+        "code": result.code,
+        "moved_stale_results_to": moved_stale_to,
+        **machine_info(),
+    }
+
+
 def machine_info() -> dict:
     """Date and machine of this run (for the report and the README's table)."""
     cpu = platform.processor() or platform.machine()

@@ -36,7 +36,12 @@ from benchmarks.config import BenchConfig
 from benchmarks.docking import EpisodeJob, _row, check_controllers, run_job
 from benchmarks.engines import make_engine
 from benchmarks.records import EXPERT, SCHEMA_VERSION, EpisodeRecord
-from benchmarks.report import EPISODE_COLUMNS, controller_summary, machine_info, time_ratios
+from benchmarks.report import (
+    EPISODE_COLUMNS,
+    controller_summary,
+    run_info,
+    time_ratios,
+)
 from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS  # noqa: F401 (re-exported)
 from benchmarks.store import EpisodeStore, code_fingerprint, results_lock
 
@@ -178,16 +183,7 @@ def run_suite(
     with results_lock(out):
         result = _run_locked(config, out, runner, progress, fresh)
         summary = summarise_suite(result.records, config)
-        summary["run"] = {
-            "engine": result.engine,
-            "workers": result.workers,
-            "episodes_run": result.ran,
-            "episodes_resumed": result.resumed,
-            "episodes_wall_time_s": round(result.wall_time_s, 3),
-            "code": result.code,
-            "moved_stale_results_to": list(result.moved_stale_to),
-            **machine_info(),
-        }
+        summary["run"] = run_info(result, list(result.moved_stale_to))
         write_suite_outputs(out, summary, figures=figures)
     return summary
 

@@ -410,6 +410,86 @@ class NlpProblem:
     term_costs: ca.Function
 
 
+def declare_parameters(
+    context: BuildContext, terms: Mapping[str, Any], constraints: list[Any]
+) -> tuple[Any, dict[str, Any], ParamLayout]:
+    """The NLP parameter vector: ``weights`` (one per term) first, then each declared name once.
+
+    Returns the symbol ``p``, its named slices as symbols, and the layout to pack values.
+
+    Raises
+    ------
+    ConfigurationError
+        Two owners declare the same name with different sizes.
+    """
+    declared: dict[str, int] = {}
+    for owner in [*terms.values(), *constraints]:
+        for par in owner.parameters(context):
+            if declared.setdefault(par.name, par.size) != par.size:
+                raise ConfigurationError(
+                    f"parameter {par.name!r} declared with sizes {declared[par.name]} and "
+                    f"{par.size}"
+                )
+    declared.setdefault("tau_prev", NU)  # stage 0's previous control, always available
+    slices, offset = {}, 0
+    for name, size in [("weights", len(terms)), *declared.items()]:
+        slices[name] = slice(offset, offset + size)
+        offset += size
+    p = ca.SX.sym("p", offset)
+    return p, {name: p[sl] for name, sl in slices.items()}, ParamLayout(slices, offset)
+
+
+def weighted_term_costs(
+    terms: Mapping[str, Any], weights: Any, stage_symbols: Any, context: BuildContext
+) -> list[Any]:
+    """``weight_i * (sum_k dt * stage_i(k) + terminal_i(N))`` for every term, in order.
+
+    ``stage_symbols(k)`` gives the :class:`StageSymbols` of stage k = 0..N of a transcription.
+    """
+    per_term = []
+    for i, term in enumerate(terms.values()):
+        total = 0
+        for k in range(context.horizon + 1):
+            st = stage_symbols(k)
+            expr = term.terminal(st) if st.terminal else term.stage(st)
+            if expr is not None:
+                total = total + (expr if st.terminal else context.dt * expr)
+        per_term.append(weights[i] * total)
+    return per_term
+
+
+class RowCollector:
+    """Constraint rows in order, with their bounds and the (kind, stage, rows) blocks."""
+
+    def __init__(self) -> None:
+        self._g: list[Any] = []
+        self._lo: list[np.ndarray] = []
+        self._hi: list[np.ndarray] = []
+        self.blocks: dict[str, list[tuple[int, int, int]]] = {}
+        self.row = 0
+
+    def add(self, kind: str, k: int, expr: Any, lo: ArrayLike, hi: ArrayLike) -> None:
+        """Append ``lo <= expr <= hi`` (bounds broadcast to the rows) as stage k's ``kind``."""
+        n = expr.shape[0]
+        self._g.append(expr)
+        self._lo.append(np.broadcast_to(lo, (n,)))
+        self._hi.append(np.broadcast_to(hi, (n,)))
+        self.blocks.setdefault(kind, []).append((k, self.row, self.row + n))
+        self.row += n
+
+    def g(self) -> Any:
+        return ca.vertcat(*self._g)
+
+    def lower(self) -> np.ndarray:
+        return np.concatenate(self._lo).astype(float)
+
+    def upper(self) -> np.ndarray:
+        return np.concatenate(self._hi).astype(float)
+
+    def blocks_tuple(self) -> tuple:
+        return tuple((kind, tuple(v)) for kind, v in self.blocks.items())
+
+
 def build_nlp(
     model: PredictionModel,
     context: BuildContext,
@@ -433,22 +513,7 @@ def build_nlp(
     """
     if not terms:
         raise ConfigurationError("an NLP needs at least one cost term")
-    # Parameters, deduplicated by name.
-    declared: dict[str, int] = {}
-    for owner in [*terms.values(), *constraints]:
-        for par in owner.parameters(context):
-            if declared.setdefault(par.name, par.size) != par.size:
-                raise ConfigurationError(
-                    f"parameter {par.name!r} declared with sizes {declared[par.name]} and "
-                    f"{par.size}"
-                )
-    declared.setdefault("tau_prev", NU)  # stage 0's previous control, always available
-    slices, offset = {}, 0
-    for name, size in [("weights", len(terms)), *declared.items()]:
-        slices[name] = slice(offset, offset + size)
-        offset += size
-    p = ca.SX.sym("p", offset)
-    psyms = {name: p[sl] for name, sl in slices.items()}
+    p, psyms, params = declare_parameters(context, terms, constraints)
     weights = psyms["weights"]
 
     n_slack = sum(c.n_slack(context) for c in constraints)
@@ -461,35 +526,14 @@ def build_nlp(
         return StageSymbols(k, tr.xs[k], u, u_prev, psyms, context)
 
     # Objective: weighted terms, then the slack penalties.
-    per_term = []
-    for i, term in enumerate(terms.values()):
-        total = 0
-        for k in range(context.horizon + 1):
-            st = stage_symbols(k)
-            expr = term.terminal(st) if st.terminal else term.stage(st)
-            if expr is not None:
-                total = total + (expr if st.terminal else context.dt * expr)
-        per_term.append(weights[i] * total)
+    per_term = weighted_term_costs(terms, weights, stage_symbols, context)
     f = sum(per_term[1:], per_term[0])
 
-    # Constraints, stage by stage.
-    g_rows: list[Any] = []
-    lbg: list[np.ndarray] = []
-    ubg: list[np.ndarray] = []
-    blocks: dict[str, list[tuple[int, int, int]]] = {}
-    row = 0
-
-    def add(kind: str, k: int, expr: Any, lo: np.ndarray, hi: np.ndarray) -> None:
-        nonlocal row
-        n = expr.shape[0]
-        g_rows.append(expr)
-        lbg.append(np.broadcast_to(lo, (n,)))
-        ubg.append(np.broadcast_to(hi, (n,)))
-        blocks.setdefault(kind, []).append((k, row, row + n))
-        row += n
-
-    # Row order per stage k: the defect k -> k+1 first, then the path rows of stage k; this
-    # "A B I / C D" pattern is what fatrop's structure detection needs (IPOPT is indifferent).
+    # Constraints, stage by stage. Row order per stage k: the defect k -> k+1 first, then the
+    # path rows of stage k; this "A B I / C D" pattern is what fatrop's structure detection
+    # needs (IPOPT is indifferent).
+    rows = RowCollector()
+    add = rows.add
     for k in range(context.horizon + 1):
         st = stage_symbols(k)
         if not st.terminal:
@@ -506,19 +550,18 @@ def build_nlp(
             if slack is not None:
                 f = f + c.slack_cost(slack)
 
-    g = ca.vertcat(*g_rows)
     term_costs = ca.Function("term_costs", [tr.w, p], [ca.vertcat(*per_term)])
     return NlpProblem(
         w=tr.w,
         p=p,
         f=f,
-        g=g,
-        lbg=np.concatenate(lbg).astype(float),
-        ubg=np.concatenate(ubg).astype(float),
+        g=rows.g(),
+        lbg=rows.lower(),
+        ubg=rows.upper(),
         layout=layout,
-        params=ParamLayout(slices, offset),
+        params=params,
         term_keys=tuple(terms),
-        g_blocks=tuple((kind, tuple(v)) for kind, v in blocks.items()),
+        g_blocks=rows.blocks_tuple(),
         term_costs=term_costs,
     )
 

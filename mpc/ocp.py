@@ -37,9 +37,11 @@ from mpc.model import (
     NX,
     BuildContext,
     NlpProblem,
-    ParamLayout,
     PredictionModel,
+    RowCollector,
     StageSymbols,
+    declare_parameters,
+    weighted_term_costs,
 )
 
 __all__ = ["NZ", "AugmentedLayout", "build_ocp"]
@@ -159,21 +161,7 @@ def build_ocp(
             "the stage-wise OCP (solver 'rti') has hard constraints only: set "
             "constraints.collision to 'hard' or 'off'"
         )
-    declared: dict[str, int] = {}
-    for owner in [*terms.values(), *constraints]:
-        for par in owner.parameters(context):
-            if declared.setdefault(par.name, par.size) != par.size:
-                raise ConfigurationError(
-                    f"parameter {par.name!r} declared with sizes {declared[par.name]} and "
-                    f"{par.size}"
-                )
-    declared.setdefault("tau_prev", NU)
-    slices, offset = {}, 0
-    for name, size in [("weights", len(terms)), *declared.items()]:
-        slices[name] = slice(offset, offset + size)
-        offset += size
-    p = ca.SX.sym("p", offset)
-    psyms = {name: p[sl] for name, sl in slices.items()}
+    p, psyms, params = declare_parameters(context, terms, constraints)
     weights = psyms["weights"]
 
     n = context.horizon
@@ -187,29 +175,11 @@ def build_ocp(
         u_prev = None if u is None else zs[k][NX:]
         return StageSymbols(k, zs[k][:NX], u, u_prev, psyms, context)
 
-    per_term = []
-    for i, term in enumerate(terms.values()):
-        total = 0
-        for k in range(n + 1):
-            st = stage_symbols(k)
-            expr = term.terminal(st) if st.terminal else term.stage(st)
-            if expr is not None:
-                total = total + (expr if st.terminal else context.dt * expr)
-        per_term.append(weights[i] * total)
+    per_term = weighted_term_costs(terms, weights, stage_symbols, context)
     f = sum(per_term[1:], per_term[0])
 
-    g_rows, lbg, ubg = [], [], []
-    blocks: dict[str, list[tuple[int, int, int]]] = {}
-    row = 0
-
-    def add(kind: str, k: int, expr: Any, lo: np.ndarray, hi: np.ndarray) -> None:
-        nonlocal row
-        rows = expr.shape[0]
-        g_rows.append(expr)
-        lbg.append(np.broadcast_to(lo, (rows,)))
-        ubg.append(np.broadcast_to(hi, (rows,)))
-        blocks.setdefault(kind, []).append((k, row, row + rows))
-        row += rows
+    rows = RowCollector()
+    add = rows.add
 
     for k in range(n + 1):
         st = stage_symbols(k)
@@ -226,13 +196,13 @@ def build_ocp(
         w=w,
         p=p,
         f=f,
-        g=ca.vertcat(*g_rows),
-        lbg=np.concatenate(lbg).astype(float),
-        ubg=np.concatenate(ubg).astype(float),
+        g=rows.g(),
+        lbg=rows.lower(),
+        ubg=rows.upper(),
         layout=layout,
-        params=ParamLayout(slices, offset),
+        params=params,
         term_keys=tuple(terms),
-        g_blocks=tuple((kind, tuple(v)) for kind, v in blocks.items()),
+        g_blocks=rows.blocks_tuple(),
         term_costs=ca.Function("term_costs", [w, p], [ca.vertcat(*per_term)]),
     )
 
