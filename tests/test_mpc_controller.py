@@ -117,6 +117,28 @@ def test_plan_respects_thrust_limits_when_it_saturates(scenario):
     np.testing.assert_allclose(tau, us[0], rtol=0, atol=1e-6 * TAU_MAX.max())
 
 
+def test_rti_plan_respects_thrust_limits_when_it_saturates(scenario):
+    """The same for the real-time variant's plan: its first step is an IPOPT solve, the later
+    ones one QP each on the same bounds, so the check is on steps whose plan is an RTI step."""
+    spec = goal_only_spec("hard")
+    spec = dataclasses.replace(
+        spec,
+        mpc=dataclasses.replace(spec.mpc, solver=SolverConfig(name="rti", qp_solver="hpipm")),
+    )
+    ctl = make_controller(spec)
+    ctl.reset(scenario)
+    state = corner_state(scenario)
+    rti_steps = 0
+    for k in range(3):
+        tau = ctl.act(0.1 * k, state)
+        us = ctl.last_controls
+        ratio = np.abs(us) / TAU_MAX
+        assert ratio.max() > 0.999 and ratio.max() <= 1 + 1e-6
+        np.testing.assert_allclose(tau, us[0], rtol=0, atol=1e-6 * TAU_MAX.max())
+        rti_steps += int(ctl.step_diagnostics()["rti"])
+    assert rti_steps >= 1  # at least one checked plan came from an RTI step (QP), not IPOPT
+
+
 def test_collision_rows_keep_the_plan_off_a_pier_corner(scenario):
     start = corner_state(scenario)
     ctl = NmpcController(goal_only_spec("soft"))
