@@ -262,7 +262,8 @@ def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
 
 
 # ------------------------------------------------------------------------------- table
-def _fmt(value, digits: int = 2, percent: bool = False) -> str:
+def fmt_cell(value, digits: int = 2, percent: bool = False) -> str:
+    """A table cell: ``-`` for a missing or non-finite value, else fixed digits or a percent."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
     if percent:
@@ -288,24 +289,24 @@ def markdown_table(summary: dict) -> str:
                 [
                     name,
                     str(s["episodes"]),
-                    _fmt(s["success_rate"], percent=True),
-                    _fmt(s["collision_rate"], percent=True),
-                    _fmt(s["timeout_rate"], percent=True),
-                    _fmt(s["error_rate"], percent=True),
-                    _fmt(s["time_to_dock_s_median"], 1),
-                    _fmt(s["time_ratio_to_oracle_median"], 2),
-                    _fmt(s["path_length_m_median"], 2),
-                    _fmt(s["energy_median"], 1),
-                    _fmt(s["final_pos_err_m_median"], 3),
-                    _fmt(s["final_heading_err_deg_median"], 2),
-                    _fmt(s["min_clearance_m_median"], 2),
-                    _fmt(s["longest_stall_s_max"], 1),
-                    _fmt(s["solve_ms_median"], 2),
-                    _fmt(s["solve_ms_p95"], 2),
-                    _fmt(s["step_ms_median"], 2),
-                    _fmt(s["step_ms_p95"], 2),
+                    fmt_cell(s["success_rate"], percent=True),
+                    fmt_cell(s["collision_rate"], percent=True),
+                    fmt_cell(s["timeout_rate"], percent=True),
+                    fmt_cell(s["error_rate"], percent=True),
+                    fmt_cell(s["time_to_dock_s_median"], 1),
+                    fmt_cell(s["time_ratio_to_oracle_median"], 2),
+                    fmt_cell(s["path_length_m_median"], 2),
+                    fmt_cell(s["energy_median"], 1),
+                    fmt_cell(s["final_pos_err_m_median"], 3),
+                    fmt_cell(s["final_heading_err_deg_median"], 2),
+                    fmt_cell(s["min_clearance_m_median"], 2),
+                    fmt_cell(s["longest_stall_s_max"], 1),
+                    fmt_cell(s["solve_ms_median"], 2),
+                    fmt_cell(s["solve_ms_p95"], 2),
+                    fmt_cell(s["step_ms_median"], 2),
+                    fmt_cell(s["step_ms_p95"], 2),
                     str(s["solver_failures"]),
-                    _fmt(s["frechet_to_expert_m_median"], 2),
+                    fmt_cell(s["frechet_to_expert_m_median"], 2),
                 ]
             )
             + " |"
@@ -350,8 +351,9 @@ def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
             "Minimum-time OCP from the spawn to the docking pose (IPOPT, multiple shooting on "
             "the vessel model, waterway and bay-column corridor, warm-started from the expert), "
             "tracked by the expert's PD tracker in the same simulator (see docs/benchmark.md). "
-            f"OCP duration median {_fmt(oracle['ocp_time_s_median'], 1)} s; solve time median "
-            f"{_fmt(oracle['ocp_solve_s_median'], 2)} s, max {_fmt(oracle['ocp_solve_s_max'], 2)}"
+            f"OCP duration median {fmt_cell(oracle['ocp_time_s_median'], 1)} s; solve time median "
+            f"{fmt_cell(oracle['ocp_solve_s_median'], 2)} s, max "
+            f"{fmt_cell(oracle['ocp_solve_s_max'], 2)}"
             f" s; {oracle['failed']} scenario(s) without an oracle time (excluded from ratios).",
             "",
         ]

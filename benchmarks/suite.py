@@ -39,6 +39,7 @@ from benchmarks.records import EXPERT, SCHEMA_VERSION, EpisodeRecord
 from benchmarks.report import (
     EPISODE_COLUMNS,
     controller_summary,
+    fmt_cell,
     run_info,
     time_ratios,
 )
@@ -253,12 +254,6 @@ def summarise_suite(records: dict[str, Sequence[EpisodeRecord]], config: SuiteCo
     }
 
 
-def _fmt(value, digits: int = 2, percent: bool = False) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    return f"{100 * value:.0f} %" if percent else f"{value:.{digits}f}"
-
-
 def suite_table(summary: dict) -> str:
     """The markdown table of every (condition, controller) cell."""
     head = (
@@ -274,17 +269,17 @@ def suite_table(summary: dict) -> str:
                 condition["name"],
                 name,
                 f"{s['docked']}/{s['episodes']}",
-                _fmt(s["success_rate"], percent=True),
-                _fmt(s["collision_rate"], percent=True),
-                _fmt(s["timeout_rate"], percent=True),
-                _fmt(s["error_rate"], percent=True),
-                _fmt(s["time_to_dock_s_median"], 1),
-                _fmt(s["final_pos_err_m_median"], 3),
-                _fmt(s["final_pos_err_m_max"], 3),
-                _fmt(s["final_heading_err_deg_median"], 2),
-                _fmt(s["min_clearance_m_min"], 2),
-                _fmt(s["longest_stall_s_max"], 1),
-                _fmt(s["solve_ms_median"], 2),
+                fmt_cell(s["success_rate"], percent=True),
+                fmt_cell(s["collision_rate"], percent=True),
+                fmt_cell(s["timeout_rate"], percent=True),
+                fmt_cell(s["error_rate"], percent=True),
+                fmt_cell(s["time_to_dock_s_median"], 1),
+                fmt_cell(s["final_pos_err_m_median"], 3),
+                fmt_cell(s["final_pos_err_m_max"], 3),
+                fmt_cell(s["final_heading_err_deg_median"], 2),
+                fmt_cell(s["min_clearance_m_min"], 2),
+                fmt_cell(s["longest_stall_s_max"], 1),
+                fmt_cell(s["solve_ms_median"], 2),
             ]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -320,8 +315,8 @@ def plot_heatmap(out: Path, summary: dict) -> Path:
             s = summary["cells"][c][r]
             err, stall = s["final_pos_err_m_max"], s["longest_stall_s_max"]
             text = (
-                f"{s['docked']}/{s['episodes']}\nworst err {_fmt(err, 2)} m, "
-                f"stall {_fmt(stall, 0)} s"
+                f"{s['docked']}/{s['episodes']}\nworst err {fmt_cell(err, 2)} m, "
+                f"stall {fmt_cell(stall, 0)} s"
             )
             ax.text(j, i, text, ha="center", va="center", fontsize=7)
     ax.set_xticks(range(len(rows)), rows)
@@ -365,11 +360,11 @@ def write_suite_report(path: Path, summary: dict, figures: Sequence[Path]) -> No
     lines += ["", "## Episodes that did not dock", ""]
     if summary["failures"]:
         for f in summary["failures"]:
-            err = _fmt(f["final_pos_err_m"], 3)
+            err = fmt_cell(f["final_pos_err_m"], 3)
             lines.append(
                 f"- {f['condition']} / {f['controller']} / scenario {f['scenario']} (seed "
                 f"{f['scenario_seed']}): {f['outcome']}, final pos err {err} m, longest stall "
-                f"{_fmt(f['longest_stall_s'], 1)} s"
+                f"{fmt_cell(f['longest_stall_s'], 1)} s"
                 + (f" ({f['message']})" if f["message"] else "")
             )
     else:

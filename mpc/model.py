@@ -477,17 +477,31 @@ class RowCollector:
         self.blocks.setdefault(kind, []).append((k, self.row, self.row + n))
         self.row += n
 
-    def g(self) -> Any:
-        return ca.vertcat(*self._g)
-
-    def lower(self) -> np.ndarray:
-        return np.concatenate(self._lo).astype(float)
-
-    def upper(self) -> np.ndarray:
-        return np.concatenate(self._hi).astype(float)
-
-    def blocks_tuple(self) -> tuple:
-        return tuple((kind, tuple(v)) for kind, v in self.blocks.items())
+    def problem(
+        self,
+        w: Any,
+        p: Any,
+        f: Any,
+        layout: Any,
+        params: ParamLayout,
+        terms: Mapping[str, Any],
+        per_term: list[Any],
+    ) -> NlpProblem:
+        """The :class:`NlpProblem` of decision vector ``w``, parameters ``p``, objective ``f``
+        (with its per-term parts ``per_term``) and the rows collected here."""
+        return NlpProblem(
+            w=w,
+            p=p,
+            f=f,
+            g=ca.vertcat(*self._g),
+            lbg=np.concatenate(self._lo).astype(float),
+            ubg=np.concatenate(self._hi).astype(float),
+            layout=layout,
+            params=params,
+            term_keys=tuple(terms),
+            g_blocks=tuple((kind, tuple(v)) for kind, v in self.blocks.items()),
+            term_costs=ca.Function("term_costs", [w, p], [ca.vertcat(*per_term)]),
+        )
 
 
 def build_nlp(
@@ -550,20 +564,7 @@ def build_nlp(
             if slack is not None:
                 f = f + c.slack_cost(slack)
 
-    term_costs = ca.Function("term_costs", [tr.w, p], [ca.vertcat(*per_term)])
-    return NlpProblem(
-        w=tr.w,
-        p=p,
-        f=f,
-        g=rows.g(),
-        lbg=rows.lower(),
-        ubg=rows.upper(),
-        layout=layout,
-        params=params,
-        term_keys=tuple(terms),
-        g_blocks=rows.blocks_tuple(),
-        term_costs=term_costs,
-    )
+    return rows.problem(tr.w, p, f, layout, params, terms, per_term)
 
 
 def shift_rows(blocks, values: np.ndarray, fraction: float) -> np.ndarray:

@@ -192,19 +192,7 @@ def build_ocp(
                 lo, hi = c.bounds(k, expr.shape[0])
                 add(c.name, k, expr, lo, hi)
 
-    return NlpProblem(
-        w=w,
-        p=p,
-        f=f,
-        g=rows.g(),
-        lbg=rows.lower(),
-        ubg=rows.upper(),
-        layout=layout,
-        params=params,
-        term_keys=tuple(terms),
-        g_blocks=rows.blocks_tuple(),
-        term_costs=ca.Function("term_costs", [w, p], [ca.vertcat(*per_term)]),
-    )
+    return rows.problem(w, p, f, layout, params, terms, per_term)
 
 
 def path_rows_per_stage(problem: NlpProblem) -> list[int]:
