@@ -15,7 +15,11 @@ Frame and layout (one place for the conventions; SI units throughout):
   south side. The docking target is the bay centre with the bow pointing into the bay
   (psi = +pi/2 on the north side, -pi/2 on the south side).
 * The goal is the free bay whose docking target is nearest (Euclidean distance, metres) to the
-  spawn position; ties go to the lower bay index.
+  spawn position; ties go to the lower bay index. (This is the ``paper`` family's rule, kept
+  so that its scenarios stay bit-for-bit those of the paper's experiments; the other families,
+  whose waterways hold clutter, measure the shortest path instead: :mod:`asv.families`.)
+* The vessel starts with the body-frame velocity ``Scenario.spawn_velocity`` (u, v in m/s,
+  r in rad/s); the paper family starts at rest.
 """
 
 from __future__ import annotations
@@ -173,12 +177,26 @@ class Bay:
     target: Pose  # (x, y, psi): bay centre, bow pointing into the bay
 
 
+#: What an obstacle can be. Piers and walls are the layout's own structure
+#: (:func:`static_structure`); everything else lies in the water of a particular scenario:
+#: vessels moored in bays or alongside the quay, anchored boats, pontoons, buoys and the
+#: moles of a narrowed entrance (:mod:`asv.families`).
+STATIC_KINDS = ("pier", "wall")
+OBSTACLE_KINDS = (*STATIC_KINDS, "moored", "alongside", "anchored", "pontoon", "buoy", "mole")
+
+
 @dataclass(frozen=True)
 class Obstacle:
     """A static obstacle: a polygon and what it is (for figures and features)."""
 
-    kind: str  # "pier", "wall" or "moored"
+    kind: str  # one of OBSTACLE_KINDS
     polygon: Polygon = field(repr=False)
+
+    def __post_init__(self) -> None:
+        if self.kind not in OBSTACLE_KINDS:
+            raise ConfigurationError(
+                f"unknown obstacle kind {self.kind!r}; known: {', '.join(OBSTACLE_KINDS)}"
+            )
 
 
 def harbour_bays(config: HarbourConfig) -> tuple[Bay, ...]:
@@ -248,8 +266,16 @@ class Scenario:
     target: Pose  # docking target pose in the goal bay
     vessel_length: float  # m, the docking vessel's footprint
     vessel_beam: float  # m
+    spawn_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # u, v (m/s), r (rad/s), body
+    family: str = "paper"  # the harbour family that drew it (asv.families)
 
     def __post_init__(self) -> None:
+        nu0 = tuple(float(v) for v in self.spawn_velocity)
+        if len(nu0) != 3 or not all(math.isfinite(v) for v in nu0):
+            raise ScenarioError(
+                f"spawn_velocity must be 3 finite numbers (u, v, r), got {self.spawn_velocity!r}"
+            )
+        object.__setattr__(self, "spawn_velocity", nu0)
         # Derived geometry, cached: the union and its prepared form make collision tests cheap.
         union = shapely.union_all([o.polygon for o in self.obstacles])
         shapely.prepare(union)
@@ -445,6 +471,8 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         "target": list(scenario.target),
         "vessel_length": scenario.vessel_length,
         "vessel_beam": scenario.vessel_beam,
+        "spawn_velocity": list(scenario.spawn_velocity),
+        "family": scenario.family,
         "obstacles": [
             {"kind": o.kind, "exterior": [list(c) for c in o.polygon.exterior.coords]}
             for o in scenario.obstacles
@@ -454,7 +482,11 @@ def scenario_to_dict(scenario: Scenario) -> dict:
 
 
 def scenario_from_dict(data: dict) -> Scenario:
-    """Inverse of :func:`scenario_to_dict`; raises KeyError/TypeError/ValueError when malformed."""
+    """Inverse of :func:`scenario_to_dict`; raises KeyError/TypeError/ValueError when malformed.
+
+    Dicts written before families existed (no ``spawn_velocity``, no ``family``) load as paper
+    scenarios starting at rest.
+    """
     return Scenario(
         seed=int(data["seed"]),
         config=HarbourConfig(**data["config"]),
@@ -469,4 +501,6 @@ def scenario_from_dict(data: dict) -> Scenario:
         target=tuple(float(v) for v in data["target"]),
         vessel_length=float(data["vessel_length"]),
         vessel_beam=float(data["vessel_beam"]),
+        spawn_velocity=tuple(float(v) for v in data.get("spawn_velocity", (0.0, 0.0, 0.0))),
+        family=str(data.get("family", "paper")),
     )

@@ -25,7 +25,7 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from asv.errors import ConfigurationError, PlanningFailure
-from asv.harbour import HarbourConfig, Scenario, static_structure
+from asv.harbour import STATIC_KINDS, HarbourConfig, Scenario, static_structure
 
 ou.setLogLevel(ou.LOG_WARN)  # OMPL's default level prints DEBUG lines from C++
 
@@ -94,7 +94,7 @@ def _distance_to_polygons(xx: np.ndarray, yy: np.ndarray, polygons) -> np.ndarra
 def _static_field(config: HarbourConfig, resolution: float):
     """Lattice and distance to the structure every scenario shares (piers, walls, basin edge).
 
-    Cached per configuration: only the moored vessels differ between scenarios.
+    Cached per configuration: only the moored vessels and clutter differ between scenarios.
     """
     x0, y0, x1, y1 = config.bounds
     xs = np.arange(x0, x1 + 0.5 * resolution, resolution)
@@ -127,8 +127,9 @@ class ClearanceField:
         x0, y0, _, _ = scenario.config.bounds
         self.x0, self.y0, self.resolution = x0, y0, resolution
         xx, yy, static = _static_field(scenario.config, float(resolution))
-        moored = [o.polygon for o in scenario.obstacles if o.kind == "moored"]
-        self.values = np.minimum(static, _distance_to_polygons(xx, yy, moored))
+        # Everything but the shared structure: moored vessels and any clutter in the water.
+        extra = [o.polygon for o in scenario.obstacles if o.kind not in STATIC_KINDS]
+        self.values = np.minimum(static, _distance_to_polygons(xx, yy, extra))
         # Nested lists: scalar indexing of a list is several times faster than numpy's here,
         # and this lookup runs ~10^5 times per plan.
         self._rows = self.values.tolist()

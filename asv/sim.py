@@ -272,13 +272,13 @@ class Plant:
         return self.k * self.config.dt
 
     def reset(self, scenario: Scenario, state: np.ndarray | None = None) -> np.ndarray:
-        """Put the vessel at the scenario's spawn at rest (or at ``state`` (6,)); a copy back.
+        """Put the vessel at the spawn pose and velocity (or at ``state`` (6,)); a copy back.
 
         Restarts time, the thruster's internal force and the gust and noise generators.
         """
         self.scenario = scenario
         if state is None:
-            state = np.array([*scenario.spawn, 0.0, 0.0, 0.0], dtype=float)
+            state = np.array([*scenario.spawn, *scenario.spawn_velocity], dtype=float)
         self.state = np.array(state, dtype=float).reshape(6)
         self.k = 0
         self._rng = np.random.default_rng(self.config.disturbance.seed)

@@ -15,7 +15,7 @@ State x = [x, y, psi, u, v, r] and force tau = [X, Y, N] as in :mod:`asv.vessel`
     minimise    T_1 + T_2 + w  sum_k h_k |tau_k / tau_max|^2
     subject to  x_{k+1} = RK4(x_k, tau_k, h_k)            (multiple shooting, ``substeps`` RK4
                                                             steps per interval, current known)
-                x_0 = [spawn, 0, 0, 0],  x_N = [target, 0, 0, 0]  (at rest at both ends)
+                x_0 = [spawn, spawn_velocity],  x_N = [target, 0, 0, 0]  (at rest at the end)
                 |tau_k| <= thrust_fraction * tau_max      (elementwise)
                 every hull vertex at node k inside the corridor box of node k, ``margin`` inside
                 T_1, T_2 >= 0
@@ -244,7 +244,7 @@ def solve_min_time(
     Parameters
     ----------
     scenario : Scenario
-        Spawn (start at rest), docking target (end at rest) and the corridor boxes.
+        Spawn pose and velocity (the start), docking target (end at rest), corridor boxes.
     warm_start : Reference
         The expert's reference trajectory; interpolated onto the nodes as the initial guess.
     config : OracleConfig, optional
@@ -285,7 +285,7 @@ def solve_min_time(
     # Boundary conditions and bounds, as variable bounds (the NLP has no scenario parameters).
     target = np.array(scenario.target, dtype=float)
     final_psi = target[2] + 2 * math.pi * round((warm_start.eta[-1, 2] - target[2]) / (2 * math.pi))
-    start = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
+    start = np.array([*scenario.spawn, *scenario.spawn_velocity])
     goal = np.array([target[0], target[1], final_psi, 0.0, 0.0, 0.0])
     big = 1e3
     speed = np.asarray(config.speed_bound)

@@ -48,3 +48,17 @@ def test_paper_scenarios_are_bit_for_bit_those_of_before(seed, spawn, occupied, 
     assert scenario.occupied == occupied
     assert scenario.goal_bay == goal
     assert _obstacle_digest(scenario) == digest
+
+
+def test_plant_and_episode_start_with_the_spawn_velocity():
+    import dataclasses
+
+    import numpy as np
+
+    from asv.sim import Plant
+
+    nu0 = (0.2, -0.1, 0.05)
+    sc = dataclasses.replace(make_scenario(4), spawn_velocity=nu0)
+    state = Plant().reset(sc)
+    np.testing.assert_array_equal(state, [*sc.spawn, *nu0])
+    np.testing.assert_array_equal(Plant().reset(make_scenario(4))[3:], 0.0)

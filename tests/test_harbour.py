@@ -21,6 +21,7 @@ from asv.errors import ConfigurationError, ScenarioError
 from asv.harbour import (
     DockingTolerance,
     HarbourConfig,
+    Obstacle,
     Scenario,
     harbour_bays,
     hull_polygon,
@@ -599,3 +600,26 @@ def test_scenario_from_dict_malformed_raises():
 def test_scenario_is_frozen(scenario):
     with pytest.raises(dataclasses.FrozenInstanceError):
         scenario.seed = 3  # type: ignore[misc]
+
+
+def test_spawn_velocity_round_trips_and_old_dicts_start_at_rest():
+    sc = dataclasses.replace(make_scenario(2), spawn_velocity=(0.1, -0.05, 0.02), family="varied")
+    back = scenario_from_dict(json.loads(json.dumps(scenario_to_dict(sc))))
+    assert back.spawn_velocity == (0.1, -0.05, 0.02)
+    assert back.family == "varied"
+    old = scenario_to_dict(make_scenario(2))
+    del old["spawn_velocity"], old["family"]
+    restored = scenario_from_dict(old)
+    assert restored.spawn_velocity == (0.0, 0.0, 0.0) and restored.family == "paper"
+    assert restored == make_scenario(2)
+
+
+@pytest.mark.parametrize("nu0", [(0.1, 0.0), (0.1, math.nan, 0.0), ("a", 0.0, 0.0)])
+def test_bad_spawn_velocity_is_refused(nu0):
+    with pytest.raises((ScenarioError, ValueError)):
+        dataclasses.replace(make_scenario(0), spawn_velocity=nu0)
+
+
+def test_unknown_obstacle_kind_is_refused():
+    with pytest.raises(ConfigurationError, match="unknown obstacle kind 'rock'"):
+        Obstacle("rock", box(0, 0, 1, 1))

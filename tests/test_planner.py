@@ -290,3 +290,28 @@ def test_pre_docking_point_both_sides():
         x, y = pre_docking_point(sc, 1.0)
         assert x == sc.target[0]
         assert y == pytest.approx(3.0 if sc.target[1] > 0 else -3.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", PLAN_SEEDS)
+def test_rrt_star_is_no_shorter_than_the_exact_shortest_path(plans, seed):
+    from asv.shortest_path import planner_free_space
+
+    sc, plan = plans[seed]
+    approach = pre_docking_point(sc, PlannerConfig().approach_distance)
+    # The inscribed corners give a lower bound of the true shortest length (asv.shortest_path).
+    exact = planner_free_space(sc, outer=False).path(sc.spawn[:2], approach)
+    assert plan.rrt_cost >= exact.length - 1e-9
+
+
+def test_clearance_field_sees_clutter_in_the_water(scenario):
+    """Any obstacle that is not the layout's own structure (buoys, pontoons ...) is an obstacle
+    to the planner, not only moored vessels."""
+    from asv.harbour import Obstacle
+
+    buoy = Point(3.0, 0.0).buffer(0.3)
+    sc = dataclasses.replace(scenario, obstacles=(*scenario.obstacles, Obstacle("buoy", buoy)))
+    field = ClearanceField(sc, 0.05)
+    assert field(3.0, 0.0) == 0.0
+    assert field(3.0, 1.0) == pytest.approx(0.7, abs=field.lookup_error)
+    assert ClearanceField(scenario, 0.05)(3.0, 0.0) > 1.0
