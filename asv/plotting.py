@@ -13,7 +13,24 @@ from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 
 from asv.harbour import Scenario, hull_polygon  # noqa: E402
 
-_COLOURS = {"pier": "#7f7f7f", "wall": "#4d4d4d", "moored": "#c44e52"}
+# One colour per obstacle kind (asv.harbour.OBSTACLE_KINDS), with its legend label.
+_COLOURS = {
+    "pier": "#7f7f7f",
+    "wall": "#4d4d4d",
+    "moored": "#c44e52",
+    "alongside": "#8c2d3a",
+    "anchored": "#dd8452",
+    "pontoon": "#8b6b3d",
+    "buoy": "#e5c100",
+    "mole": "#3b3b5c",
+}
+_LABELS = {
+    "alongside": "vessel moored alongside",
+    "anchored": "anchored boat",
+    "pontoon": "pontoon",
+    "buoy": "buoy",
+    "mole": "mole (narrowed entrance)",
+}
 
 
 def _patch(ax, polygon, **kwargs) -> None:
@@ -44,13 +61,26 @@ def draw_scenario(ax, scenario: Scenario, label_bays: bool = True) -> None:
         _patch(
             ax,
             obstacle.polygon,
-            facecolor=_COLOURS.get(obstacle.kind, "k"),
+            facecolor=_COLOURS[obstacle.kind],
             edgecolor="none",
-            alpha=0.9 if obstacle.kind != "moored" else 0.75,
+            alpha=0.9 if obstacle.kind not in ("moored", "alongside", "anchored") else 0.75,
             zorder=1,
         )
     spawn = hull_polygon(scenario.vessel_length, scenario.vessel_beam, scenario.spawn)
     _patch(ax, spawn, facecolor="#1f77b4", edgecolor="k", lw=0.6, zorder=4)
+    u, v, _ = scenario.spawn_velocity
+    if u or v:
+        # The initial velocity in the world frame, drawn as the way covered in 5 s.
+        x, y, psi = scenario.spawn
+        c, s = np.cos(psi), np.sin(psi)
+        dx, dy = 5.0 * (c * u - s * v), 5.0 * (s * u + c * v)
+        ax.annotate(
+            "",
+            xy=(x + dx, y + dy),
+            xytext=(x, y),
+            arrowprops={"arrowstyle": "->", "color": "#1f77b4", "lw": 1.2},
+            zorder=5,
+        )
     target = hull_polygon(scenario.vessel_length, scenario.vessel_beam, scenario.target)
     _patch(ax, target, facecolor="none", edgecolor="#2ca02c", lw=1.2, ls="--", zorder=4)
     x0, y0, x1, y1 = scenario.config.bounds
@@ -91,10 +121,10 @@ def draw_trajectory(
         _patch(ax, hull, facecolor="none", edgecolor=colour, lw=0.6, alpha=0.8, zorder=3)
 
 
-def _legend_handles():
+def _legend_handles(scenario: Scenario | None = None):
     from matplotlib.patches import Patch
 
-    return [
+    handles = [
         Patch(facecolor="#f4cccc", edgecolor="#9fb3c8", label="occupied bay"),
         Patch(facecolor="#c44e52", label="moored vessel"),
         Patch(facecolor="#d9ead3", edgecolor="#9fb3c8", label="goal bay (nearest free)"),
@@ -102,6 +132,9 @@ def _legend_handles():
         Patch(facecolor="#1f77b4", edgecolor="k", label="vessel at spawn"),
         Patch(facecolor="none", edgecolor="#2ca02c", ls="--", label="docking target"),
     ]
+    kinds = {o.kind for o in scenario.obstacles} if scenario is not None else set()
+    handles += [Patch(facecolor=_COLOURS[k], label=_LABELS[k]) for k in _LABELS if k in kinds]
+    return handles
 
 
 def save_figure(fig, out: str | Path, dpi: int = 120) -> Path:
@@ -126,7 +159,7 @@ def plot_episode(
     draw_trajectory(ax, scenario, eta, path)
     handles, _ = ax.get_legend_handles_labels()
     ax.legend(
-        handles=handles + _legend_handles(),
+        handles=handles + _legend_handles(scenario),
         loc="center left",
         bbox_to_anchor=(1.01, 0.5),
         fontsize=8,
