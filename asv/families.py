@@ -390,9 +390,10 @@ def _clutter(
     """Clutter in the waterway: one item across the segment ``block`` (when given) so that the
     straight line to the goal is cut, and 0-2 items anywhere.
 
-    Items keep more than the vessel needs to pass from each other (clutter never seals a
-    region by accident; a narrowed entrance leaves its gap), stay out of ``keep_clear`` (the
-    spawn footprint grown by the spawn clearance) and out of the mouths of free bays.
+    Items lie in the waterway, keep more than the vessel needs to pass from each other
+    (clutter never seals a region by accident; a narrowed entrance leaves its gap), and stay
+    out of ``keep_clear`` (the spawn footprint grown by the spawn clearance) and out of the
+    mouths of free bays.
     """
     half = config.waterway_width / 2
     # The water in front of each free bay that its final approach needs.
@@ -410,13 +411,19 @@ def _clutter(
         ]
     )
     forbidden = shapely.union_all([mouths, keep_clear])
+    x0, _, x1, _ = config.bounds
+    waterway = box(x0 + config.wall_thickness, -half, x1 - config.wall_thickness, half)
     wanted: list[tuple[str, tuple | None]] = []
     if block is not None:
         wanted.append((str(rng.choice(BLOCKING_KINDS)), block))
     n_more = int(rng.integers(CLUTTER_COUNT[0], CLUTTER_COUNT[1] + 1)) - (block is not None)
     wanted += [(str(k), None) for k in rng.choice(CLUTTER_KINDS, max(n_more, 0))]
+    # Every scenario gets clutter: when all wanted items failed, more are tried.
+    wanted += [(str(k), None) for k in rng.choice(CLUTTER_KINDS, 10)]
     items: list[Obstacle] = []
-    for kind, segment in wanted:
+    for n_wanted, (kind, segment) in enumerate(wanted):
+        if items and n_wanted >= len(wanted) - 10:
+            break
         for _ in range(30):
             polys = _clutter_item(kind, config, rng, radius, segment)
             if polys is None:
@@ -424,8 +431,10 @@ def _clutter(
             shape = shapely.union_all(polys)
             others = shapely.union_all([o.polygon for o in items]) if items else Polygon()
             if (
-                others.is_empty or shape.distance(others) >= 2 * radius + 0.2
-            ) and not shape.intersects(forbidden):
+                (others.is_empty or shape.distance(others) >= 2 * radius + 0.2)
+                and waterway.covers(shape)
+                and not shape.intersects(forbidden)
+            ):
                 items.extend(Obstacle(kind, p) for p in polys)
                 break
     return tuple(items)

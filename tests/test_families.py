@@ -62,3 +62,158 @@ def test_plant_and_episode_start_with_the_spawn_velocity():
     state = Plant().reset(sc)
     np.testing.assert_array_equal(state, [*sc.spawn, *nu0])
     np.testing.assert_array_equal(Plant().reset(make_scenario(4))[3:], 0.0)
+
+
+# ------------------------------------------------------------------------------ varied family
+import math  # noqa: E402
+
+import numpy as np  # noqa: E402
+import shapely  # noqa: E402
+from shapely.geometry import LineString, Point  # noqa: E402
+
+from asv.errors import ConfigurationError  # noqa: E402
+from asv.families import (  # noqa: E402
+    CLUTTER_KINDS,
+    FAMILIES,
+    VARIED,
+    draw_varied,
+    family_of_index,
+    family_scenario,
+    scenario_for,
+)
+from asv.harbour import harbour_bays, scenario_from_dict, scenario_to_dict  # noqa: E402
+from asv.planner import PlannerConfig, footprint_radius, pre_docking_point  # noqa: E402
+from asv.shortest_path import FreeSpace  # noqa: E402
+from asv.vessel import CYBERSHIP_II  # noqa: E402
+
+VARIED_SEEDS = range(1000, 1030)  # not the seeds looked at while the sampler was written
+RADIUS = footprint_radius(CYBERSHIP_II.length, CYBERSHIP_II.beam) + PlannerConfig().safety_margin
+
+
+@pytest.fixture(scope="module")
+def varied():  # about 10 s
+    return [draw_varied(s) for s in VARIED_SEEDS]
+
+
+@pytest.mark.slow
+def test_varied_layouts_stay_in_their_ranges_and_cover_them(varied):
+    cfgs = [d.scenario.config for d in varied]
+    for name, (lo, hi) in (
+        ("bay_width", VARIED.bay_width),
+        ("bay_depth", VARIED.bay_depth),
+        ("waterway_width", VARIED.waterway_width),
+        ("pier_width", VARIED.pier_width),
+    ):
+        values = np.array([getattr(c, name) for c in cfgs])
+        assert values.min() >= lo and values.max() <= hi, name
+        # Drawn across the range, not stuck in a corner of it.
+        assert values.max() - values.min() > 0.6 * (hi - lo), name
+    n = [c.n_bays_per_side for c in cfgs]
+    assert min(n) >= 2 and max(n) <= 6 and len(set(n)) >= 4
+    for d in varied:
+        sc = d.scenario
+        assert len(sc.occupied) == sc.config.n_occupied
+        share = len(sc.occupied) / sc.config.n_bays
+        # 25-75 % of the bays, rounded to whole bays and leaving one free.
+        assert 0.25 - 0.5 / sc.config.n_bays <= share <= 0.75 + 0.5 / sc.config.n_bays
+        assert sc.goal_bay not in sc.occupied
+        assert sc.family == "varied"
+
+
+@pytest.mark.slow
+def test_varied_clutter_is_in_the_waterway_and_of_every_kind(varied):
+    kinds = set()
+    for d in varied:
+        sc = d.scenario
+        half = sc.config.waterway_width / 2
+        x0, _, x1, _ = sc.config.bounds
+        clutter = [o for o in sc.obstacles if o.kind in CLUTTER_KINDS]
+        assert clutter, f"seed {sc.seed} has no clutter"
+        for o in clutter:
+            bx0, by0, bx1, by1 = o.polygon.bounds
+            assert -half - 1e-9 <= by0 and by1 <= half + 1e-9 and x0 < bx0 and bx1 < x1
+            kinds.add(o.kind)
+    assert kinds == set(CLUTTER_KINDS)
+
+
+@pytest.mark.slow
+def test_varied_spawn_is_clear_with_a_moving_start(varied):
+    speeds, away = [], 0
+    for d in varied:
+        sc = d.scenario
+        union = shapely.union_all([o.polygon for o in sc.obstacles])
+        foot = sc.footprint(sc.spawn)
+        assert not sc.in_collision(sc.spawn)
+        assert foot.distance(union) >= sc.config.spawn_clearance
+        # The planner's point test: the centre keeps the grown radius (plus its lattice error).
+        assert Point(sc.spawn[:2]).distance(union) >= RADIUS + 0.045
+        u, v, r = sc.spawn_velocity
+        speeds.append(math.hypot(u, v))
+        assert abs(r) <= VARIED.spawn_yaw_rate
+        c, s = math.cos(sc.spawn[2]), math.sin(sc.spawn[2])
+        world = np.array([c * u - s * v, s * u + c * v])
+        to_goal = np.subtract(sc.target[:2], sc.spawn[:2])
+        away += float(world @ to_goal) < 0
+    assert min(speeds) >= VARIED.spawn_speed[0] - 1e-12
+    assert max(speeds) <= VARIED.spawn_speed[1] + 1e-12
+    assert 0.2 * len(varied) <= away <= 0.8 * len(varied)  # some starts move away from the goal
+
+
+@pytest.mark.slow
+def test_varied_goal_is_the_nearest_free_bay_by_water(varied):
+    """Reference: a second shortest-path computation per free bay with shapely checks."""
+    bends = 0
+    for d in varied[:15]:
+        sc = d.scenario
+        free = FreeSpace([o.polygon for o in sc.obstacles], sc.config.bounds, RADIUS + 0.06)
+        union = shapely.union_all([o.polygon for o in sc.obstacles])
+        best = None
+        for bay in harbour_bays(sc.config):
+            if bay.index in sc.occupied:
+                continue
+            a = (bay.target[0], bay.side * (sc.config.waterway_width / 2 - 1.3))
+            if not free.contains(a) or union.distance(LineString([a, bay.target[:2]])) < RADIUS:
+                continue
+            try:
+                length = free.path(sc.spawn[:2], a).length
+            except Exception:  # noqa: BLE001 (unreachable bay: skipped, as the sampler does)
+                continue
+            if best is None or length < best[0] - 1e-9:
+                best = (length, bay.index)
+        assert best is not None and sc.goal_bay == best[1], sc.seed
+        path = free.path(sc.spawn[:2], pre_docking_point(sc, 1.3))
+        bends += path.bends > 0
+    assert bends >= 4  # clutter makes paths bend
+
+
+@pytest.mark.slow
+def test_varied_has_long_paths_from_the_far_end(varied):
+    lengths = [
+        math.dist(d.scenario.spawn[:2], d.scenario.target[:2]) for d in varied
+    ]  # a lower bound of the path length
+    assert max(lengths) >= 10.0
+    assert np.median(lengths) >= 4.0
+
+
+@pytest.mark.slow
+def test_varied_is_deterministic_and_round_trips(varied):
+    again = draw_varied(VARIED_SEEDS[3])
+    assert again.scenario == varied[3].scenario
+    assert again.rejected == varied[3].rejected
+    sc = varied[3].scenario
+    back = scenario_from_dict(json.loads(json.dumps(scenario_to_dict(sc))))
+    assert back == sc and back.spawn_velocity == sc.spawn_velocity
+    assert [o.kind for o in back.obstacles] == [o.kind for o in sc.obstacles]
+
+
+def test_registry_and_mixed_index():
+    assert set(FAMILIES) == {"paper", "varied"}
+    assert family_scenario("paper", 5) == make_scenario(5)
+    assert family_scenario("varied", 5) == draw_varied(5).scenario
+    assert [family_of_index("mixed", i) for i in range(4)] == ["paper", "varied"] * 2
+    assert scenario_for("mixed", 9, index=2) == make_scenario(9)
+    assert scenario_for("mixed", 9, index=3).family == "varied"
+    with pytest.raises(ConfigurationError, match="unknown harbour family 'harbor'.*paper"):
+        family_scenario("harbor", 0)
+    with pytest.raises(ConfigurationError, match="seed"):
+        draw_varied(-1)

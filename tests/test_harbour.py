@@ -623,3 +623,87 @@ def test_bad_spawn_velocity_is_refused(nu0):
 def test_unknown_obstacle_kind_is_refused():
     with pytest.raises(ConfigurationError, match="unknown obstacle kind 'rock'"):
         Obstacle("rock", box(0, 0, 1, 1))
+
+
+# ------------------------------------------------------------------------ TOML harbour files
+from pathlib import Path  # noqa: E402
+
+from asv.families import draw_harbour  # noqa: E402
+from asv.harbour_file import load_harbour, spec_from_dict, spec_to_dict  # noqa: E402
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "harbours" / "marina.toml"
+
+
+def test_example_harbour_loads_and_draws_a_scenario_in_its_spawn_region():
+    spec = load_harbour(EXAMPLE)
+    assert spec.name == "marina" and spec.occupied == (1, 3)
+    assert spec.config.n_bays_per_side == 3 and spec.config.waterway_width == 9.0
+    assert sorted({o.kind for o in spec.clutter}) == ["anchored", "buoy", "mole", "pontoon"]
+    for seed in range(3):
+        sc = draw_harbour(spec, seed).scenario
+        assert sc.family == "marina" and sc.occupied == (1, 3)
+        assert -7.5 <= sc.spawn[0] <= -5.5 and -2.5 <= sc.spawn[1] <= 2.5
+        assert 0.05 - 1e-12 <= math.hypot(*sc.spawn_velocity[:2]) <= 0.2 + 1e-12
+        assert not sc.in_collision(sc.spawn)
+        # The clutter is in the scenario, where the file put it.
+        pontoon = next(o for o in sc.obstacles if o.kind == "pontoon")
+        assert pontoon.polygon.equals(box(-1.5, -1.0, 1.5, 0.6))
+        # The goal by water: from the west entrance the first free bay, bay 0 (north, west).
+        assert sc.goal_bay == 0
+    assert draw_harbour(spec, 1).scenario == draw_harbour(spec, 1).scenario
+
+
+def test_harbour_spec_round_trips_through_its_dict():
+    spec = load_harbour(EXAMPLE)
+    back = spec_from_dict(json.loads(json.dumps(spec_to_dict(spec))))
+    assert back.config == spec.config and back.spawn == spec.spawn
+    assert back.occupied == spec.occupied and back.name == spec.name
+    assert [o.kind for o in back.clutter] == [o.kind for o in spec.clutter]
+    for a, b in zip(back.clutter, spec.clutter, strict=True):
+        assert a.polygon.equals(b.polygon)
+
+
+BAD_HARBOURS = [
+    ("n_bays = 3\n", r"the top level: unknown key 'n_bays'"),
+    ("[harbour]\nbay_widht = 3.0\n", r"\[harbour\]: unknown key 'bay_widht'"),
+    ('[harbour]\nbay_width = "wide"\n', r"HarbourConfig.bay_width must be a number"),
+    ("[harbour]\nn_bays_per_side = 2\nn_occupied = 4\n", r"n_occupied=4 leaves no free bay"),
+    ("[harbour]\nbay_depth = 1.0\n", r"does not fit"),
+    ("[spawn]\nx = [1.0]\n", r"\[spawn\] x must be two numbers"),
+    ("[spawn]\nx = [1.0, 90.0]\n", r"\[spawn\] x \[1.0, 90.0\] leaves the basin"),
+    ("[spawn]\nspeeds = [0.0, 0.1]\n", r"\[spawn\]: unknown key 'speeds'"),
+    ("occupied = [0, 9]\n", r"occupied: .*distinct indices in 0..7"),
+    ("occupied = 2\n", r"occupied must be a list"),
+    ('[[clutter]]\nkind = "rock"\nbox = [1, 1, 2, 2]\n', r"clutter\[0\] kind must be one of"),
+    ('[[clutter]]\nkind = "buoy"\n', r"clutter\[0\] needs exactly one of box"),
+    ('[[clutter]]\nkind = "pontoon"\nbox = [1, 3, 3, 6]\n', r"clutter\[0\] \(pontoon\).*leaves"),
+    (
+        '[[clutter]]\nkind = "pontoon"\npolygon = [[1, 0], [3, 2], [3, 0], [1, 2]]\n',
+        r"clutter\[0\] polygon is not a simple polygon",
+    ),
+    ('[[clutter]]\nkind = "buoy"\ncircle = [2, 0, -1]\n', r"clutter\[0\] circle radius"),
+    ('[[clutter]]\nkind = "buoy"\ncircle = [2, 0]\nsize = 1\n', r"clutter\[0\]: unknown key"),
+    ("[harbour\nbay_width = 3\n", r"not TOML"),
+    ('name = "paper"\n', r"name 'paper' is a built-in"),
+    # A wall across the whole waterway west of the spawn region cuts the vessel off.
+    (
+        "[harbour]\nend_margin = 5.0\n[spawn]\nx = [-4.0, -3.0]\n"
+        '[[clutter]]\nkind = "mole"\nbox = [-1.5, -4, -1.1, 4]\n',
+        r"no spawn in x \[-4.0, -3.0\].*free bay reachable.*'unreachable': 200",
+    ),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), BAD_HARBOURS)
+def test_bad_harbour_file_is_one_line_naming_file_and_key(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigurationError, match=message) as info:
+        load_harbour(path)
+    assert str(info.value).startswith(f"--harbour {path}: ")
+    assert "\n" not in str(info.value)
+
+
+def test_missing_harbour_file_is_an_error(tmp_path):
+    with pytest.raises(ConfigurationError, match="no such file"):
+        load_harbour(tmp_path / "none.toml")
