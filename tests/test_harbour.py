@@ -689,7 +689,7 @@ BAD_HARBOURS = [
     (
         "[harbour]\nend_margin = 5.0\n[spawn]\nx = [-4.0, -3.0]\n"
         '[[clutter]]\nkind = "mole"\nbox = [-1.5, -4, -1.1, 4]\n',
-        r"no spawn in x \[-4.0, -3.0\].*free bay reachable.*'unreachable': 200",
+        r"no spawn in x \[-4.0, -3.0\].*free bay reachable.*'unreachable': 1",
     ),
 ]
 
