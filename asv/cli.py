@@ -23,11 +23,13 @@ from asv.atomic import atomic_write, check_output_dir, check_output_file
 from asv.errors import AsvError, ConfigurationError
 
 __all__ = [
+    "add_family_options",
     "build_parser",
     "check_figure_file",
     "check_json_option",
     "check_output_dir",
     "check_output_file",
+    "harbour_option",
     "main",
     "one_line",
     "positive_int",
@@ -109,7 +111,14 @@ def _generate(args: argparse.Namespace) -> int:
 
     check_dataset_dir(args.out)
     check_json_option(args.json)
-    config = GenerationConfig(n_train=args.n_train, n_test=args.n_test, seed=args.seed)
+    spec = harbour_option(args)
+    config = GenerationConfig(
+        n_train=args.n_train,
+        n_test=args.n_test,
+        seed=args.seed,
+        family=args.family or "paper",
+        harbour_spec=spec,
+    )
     manifest = generate(args.out, config, workers=args.workers, progress=not args.no_progress)
     for split, info in manifest["splits"].items():
         print(
@@ -121,11 +130,41 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_family_options(parser: argparse.ArgumentParser, families: tuple[str, ...]) -> None:
+    """``--family NAME`` and ``--harbour FILE`` (one or the other; default: the paper family)."""
+    parser.add_argument(
+        "--family",
+        choices=families,
+        help="harbour family of the scenarios (default: paper; docs/harbours.md)",
+    )
+    parser.add_argument(
+        "--harbour", metavar="FILE", help="a TOML harbour of your own instead of a family"
+    )
+
+
+def harbour_option(args: argparse.Namespace):
+    """The :class:`~asv.families.HarbourSpec` of ``--harbour FILE`` (None without it); refuses
+    ``--family`` beside it. Reads and checks the file, so call it before long work starts."""
+    if args.harbour is None:
+        return None
+    if args.family is not None:
+        raise ConfigurationError(
+            f"--family {args.family} and --harbour {args.harbour}: give one of them"
+        )
+    from asv.harbour_file import load_harbour  # noqa: PLC0415
+
+    return load_harbour(args.harbour)
+
+
 def _plot(args: argparse.Namespace) -> int:
     check_figure_file(args.out)
     check_json_option(args.json)
     from asv.plotting import plot_episode
 
+    if args.data and (args.family or args.harbour):
+        raise ConfigurationError(
+            "--family and --harbour draw a fresh scenario: give them with --seed, not --data"
+        )
     if args.data:
         from asv.dataset import load
 
@@ -137,22 +176,30 @@ def _plot(args: argparse.Namespace) -> int:
         duration = float(demo.t[-1])
     else:
         from asv.expert import RrtStarPdExpert
-        from asv.harbour import make_scenario
+        from asv.families import scenario_for
         from asv.sim import run_episode
 
-        scenario = make_scenario(args.seed)
+        spec = harbour_option(args)
+        scenario = scenario_for(args.family or "paper", args.seed, harbour=spec)
         episode = run_episode(scenario, RrtStarPdExpert())
         eta, path, outcome = episode.eta, episode.path, episode.outcome
         duration = episode.duration
     title = (
-        f"seed {scenario.seed}: bays {list(scenario.occupied)} occupied (red), goal bay "
+        f"{scenario.family} seed {scenario.seed}: bays {list(scenario.occupied)} occupied "
+        f"(red), goal bay "
         f"{scenario.goal_bay} (green); expert {outcome} after {duration:.1f} s"
     )
     out = plot_episode(scenario, eta, path, args.out, title=title)
     print(f"wrote {out}")
     write_json(
         args.json,
-        {"figure": str(out), "outcome": outcome, "seed": scenario.seed, "duration_s": duration},
+        {
+            "figure": str(out),
+            "outcome": outcome,
+            "seed": scenario.seed,
+            "family": scenario.family,
+            "duration_s": duration,
+        },
     )
     return 0
 
@@ -183,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--workers", type=positive_int, default=1)
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_family_options(gen, ("paper", "varied", "mixed"))
     gen.set_defaults(func=_generate)
 
     plot = sub.add_parser("plot", help="draw a scenario with the expert's path and trajectory")
@@ -193,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--index", type=int, default=0)
     plot.add_argument("--out", required=True, help="figure file to write (.png, .pdf, .svg ...)")
     plot.add_argument("--json", help="write a summary here")
+    add_family_options(plot, ("paper", "varied"))
     plot.set_defaults(func=_plot)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -49,7 +49,9 @@ import numpy as np
 from asv.atomic import atomic_write, check_output_dir
 from asv.errors import ConfigurationError, DatasetError
 from asv.expert import RrtStarPdExpert
-from asv.harbour import HarbourConfig, Scenario, make_scenario, scenario_from_dict, scenario_to_dict
+from asv.families import DATASET_FAMILIES, HarbourSpec, scenario_for
+from asv.harbour import HarbourConfig, Scenario, scenario_from_dict, scenario_to_dict
+from asv.harbour_file import spec_to_dict
 from asv.parallel import WorkerDied, run_jobs
 from asv.planner import PlannerConfig
 from asv.sim import Episode, PlantConfig, run_episode
@@ -93,8 +95,16 @@ class GenerationConfig:
     planner: PlannerConfig = dataclasses.field(default_factory=PlannerConfig)
     plant: PlantConfig = dataclasses.field(default_factory=PlantConfig)
     vessel: VesselParams = CYBERSHIP_II
+    # Where the scenarios come from (asv.families): paper | varied | mixed, or a user's harbour
+    # (a HarbourSpec, from --harbour FILE), which then wins over the family.
+    family: str = "paper"
+    harbour_spec: HarbourSpec | None = None
 
     def __post_init__(self) -> None:
+        if self.family not in DATASET_FAMILIES:
+            raise DatasetError(
+                f"unknown harbour family {self.family!r}; known: {', '.join(DATASET_FAMILIES)}"
+            )
         if self.n_train < 0 or self.n_test < 0 or self.max_attempts < 1:
             raise DatasetError(
                 f"n_train={self.n_train}, n_test={self.n_test} must be >= 0 and "
@@ -124,7 +134,9 @@ def _record_one(job: tuple[GenerationConfig, str, int]) -> tuple[dict, list[str]
     failures: list[str] = []
     for attempt in range(config.max_attempts):
         seed = scenario_seed(config.seed, split, index, attempt)
-        scenario = make_scenario(seed, config.harbour, config.vessel)
+        scenario = scenario_for(
+            config.family, seed, index, config.harbour_spec, config.harbour, config.vessel
+        )
         episode = run_episode(scenario, expert, config.plant, config.vessel)
         if episode.outcome == "planner_failure":
             failures.append(episode.outcome)
@@ -268,6 +280,10 @@ def generate(
             "planner": {"name": "RRTstar", "library": "ompl", **dataclasses.asdict(config.planner)},
             "vessel": dataclasses.asdict(config.vessel),
             "harbour": dataclasses.asdict(config.harbour),
+            "family": config.family,
+            "harbour_file": None
+            if config.harbour_spec is None
+            else spec_to_dict(config.harbour_spec),
             "plant": dataclasses.asdict(config.plant),
             "workers": workers,
             "wall_time_s": round(time.perf_counter() - start, 3),

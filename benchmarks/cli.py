@@ -73,6 +73,9 @@ def register(subparsers) -> None:
         "--oracle", action="store_true", help="with --suite: add the oracle row (off by default)"
     )
     p.add_argument("--model", help="reward model checkpoint (default: the shipped model)")
+    from asv.cli import add_family_options
+
+    add_family_options(p, ("paper", "varied"))
     p.add_argument(
         "--workers",
         type=int,
@@ -112,12 +115,13 @@ def register(subparsers) -> None:
 
 def _bench(args: argparse.Namespace) -> int:
     from asv.atomic import check_output_file
-    from asv.cli import write_json
+    from asv.cli import harbour_option, write_json
     from benchmarks.docking import EXPERT, ORACLE, BenchConfig, run_benchmark
     from benchmarks.report import markdown_table
 
     suite = args.suite is not None or args.conditions is not None
     _check_suite_options(args, suite)
+    harbour = harbour_option(args)
     scenarios = args.scenarios
     if scenarios is None:
         from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS
@@ -134,6 +138,8 @@ def _bench(args: argparse.Namespace) -> int:
         model=args.model,
         max_time=args.max_time,
         providers=tuple(args.provider),
+        family=args.family or "paper",
+        harbour=harbour,
     )
     if args.json:
         check_output_file(args.json, "--json")

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from asv.conditions import PRESETS, Condition
 from asv.errors import ConfigurationError
+from asv.families import HarbourSpec
 from benchmarks.oracle import OracleConfig
 from benchmarks.records import EXPERT, ORACLE
 from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES
@@ -34,9 +35,23 @@ class BenchConfig:
     # The plant condition (asv.conditions); None: the --disturbance preset's. The robustness
     # suite runs one BenchConfig per condition.
     condition: Condition | None = None
+    # Where the scenarios come from (asv.families): a family, or a user's harbour (a
+    # HarbourSpec from --harbour FILE), which then wins over the family.
+    family: str = "paper"
+    harbour: HarbourSpec | None = None
 
     def __post_init__(self) -> None:
         from asv.dataset import SPLIT_IDS
+        from asv.families import FAMILIES
+
+        if self.family not in FAMILIES:
+            raise ConfigurationError(
+                f"unknown harbour family {self.family!r}; known: {', '.join(FAMILIES)}"
+            )
+        if self.harbour is not None and not isinstance(self.harbour, HarbourSpec):
+            raise ConfigurationError(
+                f"harbour must be an asv.families.HarbourSpec, got {self.harbour!r}"
+            )
 
         if self.seed < 0:
             raise ConfigurationError(f"--seed must be >= 0, got {self.seed}")
@@ -93,15 +108,23 @@ class BenchConfig:
         }
         if self.condition is not None:
             settings["condition"] = json.loads(json.dumps(dataclasses.asdict(self.condition)))
+        # Like ``condition``: absent for the paper family, so earlier results still resume.
+        if self.family != "paper":
+            settings["family"] = self.family
+        if self.harbour is not None:
+            from asv.harbour_file import spec_to_dict
+
+            settings["harbour"] = json.loads(json.dumps(spec_to_dict(self.harbour)))
         return settings
 
 
 def scenario_of(config: BenchConfig, index: int):
-    """Scenario ``index`` of the configured split (the dataset's, attempt 0)."""
+    """Scenario ``index`` of the configured split and family (the dataset's, attempt 0)."""
     from asv.dataset import scenario_seed
-    from asv.harbour import make_scenario
+    from asv.families import scenario_for
 
-    return make_scenario(scenario_seed(config.seed, config.split, index))
+    seed = scenario_seed(config.seed, config.split, index)
+    return scenario_for(config.family, seed, index, config.harbour)
 
 
 def plant_of(config: BenchConfig, scenario):

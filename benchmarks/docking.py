@@ -1,8 +1,9 @@
 """The closed-loop docking benchmark: every controller on the same scenarios, plant and disturbance.
 
-Scenarios are those of the expert dataset's split, rebuilt from the seed
-(``make_scenario(scenario_seed(seed, split, i))``), so no dataset file is needed. The unit of
-work is one episode, (scenario, controller):
+Scenarios are those of the expert dataset's split, rebuilt from the seed and the harbour family
+(``scenario_for(family, scenario_seed(seed, split, i), i, harbour)``, :mod:`asv.families`; the
+paper family's is ``make_scenario(scenario_seed(seed, split, i))``), so no dataset file is
+needed. The unit of work is one episode, (scenario, controller):
 
 1. the expert (RRT*+PD) runs first on every scenario: its trajectory is the reference of the
    similarity metrics and its planned path the oracle's warm start;

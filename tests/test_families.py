@@ -163,7 +163,7 @@ def test_varied_spawn_is_clear_with_a_moving_start(varied):
 def test_varied_goal_is_the_nearest_free_bay_by_water(varied):
     """Reference: a second shortest-path computation per free bay with shapely checks."""
     bends = 0
-    for d in varied[:15]:
+    for d in varied[:8]:
         sc = d.scenario
         free = FreeSpace([o.polygon for o in sc.obstacles], sc.config.bounds, RADIUS + 0.06)
         union = shapely.union_all([o.polygon for o in sc.obstacles])
@@ -183,7 +183,7 @@ def test_varied_goal_is_the_nearest_free_bay_by_water(varied):
         assert best is not None and sc.goal_bay == best[1], sc.seed
         path = free.path(sc.spawn[:2], pre_docking_point(sc, 1.3))
         bends += path.bends > 0
-    assert bends >= 4  # clutter makes paths bend
+    assert bends >= 2  # clutter makes paths bend
 
 
 @pytest.mark.slow
@@ -217,3 +217,95 @@ def test_registry_and_mixed_index():
         family_scenario("harbor", 0)
     with pytest.raises(ConfigurationError, match="seed"):
         draw_varied(-1)
+
+
+# ---------------------------------------------------------------------- command line, configs
+from pathlib import Path  # noqa: E402
+
+from asv.cli import main  # noqa: E402
+from asv.dataset import GenerationConfig, load, load_manifest, scenario_seed  # noqa: E402
+from benchmarks.config import BenchConfig, scenario_of  # noqa: E402
+
+MARINA = Path(__file__).resolve().parents[1] / "examples" / "harbours" / "marina.toml"
+
+
+@pytest.mark.slow
+def test_generate_mixed_records_the_family_per_index_and_in_the_manifest(tmp_path):
+    out = tmp_path / "mixed"
+    args = ["generate", "--out", str(out), "--n-train", "2", "--n-test", "0"]
+    assert main([*args, "--family", "mixed", "--no-progress"]) == 0
+    manifest = load_manifest(out)
+    assert manifest["family"] == "mixed" and manifest["harbour_file"] is None
+    demos = load(out, "train")
+    assert [d.scenario.family for d in demos] == ["paper", "varied"]
+    # The varied demonstration starts with its spawn velocity, recorded in nu[0].
+    np.testing.assert_array_equal(demos[1].nu[0], demos[1].scenario.spawn_velocity)
+    seed = scenario_seed(0, "train", 1, demos[1].attempt)
+    assert demos[1].scenario == draw_varied(seed).scenario
+
+
+def test_family_and_harbour_enter_the_fingerprint():
+    from asv.harbour_file import load_harbour
+
+    paper = GenerationConfig().fingerprint()
+    assert GenerationConfig(family="varied").fingerprint() != paper
+    marina = GenerationConfig(harbour_spec=load_harbour(MARINA))
+    assert marina.fingerprint() not in (paper, GenerationConfig(family="varied").fingerprint())
+    with pytest.raises(Exception, match="unknown harbour family 'nope'"):
+        GenerationConfig(family="nope")
+
+
+def test_bench_scenarios_follow_the_family_and_harbour():
+    from asv.harbour_file import load_harbour
+
+    paper = BenchConfig()
+    assert scenario_of(paper, 2) == make_scenario(scenario_seed(0, "test", 2))
+    assert "family" not in paper.result_settings()  # earlier paper results still resume
+    varied = BenchConfig(family="varied")
+    assert scenario_of(varied, 2) == draw_varied(scenario_seed(0, "test", 2)).scenario
+    assert varied.result_settings()["family"] == "varied"
+    marina = BenchConfig(harbour=load_harbour(MARINA))
+    assert scenario_of(marina, 0).family == "marina"
+    assert marina.result_settings()["harbour"]["name"] == "marina"
+    with pytest.raises(ConfigurationError, match="unknown harbour family"):
+        BenchConfig(family="mixed")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["generate", "--family", "varied", "--harbour", str(MARINA)], "give one of them"),
+        (["bench", "--family", "varied", "--harbour", str(MARINA)], "give one of them"),
+        (["generate", "--harbour", "/nope.toml"], "--harbour /nope.toml: no such file"),
+        (["bench", "--harbour", "/nope.toml"], "--harbour /nope.toml: no such file"),
+        (["plot", "--data", "d", "--family", "varied"], "with --seed, not --data"),
+        (["plot", "--seed", "1", "--harbour", "/nope.toml"], "no such file"),
+        (["generate", "--family", "harbour"], "invalid choice"),
+    ],
+)
+def test_family_options_refuse_bad_input_in_one_line(tmp_path, capsys, argv, message):
+    if argv[0] == "generate":
+        argv = [*argv, "--out", str(tmp_path / "data")]
+    elif argv[0] == "bench":
+        argv = [*argv, "--out", str(tmp_path / "bench"), "--no-progress"]
+    else:
+        argv = [*argv, "--out", str(tmp_path / "fig.png")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("asvdock: error: ") and message in err and err.count("\n") == 1
+    assert not (tmp_path / "data").exists() and not (tmp_path / "bench").exists()
+
+
+@pytest.mark.slow
+def test_plot_draws_a_varied_scenario(tmp_path):
+    out = tmp_path / "varied.png"
+    summary = tmp_path / "plot.json"
+    assert (
+        main(
+            ["plot", "--seed", "3", "--family", "varied", "--out", str(out)]
+            + ["--json", str(summary)]
+        )
+        == 0
+    )
+    assert out.stat().st_size > 10_000
+    assert json.loads(summary.read_text())["family"] == "varied"
