@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import re
 import sys
 from pathlib import Path
@@ -32,6 +33,7 @@ __all__ = [
     "harbour_option",
     "main",
     "one_line",
+    "positive_float",
     "positive_int",
     "seed_arg",
     "write_json",
@@ -63,6 +65,17 @@ def positive_int(text: str) -> int:
     value = _int_arg(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type of a duration or length: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
     return value
 
 
@@ -111,12 +124,18 @@ def _generate(args: argparse.Namespace) -> int:
 
     check_dataset_dir(args.out)
     check_json_option(args.json)
+    from asv.families import episode_time_limit
+    from asv.sim import PlantConfig
+
     spec = harbour_option(args)
+    family = args.family or "paper"
+    max_time = episode_time_limit(family, spec) if args.max_time is None else args.max_time
     config = GenerationConfig(
         n_train=args.n_train,
         n_test=args.n_test,
         seed=args.seed,
-        family=args.family or "paper",
+        plant=PlantConfig(max_time=max_time),
+        family=family,
         harbour_spec=spec,
     )
     manifest = generate(args.out, config, workers=args.workers, progress=not args.no_progress)
@@ -231,6 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_family_options(gen, ("paper", "varied", "mixed"))
+    gen.add_argument(
+        "--max-time",
+        type=positive_float,
+        help="episode time limit, s (default: 150 for the paper family, 300 otherwise)",
+    )
     gen.set_defaults(func=_generate)
 
     plot = sub.add_parser("plot", help="draw a scenario with the expert's path and trajectory")

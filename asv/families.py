@@ -614,6 +614,19 @@ def family_scenario(family: str, seed: int, vessel: VesselParams = CYBERSHIP_II)
     return FAMILIES[family](seed, vessel)
 
 
+#: s, the episode time limit of each family's runs (``asvdock generate`` and ``bench`` when
+#: ``--max-time`` is not given). The expert's reference flies bending paths slowly (turns at
+#: 0.1 rad/s, stops where a corner admits no arc): on the varied family it takes up to 163 s
+#: (docs/harbours.md), beyond the paper's 150 s, so its runs get twice that.
+PAPER_MAX_TIME = 150.0
+OTHER_MAX_TIME = 300.0
+
+
+def episode_time_limit(family: str, harbour: HarbourSpec | None = None) -> float:
+    """The default episode time limit (s) of runs in ``family`` (or a user's ``harbour``)."""
+    return PAPER_MAX_TIME if family == "paper" and harbour is None else OTHER_MAX_TIME
+
+
 def family_of_index(family: str, index: int) -> str:
     """The family of item ``index`` of a dataset of ``family``: ``mixed`` alternates paper
     (even indices) and varied (odd), so any prefix of a split is half and half."""

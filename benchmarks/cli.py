@@ -98,7 +98,11 @@ def register(subparsers) -> None:
     p.add_argument("--out", help="result directory (default: out/bench; with a suite out/suite)")
     p.add_argument("--json", help="write the summary here too")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle row")
-    p.add_argument("--max-time", type=float, default=150.0, help="episode time limit, s")
+    p.add_argument(
+        "--max-time",
+        type=float,
+        help="episode time limit, s (default: 150 for the paper family, 300 otherwise)",
+    )
     p.add_argument(
         "--provider",
         action="append",
@@ -116,6 +120,7 @@ def register(subparsers) -> None:
 def _bench(args: argparse.Namespace) -> int:
     from asv.atomic import check_output_file
     from asv.cli import harbour_option, write_json
+    from asv.families import episode_time_limit
     from benchmarks.docking import EXPERT, ORACLE, BenchConfig, run_benchmark
     from benchmarks.report import markdown_table
 
@@ -136,7 +141,9 @@ def _bench(args: argparse.Namespace) -> int:
         oracle=args.oracle if suite else not args.no_oracle,
         disturbance=args.disturbance or "calm",
         model=args.model,
-        max_time=args.max_time,
+        max_time=episode_time_limit(args.family or "paper", harbour)
+        if args.max_time is None
+        else args.max_time,
         providers=tuple(args.provider),
         family=args.family or "paper",
         harbour=harbour,

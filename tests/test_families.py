@@ -309,3 +309,18 @@ def test_plot_draws_a_varied_scenario(tmp_path):
     )
     assert out.stat().st_size > 10_000
     assert json.loads(summary.read_text())["family"] == "varied"
+
+
+@pytest.mark.parametrize(
+    ("extra", "limit"),
+    [([], 150.0), (["--family", "varied"], 300.0), (["--harbour", str(MARINA)], 300.0)]
+    + [(["--family", "varied", "--max-time", "200"], 200.0)],
+)
+def test_generate_time_limit_follows_the_family(tmp_path, extra, limit):
+    out = tmp_path / "empty"
+    argv = ["generate", "--out", str(out), "--n-train", "0", "--n-test", "0", "--no-progress"]
+    assert main([*argv, *extra]) == 0
+    manifest = load_manifest(out)
+    assert manifest["plant"]["max_time"] == limit
+    if not extra:  # the default dataset's fingerprint does not change with families
+        assert manifest["config_sha256"] == GenerationConfig(n_train=0, n_test=0).fingerprint()
