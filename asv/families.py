@@ -56,8 +56,10 @@ from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 #: and edge tests demand up to its lattice error plus its smallest step (about 0.045 m) more
 #: than the radius, so a scenario that passes here is one the planner can solve.
 CHECK_SLACK = 0.06
-#: Draws of spawn pose tried in one harbour before the harbour itself is drawn again.
+#: Draws of spawn pose tried in a user's harbour before giving up, and in a varied harbour
+#: before the harbour itself is drawn again.
 SPAWN_TRIES = 200
+VARIED_SPAWN_TRIES = 40
 #: Harbours tried before :func:`draw_varied` gives up (it never has in testing).
 HARBOUR_TRIES = 50
 #: The clutter kinds of the varied family, and how many items a scenario gets.
@@ -546,7 +548,7 @@ def draw_varied(seed: int, vessel: VesselParams = CYBERSHIP_II) -> Draw:
     for _ in range(HARBOUR_TRIES):
         layout = varied_layout(rng, VARIED)
         bare = _Prepared(layout, layout.occupied, vessel)
-        for _ in range(40):
+        for _ in range(VARIED_SPAWN_TRIES):
             pose, nu0 = _spawn(layout.spawn_region, rng, layout)
             if not bare.spawn_clear(pose):
                 rejected["spawn"] += 1
