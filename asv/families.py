@@ -7,8 +7,8 @@
 * ``varied``: a new layout per scenario, drawn from ranges (:class:`VariedRanges`), with
   clutter in the waterway that blocks straight lines (vessels moored alongside the quay,
   anchored boats, a pontoon, a line of buoys, a narrowed entrance), spawns anywhere in the
-  basin (60 % of them in the end basins beyond the rows of bays) with any heading and a
-  non-zero body-frame velocity.
+  waterway, not in the bays (60 % of them in the end basins beyond the rows of bays), with any
+  heading and a non-zero body-frame velocity.
 * a user's harbour (:class:`HarbourSpec`, usually from a TOML file, :mod:`asv.harbour_file`):
   a fixed layout and clutter; occupancy and spawn drawn per seed.
 
