@@ -112,7 +112,7 @@ def constant_controllers(monkeypatch):
     controllers.names()  # load the providers first, so ours are added, not replaced
     made = {
         "test-too-strong": lambda **_: _Constant([2 * tau_max[0], 0.0, 0.0]),
-        "test-gentle": lambda **_: _Constant(0.25 * tau_max, solve_ms=7.0),
+        "test-gentle": lambda **_: _Constant(0.25 * tau_max, solve_ms=5000.0),
     }
     for name, factory in made.items():
         monkeypatch.setitem(controllers._REGISTRY, name, factory)
@@ -143,8 +143,9 @@ def test_solve_ms_is_the_reported_solve_time_and_step_ms_the_act_time(
     tmp_path, constant_controllers
 ):
     data = _dock(tmp_path, "--controller", "test-gentle", "--max-time", "0.5")
-    assert data["solve_ms_median"] == data["solve_ms_p95"] == data["solve_ms_max"] == 7.0
-    assert 2.0 <= data["step_ms_median"] <= data["step_ms_p95"] <= data["step_ms_max"] < 7.0
+    assert data["solve_ms_median"] == data["solve_ms_p95"] == data["solve_ms_max"] == 5000.0
+    # The reported solve time is far above the 2 ms act() so a loaded machine cannot blur them.
+    assert 2.0 <= data["step_ms_median"] <= data["step_ms_p95"] <= data["step_ms_max"] < 5000.0
     # A controller that reports no solve time: solve_ms is its act() time, as in the benchmark.
     data = _dock(tmp_path, "--controller", "test-too-strong", "--max-time", "0.5")
     assert data["solve_ms_median"] == data["step_ms_median"] >= 2.0
