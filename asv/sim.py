@@ -95,6 +95,8 @@ class Disturbance:
 #: Random streams of the plant, each seeded by ``(seed, stream)`` so that turning noise on does
 #: not change the gusts (those keep ``default_rng(seed)``, the stream of earlier versions).
 NOISE_STREAM = 1
+#: Stream of the injected force noise: ``default_rng((seed, scenario seed, FORCE_NOISE_STREAM))``.
+FORCE_NOISE_STREAM = 3
 
 
 def _nonnegative(owner: str, name: str, value: object) -> None:
@@ -126,6 +128,94 @@ class MeasurementNoise:
         """Std per state component [x, y, psi, u, v, r] (6,)."""
         p, h, v, r = self.position, self.heading, self.velocity, self.yaw_rate
         return np.array([p, p, h, v, v, r], dtype=float)
+
+
+@dataclass(frozen=True)
+class ForceNoise:
+    """Force noise added to the executed force, DART-style; off by default (``fraction`` 0).
+
+    The controller does not see it: the plant adds it to the commanded force before the
+    saturation and the thruster lag, so the vessel is pushed off what its controller asked for
+    and the controller corrects from there, as in DART (Laskey et al. 2017), where the
+    demonstrator's intended action stays the label (``Episode.tau_cmd``) and the executed one
+    differs (``Episode.tau``).
+
+    Time is cut into windows of ``window_s``; each is noisy with probability ``on_fraction``,
+    so there are clean stretches between the noisy ones. In a noisy window the force is
+    piecewise constant: every ``hold_s`` a new value per DOF, uniform in
+    ``[-fraction, fraction] * tau_max``; the sum with the commanded force is saturated by the
+    plant (:meth:`Plant.step`). The schedule is drawn at :meth:`Plant.reset` from
+    ``default_rng((seed, scenario.seed, FORCE_NOISE_STREAM))``, so it depends on the scenario
+    alone and a dataset's bytes do not depend on the worker count.
+    """
+
+    fraction: float = 0.0  # of each force limit (X, Y, N): the noise's amplitude per DOF
+    hold_s: float = 2.0  # s, a new value is drawn this often in a noisy window
+    window_s: float = 10.0  # s, length of the windows that are noisy or clean as a whole
+    on_fraction: float = 0.5  # probability that a window is noisy
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("fraction", "hold_s", "window_s", "on_fraction"):
+            _nonnegative("ForceNoise", name, getattr(self, name))
+        if self.fraction > 1 or self.on_fraction > 1:
+            raise ConfigurationError(
+                f"ForceNoise.fraction and on_fraction must be in [0, 1], got {self.fraction}, "
+                f"{self.on_fraction}"
+            )
+        if self.hold_s <= 0 or self.window_s < self.hold_s:
+            raise ConfigurationError(
+                f"ForceNoise needs hold_s > 0 and window_s >= hold_s, got hold_s={self.hold_s}, "
+                f"window_s={self.window_s}"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigurationError(f"ForceNoise.seed must be an integer >= 0, got {self.seed!r}")
+
+    @property
+    def active(self) -> bool:
+        return self.fraction > 0 and self.on_fraction > 0
+
+
+def force_noise_schedule(
+    noise: ForceNoise, scenario_seed: int, dt: float, n_steps: int, tau_max: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The injected force of every control step and the noisy windows (see :class:`ForceNoise`).
+
+    Parameters
+    ----------
+    noise : ForceNoise
+    scenario_seed : int
+        Seeds the schedule with ``noise.seed``.
+    dt : float
+        Control period, s; ``hold_s`` and ``window_s`` are rounded to whole periods (>= 1).
+    n_steps : int
+        Control steps to cover.
+    tau_max : (3,) array
+        Force limits, N and N m.
+
+    Returns
+    -------
+    forces : (n_steps, 3) array
+        N, N, N m; zero outside the noisy windows (and everywhere when the noise is off).
+    windows : (W, 2) array
+        Start and end (s) of each stretch of noisy windows (neighbours joined), in order.
+    """
+    if not noise.active or n_steps <= 0:
+        return np.zeros((max(n_steps, 0), 3)), np.zeros((0, 2))
+    hold = max(1, round(noise.hold_s / dt))
+    window = max(hold, round(noise.window_s / dt))
+    rng = np.random.default_rng((noise.seed, int(scenario_seed), FORCE_NOISE_STREAM))
+    n_windows = -(-n_steps // window)
+    n_holds = -(-n_steps // hold)
+    on = rng.random(n_windows) < noise.on_fraction
+    levels = rng.uniform(-1.0, 1.0, (n_holds, 3)) * noise.fraction * np.asarray(tau_max)
+    k = np.arange(n_steps)
+    forces = levels[k // hold] * on[k // window][:, None]
+    # Neighbouring noisy windows are one stretch of noise: record each run of them once.
+    edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1) * window, np.flatnonzero(edges == -1) * window
+    windows = np.stack([starts, np.minimum(ends, n_steps)], axis=1) * dt
+    return forces, windows.reshape(-1, 2).astype(float)
 
 
 def scaled_vessel(vessel: VesselParams, mass_scale: float, damping_scale: float) -> VesselParams:
@@ -163,6 +253,7 @@ class PlantConfig:
     mass_scale: float = 1.0
     damping_scale: float = 1.0
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)
+    force_noise: ForceNoise = field(default_factory=ForceNoise)  # DART-style, on the executed force
 
     def __post_init__(self) -> None:
         finite = math.isfinite(self.dt) and math.isfinite(self.max_time)
@@ -200,6 +291,10 @@ class Episode:
     message: str = ""  # why an error outcome happened
     reset_seconds: float = 0.0  # wall time of controller.reset (planning, solver build)
     step_seconds: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) act() time
+    # (N, 3) force noise the plant added to tau_cmd (ForceNoise); None: zeros, none injected
+    tau_injected: np.ndarray | None = None
+    # (W, 2) start and end (s) of the noisy windows within the episode
+    noise_windows: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOMES:
@@ -211,6 +306,16 @@ class Episode:
             )
         if self.tau.shape != (max(n - 1, 0), 3):
             raise ConfigurationError(f"tau {self.tau.shape} must be ({n - 1}, 3)")
+        if self.tau_injected is None:
+            object.__setattr__(self, "tau_injected", np.zeros_like(self.tau))
+        if self.tau_injected.shape != self.tau.shape:
+            raise ConfigurationError(
+                f"tau_injected {self.tau_injected.shape} must be {self.tau.shape} like tau"
+            )
+        if self.noise_windows.ndim != 2 or self.noise_windows.shape[1] != 2:
+            raise ConfigurationError(
+                f"noise_windows {self.noise_windows.shape} must be (W, 2): start, end in s"
+            )
 
     @property
     def docked(self) -> bool:
@@ -285,16 +390,34 @@ class Plant:
         self._noise_rng = np.random.default_rng((self.config.noise.seed, NOISE_STREAM))
         self._gust = np.zeros(3)
         self._tau_actual = np.zeros(3)
+        self.injected, self.noise_windows = force_noise_schedule(
+            self.config.force_noise,
+            scenario.seed,
+            self.config.dt,
+            self.n_steps,
+            np.asarray(self.model.tau_max),
+        )
         return self.state.copy()
+
+    def injected_force(self) -> np.ndarray:
+        """The force noise (3,) the next :meth:`step` adds to the command (zero past the
+        schedule's end, which a Gymnasium episode may run beyond)."""
+        if self.k < len(self.injected):
+            return self.injected[self.k].copy()
+        return np.zeros(3)
 
     def step(self, tau_cmd: np.ndarray) -> np.ndarray:
         """Hold the commanded force (3,) (N, N, N m) for one control period.
 
-        Saturates it to the vessel's limits, passes it through the thruster lag, adds the
+        Adds the injected force noise of this period (:class:`ForceNoise`; zero when off),
+        saturates the sum to the vessel's limits, passes it through the thruster lag, adds the
         current and the gust of this period, and integrates. Returns the applied force (3,),
         the mean over the period; the new state is :attr:`state`.
         """
         cfg, lag = self.config, self.lag
+        tau_cmd = np.asarray(tau_cmd, dtype=float)
+        if self.config.force_noise.active:
+            tau_cmd = tau_cmd + self.injected_force()
         tau_sat = self.model.saturate(tau_cmd)
         if lag:
             # The force held over the step is the mean of the exact first-order response;
@@ -417,6 +540,9 @@ def run_episode(
     states_arr = np.array(states)
     states_arr[:, 2] = wrap_angle(states_arr[:, 2])
     n = len(states_arr)
+    # What the plant injected into the steps that were taken, and the windows begun by then.
+    windows = sim.noise_windows[sim.noise_windows[:, 0] < (n - 1) * dt]
+    windows = np.minimum(windows, (n - 1) * dt)
     keys = sorted({key for d in diags for key in d})
     diagnostics = {
         key: np.array([float(d.get(key, np.nan)) for d in diags], dtype=float) for key in keys
@@ -433,6 +559,8 @@ def run_episode(
         message=message,
         reset_seconds=reset_seconds,
         step_seconds=np.array(step_times),
+        tau_injected=sim.injected[: n - 1].copy(),
+        noise_windows=windows,
     )
 
 

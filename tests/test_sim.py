@@ -13,7 +13,16 @@ from shapely.geometry import Polygon
 
 from asv.errors import ConfigurationError, PlanningFailure, SolverFailure
 from asv.harbour import Scenario, make_scenario
-from asv.sim import OUTCOMES, Controller, Disturbance, Episode, PlantConfig, run_episode
+from asv.sim import (
+    OUTCOMES,
+    Controller,
+    Disturbance,
+    Episode,
+    ForceNoise,
+    PlantConfig,
+    force_noise_schedule,
+    run_episode,
+)
 from asv.vessel import CYBERSHIP_II, VesselParams
 
 L, B = CYBERSHIP_II.length, CYBERSHIP_II.beam
@@ -451,3 +460,98 @@ def test_episode_rejects_inconsistent_arrays():
         Episode(**dict(good, eta=np.zeros((3, 3))))
     with pytest.raises(ConfigurationError):
         Episode(**dict(good, tau=np.zeros((2, 3))))
+    with pytest.raises(ConfigurationError, match="tau_injected"):
+        Episode(**dict(good, tau_injected=np.zeros((2, 3))))
+    with pytest.raises(ConfigurationError, match="noise_windows"):
+        Episode(**dict(good, noise_windows=np.zeros(2)))
+
+
+# ------------------------------------------------------------------ injected force noise
+NOISE = ForceNoise(fraction=0.5, hold_s=2.0, window_s=10.0, on_fraction=0.5)
+
+
+def test_force_noise_schedule_is_held_windowed_and_bounded():
+    """Piecewise constant over 2 s holds, zero outside the recorded windows, non-zero inside,
+    within fraction * tau_max and reaching near it; windows are whole multiples of 10 s."""
+    n = 1500
+    forces, windows = force_noise_schedule(NOISE, 123, 0.1, n, TAU_MAX)
+    assert forces.shape == (n, 3)
+    t = np.arange(n) * 0.1
+    inside = np.zeros(n, dtype=bool)
+    for start, end in windows:
+        assert end > start and math.isclose(start / 10.0, round(start / 10.0), abs_tol=1e-9)
+        inside |= (t >= start - 1e-9) & (t < end - 1e-9)
+    assert np.all(forces[~inside] == 0.0)
+    assert np.all(np.abs(forces[inside]) > 0.0)
+    assert 0 < inside.sum() < n  # noisy and clean stretches
+    blocks = forces.reshape(-1, 20, 3)  # 2 s holds of 20 steps
+    assert np.all(blocks == blocks[:, :1])
+    bound = 0.5 * TAU_MAX
+    assert np.all(np.abs(forces) <= bound + 1e-12)
+    assert np.all(np.abs(forces).max(axis=0) > 0.9 * bound)
+    # Neighbouring windows are joined: stretches never touch.
+    assert np.all(windows[1:, 0] > windows[:-1, 1])
+
+
+def test_force_noise_share_of_noisy_windows_matches_on_fraction():
+    on = []
+    for seed in range(200):
+        _, windows = force_noise_schedule(NOISE, seed, 0.1, 1500, TAU_MAX)
+        on.append(np.sum(windows[:, 1] - windows[:, 0]) / 150.0)
+    # 15 windows per run, 200 runs: the mean of 3000 Bernoulli(0.5) is 0.5 +- 0.009 (1 sigma).
+    assert abs(np.mean(on) - 0.5) < 0.04
+
+
+def test_force_noise_is_seeded_by_the_scenario():
+    a, wa = force_noise_schedule(NOISE, 7, 0.1, 600, TAU_MAX)
+    b, wb = force_noise_schedule(NOISE, 7, 0.1, 600, TAU_MAX)
+    c, _ = force_noise_schedule(NOISE, 8, 0.1, 600, TAU_MAX)
+    assert np.array_equal(a, b) and np.array_equal(wa, wb)
+    assert not np.array_equal(a, c)
+    off, w_off = force_noise_schedule(ForceNoise(), 7, 0.1, 600, TAU_MAX)
+    assert not off.any() and w_off.shape == (0, 2)
+
+
+def test_injected_force_is_added_to_the_command_and_saturated_by_the_plant(mid):
+    """The controller's command is recorded as it was given; the plant applies
+    clip(command + noise), and the motion is that of commanding the sum directly."""
+    cmd = np.array([1.8, -0.2, 0.0])
+    plant = PlantConfig(max_time=30.0, force_noise=ForceNoise(fraction=1.0, on_fraction=1.0))
+    ep = run_episode(mid, Constant(cmd), plant)
+    assert_consistent(ep)
+    np.testing.assert_array_equal(ep.tau_cmd, np.tile(cmd, (len(ep.tau), 1)))
+    expected, _ = force_noise_schedule(plant.force_noise, mid.seed, 0.1, len(ep.tau), TAU_MAX)
+    np.testing.assert_array_equal(ep.tau_injected, expected)
+    np.testing.assert_allclose(ep.tau, np.clip(cmd + expected, -TAU_MAX, TAU_MAX), atol=1e-12)
+    assert np.any(np.abs(ep.tau[:, 0]) == TAU_MAX[0])  # the sum did saturate
+    np.testing.assert_allclose(ep.noise_windows, [[0.0, ep.duration]])
+
+    class Replay(Constant):
+        def act(self, t, state):
+            return ep.tau[int(round(t / 0.1))]
+
+    again = run_episode(mid, Replay(), PlantConfig(max_time=ep.duration))
+    np.testing.assert_allclose(again.eta, ep.eta, atol=1e-12)
+
+
+def test_injected_force_off_by_default(mid):
+    ep = run_episode(mid, Constant((0.5, 0.0, 0.0)), PlantConfig(max_time=2.0))
+    assert ep.tau_injected.shape == ep.tau.shape and not ep.tau_injected.any()
+    assert ep.noise_windows.shape == (0, 2)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"fraction": -0.1},
+        {"fraction": 1.5},
+        {"fraction": math.nan},
+        {"on_fraction": 2.0},
+        {"hold_s": 0.0},
+        {"hold_s": 5.0, "window_s": 2.0},
+        {"seed": -1},
+    ],
+)
+def test_invalid_force_noise_raises(kwargs):
+    with pytest.raises(ConfigurationError, match="ForceNoise"):
+        ForceNoise(**kwargs)
