@@ -19,21 +19,35 @@ Choices, and why:
 * Feedforward tau_ff = M nu_dot_ref + C(nu_ref) nu_ref + D(nu_ref) nu_ref is on by default (it
   can be switched off): the reference was built to need at most 60 % of each force limit.
 * Output saturation to the generalised force limits, always.
+
+Replanning (:class:`ReplanPolicy`). When the vessel is more than ``distance`` (0.5 m) from
+where its reference is, the expert plans again with RRT* (the same planner settings, 10,000
+iterations) from its current pose to the same target, builds a new reference that starts
+there at rest, and tracks that one. 0.5 m is four times the largest error the PD keeps against
+any force within the limits (a full 2 N surge force against Kp = 16.5 N/m is 0.12 m, the
+planner's safety margin), so the nominal expert never replans and the default dataset is
+unchanged; a vessel that starts moving, or is pushed beyond what the thrusters can hold, does.
+After a replan (or a failed one: RRT* finds no path from a pose too close to an obstacle, and
+the old reference is kept) the expert waits ``cooldown`` (5 s) before it replans again: a
+vessel at 0.4 m/s needs about 5 s at full thrust to stop, and during that time its error to a
+reference at rest grows by itself. The expert needs no integral term: see docs/expert.md
+(measured steady offsets in a 0.15 m/s current and with mass and damping x1.3).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control
 import numpy as np
 
 from asv.controllers import register
-from asv.errors import ConfigurationError
+from asv.errors import ConfigurationError, PlanningFailure
 from asv.harbour import Scenario
-from asv.planner import PlannedPath, PlannerConfig, make_edge_checker, plan_path
+from asv.planner import EdgeChecker, PlannedPath, PlannerConfig, make_edge_checker, plan_path
 from asv.reference import Reference, ReferenceConfig, build_reference
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, vessel_model, wrap_angle
 
@@ -125,13 +139,43 @@ class PDTracker:
         return self.vessel.saturate(self.demand(reference, t, state))
 
 
+@dataclass(frozen=True)
+class ReplanPolicy:
+    """When the expert plans again (see the module docstring); ``enabled=False``: never."""
+
+    distance: float = 0.5  # m, position error to the reference that triggers a replan
+    cooldown: float = 5.0  # s after a replan (or a failed one) before the next may start
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        ok = all(math.isfinite(v) for v in (self.distance, self.cooldown))
+        if not ok or self.distance <= 0 or self.cooldown < 0:
+            raise ConfigurationError(
+                f"ReplanPolicy needs distance > 0 and cooldown >= 0 (finite), got "
+                f"distance={self.distance}, cooldown={self.cooldown}"
+            )
+
+
+#: The seed of replan n of a scenario: ``SeedSequence([scenario seed, REPLAN_STREAM, n])``.
+REPLAN_STREAM = 4
+
+
+def replan_seed(scenario_seed: int, n: int) -> int:
+    """RRT*'s seed for the ``n``-th replan (n >= 1) in the scenario of ``scenario_seed``."""
+    seq = np.random.SeedSequence([int(scenario_seed), REPLAN_STREAM, int(n)])
+    return int(seq.generate_state(1, dtype=np.uint32)[0])
+
+
 @dataclass
 class ExpertDiagnostics:
     """What the expert did in its last episode (filled by ``reset`` and ``act``)."""
 
-    plan: PlannedPath | None = None
-    reference: Reference | None = None
-    plan_seconds: float = 0.0  # wall time of planning and reference building
+    plan: PlannedPath | None = None  # the plan being tracked (the latest replan's)
+    reference: Reference | None = None  # the reference being tracked
+    plan_seconds: float = 0.0  # wall time of planning and reference building, replans included
+    reference_start: float = 0.0  # s, episode time at which the reference's t = 0 is
+    replan_times: list[float] = field(default_factory=list)  # s, successful replans
+    failed_replan_times: list[float] = field(default_factory=list)  # s, RRT* found no path
 
 
 class RrtStarPdExpert:
@@ -150,36 +194,85 @@ class RrtStarPdExpert:
         reference: ReferenceConfig | None = None,
         design: PDDesign | None = None,
         feedforward: bool = True,
+        replan: ReplanPolicy | None = None,
     ) -> None:
         self.model = vessel_model(vessel)
         self.planner_config = planner or PlannerConfig()
         self.reference_config = reference or ReferenceConfig()
+        self.replan = replan or ReplanPolicy()
         self.gains = design_pd_gains(self.model, design)
         self.tracker = PDTracker(self.model, self.gains, feedforward)
         self.diagnostics = ExpertDiagnostics()
+        self._scenario: Scenario | None = None
+        self._checker: EdgeChecker | None = None
+        self._initial_path: np.ndarray | None = None
+        self._last_attempt = -math.inf
 
     def reset(self, scenario: Scenario) -> None:
-        """Plan for ``scenario``; raises :class:`~asv.planner.PlanningFailure` if RRT* fails."""
+        """Plan for ``scenario``; raises :class:`~asv.planner.PlanningFailure` if RRT* fails.
+
+        The reference starts at the spawn pose at rest, whatever the vessel's initial velocity:
+        the PD brakes a vessel that starts moving, and a replan follows if it drifts beyond
+        :attr:`ReplanPolicy.distance`.
+        """
         t0 = time.perf_counter()
         checker = make_edge_checker(scenario, self.planner_config)
         plan = plan_path(scenario, self.planner_config, checker)
         reference = build_reference(
             plan.points, scenario.spawn[2], self.model, checker, self.reference_config
         )
+        self._scenario, self._checker = scenario, checker
+        self._initial_path = plan.points
+        self._last_attempt = -math.inf
         self.diagnostics = ExpertDiagnostics(
             plan=plan, reference=reference, plan_seconds=time.perf_counter() - t0
         )
 
     @property
     def planned_path(self) -> np.ndarray | None:
-        plan = self.diagnostics.plan
-        return None if plan is None else plan.points
+        """The path planned at ``reset`` (replans are in :attr:`diagnostics`)."""
+        return self._initial_path
 
     def act(self, t: float, state: np.ndarray) -> np.ndarray:
-        ref = self.diagnostics.reference
-        if ref is None:
+        diag = self.diagnostics
+        if diag.reference is None:
             raise RuntimeError("act() before reset()")
-        return self.tracker.force(ref, t, state)
+        state = np.asarray(state, dtype=float).reshape(6)
+        if self.replan.enabled and self._off_reference(t, state):
+            self._replan(t, state)
+        return self.tracker.force(diag.reference, t - diag.reference_start, state)
+
+    def _off_reference(self, t: float, state: np.ndarray) -> bool:
+        """Farther than the policy's distance from the reference, and out of the cooldown."""
+        if t - self._last_attempt < self.replan.cooldown or not np.all(np.isfinite(state[:3])):
+            return False
+        diag = self.diagnostics
+        eta_ref, _, _ = diag.reference.sample(t - diag.reference_start)
+        return math.hypot(eta_ref[0] - state[0], eta_ref[1] - state[1]) > self.replan.distance
+
+    def _replan(self, t: float, state: np.ndarray) -> None:
+        """RRT* from the current pose to the same target; on failure keep the old reference."""
+        diag = self.diagnostics
+        self._last_attempt = t
+        n = len(diag.replan_times) + len(diag.failed_replan_times) + 1
+        here = dataclasses.replace(
+            self._scenario,
+            spawn=(float(state[0]), float(state[1]), float(wrap_angle(state[2]))),
+            seed=replan_seed(self._scenario.seed, n),
+        )
+        t0 = time.perf_counter()
+        try:
+            plan = plan_path(here, self.planner_config, self._checker)
+        except PlanningFailure:
+            diag.failed_replan_times.append(float(t))
+            diag.plan_seconds += time.perf_counter() - t0
+            return
+        diag.reference = build_reference(
+            plan.points, here.spawn[2], self.model, self._checker, self.reference_config
+        )
+        diag.plan, diag.reference_start = plan, float(t)
+        diag.replan_times.append(float(t))
+        diag.plan_seconds += time.perf_counter() - t0
 
 
 @register("expert")

@@ -11,12 +11,21 @@ import pytest
 import shapely
 from shapely.geometry import Polygon, box
 
-from asv.errors import ConfigurationError
-from asv.expert import PDDesign, PDGains, PDTracker, RrtStarPdExpert, design_pd_gains
+import asv.expert
+from asv.errors import ConfigurationError, PlanningFailure
+from asv.expert import (
+    PDDesign,
+    PDGains,
+    PDTracker,
+    ReplanPolicy,
+    RrtStarPdExpert,
+    design_pd_gains,
+    replan_seed,
+)
 from asv.harbour import DockingTolerance, make_scenario
 from asv.planner import PlannerConfig, make_edge_checker, plan_path
 from asv.reference import ReferenceConfig, build_reference
-from asv.sim import Disturbance, PlantConfig, run_episode
+from asv.sim import Disturbance, ForceNoise, Plant, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
 
 SEEDS = (0, 1, 2)
@@ -356,9 +365,10 @@ def test_expert_commanded_force_within_limits(episodes, seed):
 
 def test_expert_commanded_force_saturated_when_pushed_off_its_reference():
     """Gusts stronger than the thrusters push the vessel off its reference: the demand then
-    exceeds the limits and the expert itself (not only the plant) clips what it commands."""
+    exceeds the limits and the expert itself (not only the plant) clips what it commands.
+    Replanning is off: the demand is recomputed against the one reference of ``reset``."""
     sc = make_scenario(1)
-    expert = RrtStarPdExpert()
+    expert = RrtStarPdExpert(replan=ReplanPolicy(enabled=False))
     storm = Disturbance(gust_std=(4.0, 4.0, 1.0), gust_period=1.0, seed=3)
     ep = run_episode(sc, expert, PlantConfig(max_time=15.0, disturbance=storm))
     assert len(ep.tau_cmd) > 20, ep.outcome
@@ -397,3 +407,131 @@ def test_expert_with_another_vessel():
     m = 30.0 + 2.0
     assert expert.gains.kp[0] == pytest.approx(0.64 * m)
     assert np.all(expert.model.tau_max == 1.0)
+
+
+# ------------------------------------------------------ off-nominal starts and replanning
+def fly(sc, nu0, expert, plant=None):
+    """Run ``expert`` on a plant reset to the spawn moving at body velocity ``nu0``; returns
+    the outcome and the states (the simulator's episode loop starts at rest)."""
+    plant = Plant(plant or PlantConfig())
+    states = [plant.reset(sc, np.array([*sc.spawn, *nu0], dtype=float))]
+    expert.reset(sc)
+    for _ in range(plant.n_steps):
+        if plant.in_collision():
+            return "collision", np.array(states)
+        if plant.is_docked():
+            return "docked", np.array(states)
+        plant.step(expert.act(plant.t, plant.measure()))
+        states.append(plant.state.copy())
+    return "timeout", np.array(states)
+
+
+@pytest.mark.slow
+def test_expert_converges_from_a_moving_start_without_replanning():
+    """0.1 m/s of sway and 0.05 rad/s of yaw at t = 0, against a reference that starts at
+    rest: the PD brakes within the replan distance (its error peaks at v / wn-ish, about
+    0.1 m), converges and docks, and never replans."""
+    sc = make_scenario(1)
+    expert = RrtStarPdExpert()
+    outcome, states = fly(sc, (0.0, 0.1, 0.05), expert)
+    assert outcome == "docked"
+    assert expert.diagnostics.replan_times == [] == expert.diagnostics.failed_replan_times
+    ref = expert.diagnostics.reference
+    err = np.hypot(*(states[:, :2] - [ref.sample(k * 0.1)[0][:2] for k in range(len(states))]).T)
+    assert 0.02 < err.max() < ReplanPolicy().distance
+    assert sc.is_docked(states[-1, :3], states[-1, 3:])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", (2, 5))
+def test_expert_replans_when_a_fast_start_carries_it_off_its_reference(seed):
+    """0.35 m/s of surge at t = 0: braking at the 2 N limit takes about 0.8 m, so the vessel
+    passes the 0.5 m replan distance; the expert replans once from where it is (the new
+    reference starts at that pose, at rest) and docks without touching anything."""
+    sc = make_scenario(seed)
+    expert = RrtStarPdExpert()
+    outcome, states = fly(sc, (0.35, 0.0, 0.0), expert)
+    diag = expert.diagnostics
+    assert outcome == "docked"
+    assert len(diag.replan_times) == 1 and diag.failed_replan_times == []
+    t_replan = diag.replan_times[0]
+    k = round(t_replan / 0.1)
+    np.testing.assert_allclose(diag.reference.eta[0, :2], states[k, :2], atol=1e-9)
+    # The heading is low-pass filtered in time: the turn 1 s later leaks in a little.
+    assert abs(wrap(diag.reference.eta[0, 2] - states[k, 2])) < 1e-3
+    assert diag.reference_start == t_replan
+    np.testing.assert_allclose(diag.plan.points[0], states[k, :2])
+    np.testing.assert_allclose(diag.plan.points[-1], sc.target[:2])
+    # The original plan stays the episode's planned path.
+    assert not np.allclose(expert.planned_path[0], diag.plan.points[0])
+    union = shapely.union_all([o.polygon for o in sc.obstacles])
+    hits = shapely.intersects(np.array([ref_hull(p) for p in states], dtype=object), union)
+    assert not hits.any()
+    # Same start, same replan, same trajectory.
+    again = RrtStarPdExpert()
+    _, states2 = fly(sc, (0.35, 0.0, 0.0), again)
+    assert again.diagnostics.replan_times == diag.replan_times
+    np.testing.assert_array_equal(states2, states)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", SEEDS)
+def test_nominal_expert_never_replans(episodes, seed):
+    _, ep, diag = episodes[seed]
+    assert diag.replan_times == [] and diag.failed_replan_times == []
+    assert diag.reference_start == 0.0
+
+
+def test_a_failed_replan_keeps_the_reference_and_waits_for_the_cooldown(monkeypatch):
+    """RRT* fails on every replan: the expert keeps tracking its first reference and tries
+    again only every ``cooldown`` seconds."""
+    sc = make_scenario(2)
+    expert = RrtStarPdExpert(planner=PlannerConfig(iterations=500))
+    expert.reset(sc)
+    first = expert.diagnostics.reference
+    monkeypatch.setattr(
+        asv.expert, "plan_path", lambda *a, **k: (_ for _ in ()).throw(PlanningFailure("no"))
+    )
+    far = np.array([sc.spawn[0] + 1.0, sc.spawn[1], sc.spawn[2], 0.0, 0.0, 0.0])
+    for k in range(120):
+        tau = expert.act(k * 0.1, far)
+        expected = expert.tracker.force(first, k * 0.1, far)
+        np.testing.assert_array_equal(tau, expected)
+    diag = expert.diagnostics
+    assert diag.reference is first and diag.replan_times == []
+    np.testing.assert_allclose(diag.failed_replan_times, [0.0, 5.0, 10.0])
+
+
+def test_replanning_can_be_switched_off():
+    sc = make_scenario(2)
+    expert = RrtStarPdExpert(
+        planner=PlannerConfig(iterations=500), replan=ReplanPolicy(enabled=False)
+    )
+    expert.reset(sc)
+    far = np.array([sc.spawn[0] + 1.0, sc.spawn[1], sc.spawn[2], 0.0, 0.0, 0.0])
+    expert.act(0.0, far)
+    assert expert.diagnostics.failed_replan_times == [] == expert.diagnostics.replan_times
+
+
+def test_replan_seeds_differ_per_replan_and_scenario():
+    seeds = {replan_seed(s, n) for s in range(20) for n in range(1, 6)}
+    assert len(seeds) == 100
+    assert replan_seed(3, 1) == replan_seed(3, 1)
+
+
+@pytest.mark.parametrize("kwargs", [{"distance": 0.0}, {"distance": math.inf}, {"cooldown": -1.0}])
+def test_invalid_replan_policy_raises(kwargs):
+    with pytest.raises(ConfigurationError, match="ReplanPolicy"):
+        ReplanPolicy(**kwargs)
+
+
+@pytest.mark.slow
+def test_expert_docks_under_force_noise_at_the_full_thrust_limit():
+    """DART-style noise of up to each full force limit on the executed force, in the
+    noisy windows: the expert corrects and docks, collision-free."""
+    sc = make_scenario(4)
+    noise = ForceNoise(fraction=1.0)
+    ep = run_episode(sc, RrtStarPdExpert(), PlantConfig(force_noise=noise))
+    assert ep.outcome == "docked", ep.message
+    assert np.abs(ep.tau_injected).max() > 0.5 and len(ep.noise_windows) > 0
+    np.testing.assert_allclose(ep.tau, np.clip(ep.tau_cmd + ep.tau_injected, -TAU_MAX, TAU_MAX))
