@@ -8,7 +8,10 @@ Layout of a dataset directory::
 
 Each split file holds the trajectories concatenated along time with offsets (``t``, ``eta``,
 ``nu``, ``tau`` the applied force, ``tau_cmd`` the force the expert commanded before the
-plant's saturation, ``path``), and a JSON header (``header.json`` entry) with the file's magic,
+plant's saturation, ``tau_injected`` the force noise the plant added to it (DART-style,
+:class:`asv.sim.ForceNoise`; zeros when off), ``path``; and per demonstration
+``noise_windows`` (start, end in s of the noisy stretches) and ``replan_t`` (times of the
+expert's replans, s)), and a JSON header (``header.json`` entry) with the file's magic,
 schema version, split name, the dataset's seed and configuration fingerprint
 (``config_sha256``) and, per demonstration, the full scenario geometry (so a demonstration can
 be used without the code that drew it), outcome, attempt and seed.
@@ -24,8 +27,9 @@ the planner finds no path (then the scenario is resampled and the failure counte
 are independent, so the bytes of the split files do not depend on ``--workers``; zip entries
 carry a fixed timestamp. Only ``manifest.json`` records wall time and the worker count.
 
-Schema versions: 2 added ``tau_cmd`` and the seed/fingerprint check; version 1 files are
-refused with a message to regenerate them.
+Schema versions: 2 added ``tau_cmd`` and the seed/fingerprint check; 3 added
+``tau_injected``, ``noise_windows`` and ``replan_t``. Files of an older version are refused
+with a message that says what they lack and to regenerate them.
 """
 
 from __future__ import annotations
@@ -55,13 +59,29 @@ from asv.planner import PlannerConfig
 from asv.sim import Episode, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselParams
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+#: What a file of an older schema version lacks (said when it is refused).
+_OLD_SCHEMAS = {
+    1: "it has no commanded force (tau_cmd) and no seed check",
+    2: "it has no record of injected force noise or replans (tau_injected, noise_windows, "
+    "replan_t)",
+}
 MAGIC = "asv-docking-demonstrations"
 SPLIT_IDS = {"train": 0, "test": 1}
 #: The files of a dataset directory (anything else there makes :func:`generate` refuse it).
 DATASET_FILES = ("train.npz", "test.npz", "manifest.json")
-_ARRAYS = ("t", "eta", "nu", "tau", "tau_cmd")
-_WIDTH = {"t": 1, "eta": 3, "nu": 3, "tau": 3, "tau_cmd": 3, "path": 2}
+_ARRAYS = ("t", "eta", "nu", "tau", "tau_cmd", "tau_injected", "path", "noise_windows", "replan_t")
+_WIDTH = {
+    "t": 1,
+    "eta": 3,
+    "nu": 3,
+    "tau": 3,
+    "tau_cmd": 3,
+    "tau_injected": 3,
+    "path": 2,
+    "noise_windows": 2,
+    "replan_t": 1,
+}
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
@@ -79,6 +99,10 @@ class Demonstration:
     index: int  # position in the split
     attempt: int  # how many planner failures were resampled before this one
     tau_cmd: np.ndarray | None = None  # (N, 3) force the expert commanded, before saturation
+    # (N, 3) force noise the plant added to tau_cmd before saturation (zeros: none injected)
+    tau_injected: np.ndarray | None = None
+    noise_windows: np.ndarray | None = None  # (W, 2) start, end (s) of the noisy stretches
+    replan_t: np.ndarray | None = None  # (R,) s, times at which the expert replanned
 
 
 @dataclass(frozen=True)
@@ -129,14 +153,17 @@ def _record_one(job: tuple[GenerationConfig, str, int]) -> tuple[dict, list[str]
         if episode.outcome == "planner_failure":
             failures.append(episode.outcome)
             continue
-        return _pack(episode, scenario, index, attempt), failures
+        replans = np.array(expert.diagnostics.replan_times, dtype=float)
+        return _pack(episode, scenario, index, attempt, replans), failures
     raise DatasetError(
         f"{split}[{index}]: the planner failed {config.max_attempts} times in a row; "
         "check the harbour and planner configuration"
     )
 
 
-def _pack(episode: Episode, scenario: Scenario, index: int, attempt: int) -> dict:
+def _pack(
+    episode: Episode, scenario: Scenario, index: int, attempt: int, replan_t: np.ndarray
+) -> dict:
     return {
         "meta": {
             "index": index,
@@ -149,13 +176,16 @@ def _pack(episode: Episode, scenario: Scenario, index: int, attempt: int) -> dic
         "nu": episode.nu,
         "tau": episode.tau,
         "tau_cmd": episode.tau_cmd,
+        "tau_injected": episode.tau_injected,
         "path": episode.path if episode.path is not None else np.zeros((0, 2)),
+        "noise_windows": episode.noise_windows,
+        "replan_t": replan_t,
     }
 
 
 def _write_split(path: Path, split: str, records: list[dict], config: GenerationConfig) -> None:
     arrays: dict[str, np.ndarray] = {}
-    for key in (*_ARRAYS, "path"):
+    for key in _ARRAYS:
         parts = [np.asarray(r[key], dtype=np.float64) for r in records]
         lengths = np.array([len(p) for p in parts], dtype=np.int64)
         arrays[f"{key}_offsets"] = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
@@ -258,6 +288,7 @@ def generate(
                 "planner_failures": int(failures.get("planner_failure", 0)),
                 "resampled_scenarios": int(sum(len(f) for _, f in part)),
                 "docked_fraction": (outcomes.get("docked", 0) / len(records)) if records else None,
+                "replans": int(sum(len(r["replan_t"]) for r in records)),
             }
         manifest = {
             "magic": MAGIC,
@@ -357,15 +388,10 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
             header = json.loads(zf.read("header.json"))
             if not isinstance(header, dict) or header.get("magic") != MAGIC:
                 raise DatasetError(f"{path}: not an asv-docking dataset (wrong magic)")
-            version = header.get("schema_version")
-            if version != SCHEMA_VERSION:
-                raise DatasetError(
-                    f"{path}: schema version {version!r} is not supported (this code reads "
-                    f"version {SCHEMA_VERSION}); regenerate it with asvdock generate"
-                )
+            _check_schema(path, header.get("schema_version"))
             _check_against_manifest(path, header, manifest, split)
             arrays = {}
-            for key in (*_ARRAYS, "path"):
+            for key in _ARRAYS:
                 for name in (key, f"{key}_offsets"):
                     if f"{name}.npy" not in names:
                         raise DatasetError(f"{path}: missing array {name!r}")
@@ -391,7 +417,7 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
     metas = header.get("demonstrations", [])
     if header.get("split") != split or header.get("count") != len(metas):
         raise DatasetError(f"{path}: header does not match split {split!r} or its count")
-    for key in (*_ARRAYS, "path"):
+    for key in _ARRAYS:
         data, offsets = arrays[key], arrays[f"{key}_offsets"]
         shape = (-1,) if _WIDTH[key] == 1 else (-1, _WIDTH[key])
         if data.ndim != len(shape) or (len(shape) == 2 and data.shape[1] != shape[1]):
@@ -409,7 +435,7 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
         for k, meta in enumerate(metas):
             part = {
                 key: arrays[key][arrays[f"{key}_offsets"][k] : arrays[f"{key}_offsets"][k + 1]]
-                for key in (*_ARRAYS, "path")
+                for key in _ARRAYS
             }
             demos.append(
                 Demonstration(
@@ -455,12 +481,20 @@ def load_manifest(directory: str | Path) -> dict:
         raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(manifest, dict) or manifest.get("magic") != MAGIC:
         raise DatasetError(f"{path}: not an asv-docking manifest")
-    if manifest.get("schema_version") != SCHEMA_VERSION:
-        raise DatasetError(
-            f"{path}: schema version {manifest.get('schema_version')!r} is not supported (this "
-            f"code reads version {SCHEMA_VERSION}); regenerate the dataset with asvdock generate"
-        )
+    _check_schema(path, manifest.get("schema_version"))
     return manifest
+
+
+def _check_schema(path: Path, version: object) -> None:
+    """Refuse a file of another schema version, saying what an old one lacks."""
+    if version == SCHEMA_VERSION:
+        return
+    lacks = _OLD_SCHEMAS.get(version) if type(version) is int else None
+    why = f" ({lacks})" if lacks else ""
+    raise DatasetError(
+        f"{path}: schema version {version!r} is not supported{why}; this code reads version "
+        f"{SCHEMA_VERSION}: regenerate the dataset with asvdock generate"
+    )
 
 
 # Demonstrations as transitions in the Gymnasium env's layout (kept in its own module).

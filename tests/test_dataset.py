@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import asv.dataset
+import asv.sim
 from asv.dataset import (
     SCHEMA_VERSION,
     GenerationConfig,
@@ -18,11 +19,16 @@ from asv.dataset import (
     load_manifest,
     scenario_seed,
 )
+from asv.dataset import _record_one as real_record_one
 from asv.errors import ConfigurationError, DatasetError
+from asv.expert import ReplanPolicy, RrtStarPdExpert
+from asv.harbour import make_scenario
 from asv.planner import PlannerConfig
+from asv.sim import ForceNoise, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II
 
 CONFIG = GenerationConfig(n_train=3, n_test=2, seed=11)
+TAU_MAX = np.array(CYBERSHIP_II.tau_max)
 
 
 @pytest.fixture(scope="module")
@@ -309,3 +315,141 @@ def test_old_schema_is_refused_with_how_to_fix(two_seeds, tmp_path):
 def test_negative_seed_is_refused():
     with pytest.raises(DatasetError, match="seed"):
         GenerationConfig(seed=-1)
+
+
+def test_schema_2_is_refused_saying_what_it_lacks(two_seeds, tmp_path):
+    """A dataset of the previous schema (no injected-noise records) is refused, for the
+    manifest and for a split file, with the way to fix it."""
+    a, _ = two_seeds
+    data = _copy(a, tmp_path / "data")
+    manifest = json.loads((data / "manifest.json").read_text())
+    manifest["schema_version"] = 2
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=r"schema version 2 .*tau_injected.*regenerate"):
+        load(data, "train")
+    data = _copy(a, tmp_path / "data2")
+    path = data / "train.npz"
+    with zipfile.ZipFile(path) as zf:
+        entries = {n: zf.read(n) for n in zf.namelist()}
+    header = json.loads(entries["header.json"])
+    header["schema_version"] = 2
+    entries["header.json"] = json.dumps(header).encode()
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, blob in entries.items():
+            zf.writestr(name, blob)
+    with pytest.raises(DatasetError, match=r"train\.npz: schema version 2 .*regenerate"):
+        load(data, "train")
+
+
+def test_default_dataset_records_no_noise_and_no_replans(two_seeds):
+    a, _ = two_seeds
+    manifest = load_manifest(a)
+    assert manifest["schema_version"] == 3 == SCHEMA_VERSION
+    assert manifest["plant"]["force_noise"]["fraction"] == 0.0
+    for demo in load(a, "train"):
+        assert demo.tau_injected.shape == demo.tau.shape and not demo.tau_injected.any()
+        assert demo.noise_windows.shape == (0, 2) and demo.replan_t.shape == (0,)
+
+
+# --------------------------------------------------------------- DART noise and replans
+NOISY = GenerationConfig(
+    n_train=2,
+    n_test=1,
+    seed=21,
+    planner=PlannerConfig(iterations=300),
+    plant=PlantConfig(max_time=40.0, force_noise=ForceNoise(fraction=1.0)),
+)
+
+
+class EagerReplanner(RrtStarPdExpert):
+    """Replans at 2 cm of tracking error, so that replans happen in a short episode."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, replan=ReplanPolicy(distance=0.02), **kwargs)
+
+
+def record_replanning_eagerly(job):
+    # Runs in the 'spawn' workers, which import this module by name: the patch stays there.
+    asv.dataset.RrtStarPdExpert = EagerReplanner
+    return real_record_one(job)
+
+
+@pytest.fixture(scope="module")
+def noisy_dirs(tmp_path_factory) -> tuple[Path, Path]:
+    base = tmp_path_factory.mktemp("noisy")
+    generate(base / "one", NOISY, workers=1, progress=False)
+    generate(base / "two", NOISY, workers=2, progress=False)
+    return base / "one", base / "two"
+
+
+@pytest.mark.slow
+def test_noisy_dataset_has_the_same_bytes_for_any_worker_count(noisy_dirs):
+    one, two = noisy_dirs
+    for name in ("train.npz", "test.npz"):
+        assert (one / name).read_bytes() == (two / name).read_bytes()
+
+
+@pytest.mark.slow
+def test_noisy_dataset_records_what_was_injected(noisy_dirs):
+    """The recorded noise is the scenario's schedule, the applied force is the saturated sum
+    of the expert's command and that noise, and the noise is zero outside its windows."""
+    one, _ = noisy_dirs
+    noise = NOISY.plant.force_noise
+    assert load_manifest(one)["plant"]["force_noise"]["fraction"] == 1.0
+    for split in ("train", "test"):
+        for demo in load(one, split):
+            n = len(demo.tau)
+            expected, windows = asv.sim.force_noise_schedule(
+                noise, demo.scenario.seed, 0.1, n, TAU_MAX
+            )
+            np.testing.assert_array_equal(demo.tau_injected, expected)
+            np.testing.assert_array_equal(
+                demo.tau, np.clip(demo.tau_cmd + demo.tau_injected, -TAU_MAX, TAU_MAX)
+            )
+            assert len(demo.noise_windows) > 0
+            t = demo.t[:-1]
+            inside = np.zeros(n, dtype=bool)
+            for start, end in demo.noise_windows:
+                assert 0 <= start < end <= demo.t[-1] + 1e-9
+                inside |= (t >= start - 1e-9) & (t < end - 1e-9)
+            assert not demo.tau_injected[~inside].any() and np.abs(demo.tau_injected[inside]).all()
+            # The command is the expert's own: within the limits, unlike the sum it is part of.
+            assert np.all(np.abs(demo.tau_cmd) <= TAU_MAX + 1e-12)
+            assert np.any(np.abs(demo.tau_cmd + demo.tau_injected) > TAU_MAX)
+
+
+@pytest.mark.slow
+def test_replan_times_reach_the_dataset(tmp_path, monkeypatch):
+    """With an expert that replans often, the dataset's replan_t is what the same expert
+    does on the same scenario in this process, and the manifest counts them."""
+    noise = ForceNoise(fraction=1.0, on_fraction=1.0)  # pushes it centimetres off
+    config = small(9, plant=PlantConfig(max_time=20.0, force_noise=noise))
+    monkeypatch.setattr(asv.dataset, "_record_one", record_replanning_eagerly)
+    manifest = generate(tmp_path / "data", config, workers=2, progress=False)
+    demos = load(tmp_path / "data", "train")
+    total = 0
+    for demo in demos:
+        expert = EagerReplanner(planner=config.planner)
+        run_episode(make_scenario(demo.scenario.seed), expert, config.plant)
+        np.testing.assert_array_equal(demo.replan_t, expert.diagnostics.replan_times)
+        total += len(demo.replan_t)
+    assert total > 0
+    assert manifest["splits"]["train"]["replans"] == total
+
+
+def test_dart_noise_option_reaches_the_config_and_is_checked(tmp_path, monkeypatch, capsys):
+    from asv import cli
+
+    seen = {}
+
+    def fake_generate(out, config, workers, progress):
+        seen["config"] = config
+        raise KeyboardInterrupt  # stop before any work
+
+    monkeypatch.setattr(asv.dataset, "generate", fake_generate)
+    assert cli.main(["generate", "--out", str(tmp_path / "d"), "--dart-noise", "0.4"]) == 130
+    assert seen["config"].plant.force_noise == ForceNoise(fraction=0.4)
+    assert cli.main(["generate", "--out", str(tmp_path / "d"), "--dart-noise", "1.5"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "fraction" in err.splitlines()[-1]
+    assert not (tmp_path / "d").exists()
