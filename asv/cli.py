@@ -109,7 +109,10 @@ def _generate(args: argparse.Namespace) -> int:
 
     check_dataset_dir(args.out)
     check_json_option(args.json)
-    config = GenerationConfig(n_train=args.n_train, n_test=args.n_test, seed=args.seed)
+    from asv.sim import ForceNoise, PlantConfig
+
+    plant = PlantConfig(force_noise=ForceNoise(fraction=args.dart_noise))
+    config = GenerationConfig(n_train=args.n_train, n_test=args.n_test, seed=args.seed, plant=plant)
     manifest = generate(args.out, config, workers=args.workers, progress=not args.no_progress)
     for split, info in manifest["splits"].items():
         print(
@@ -181,6 +184,14 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--n-test", type=_count, default=50)
     gen.add_argument("--seed", type=seed_arg, default=0)
     gen.add_argument("--workers", type=positive_int, default=1)
+    gen.add_argument(
+        "--dart-noise",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="DART-style force noise on the executed force, as a fraction of each thrust limit "
+        "(0: off; see asv.sim.ForceNoise)",
+    )
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     gen.set_defaults(func=_generate)
