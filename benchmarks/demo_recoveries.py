@@ -2,13 +2,16 @@
 steady-state offset at the target under plant conditions (does it need an integral term?).
 
 Run ``python -m benchmarks.demo_recoveries [--scenarios 30] [--dart-noise 1.0]
-[--steady-scenarios 10] [--json PATH]``.
+[--start-speed 0.45] [--steady-scenarios 10] [--json PATH]``.
 
 Part 1 (``recoveries``): on paper-family scenarios drawn from a seed used nowhere else
 (``scenario_seed(2026, "test", i)``), the expert is recorded as ``asvdock generate`` records
 it, without and with force noise: success, replans per demonstration and the share of samples
 (every 3 s) whose velocity points more than 45 deg away from the next 1 m of the trajectory
 (:mod:`asv.recoveries`).
+
+Part 1b (``moving_starts``): the same scenarios from a spawn that is not at rest (up to
+``--start-speed`` m/s in any direction), on the plant reset to that state: success and replans.
 
 Part 2 (``steady``): the expert in the robustness suite's ``calm``, ``current-0.15`` and
 ``mass-damping-1.3`` conditions (:data:`asv.conditions.ROBUSTNESS`, applied by the plant), run
@@ -71,6 +74,50 @@ def recoveries(n: int, fraction: float) -> dict:
             "angle_p90_deg": float(np.percentile(p.angles_deg, 90)),
         }
     return out
+
+
+def fly_from(scenario, expert, config: PlantConfig, nu0: np.ndarray) -> tuple[str, np.ndarray]:
+    """The episode loop of :func:`asv.sim.run_episode`, from the spawn moving at ``nu0``
+    (body frame); returns the outcome and the states (N+1, 6)."""
+    plant = Plant(config)
+    states = [plant.reset(scenario, np.array([*scenario.spawn, *nu0], dtype=float))]
+    expert.reset(scenario)
+    for _ in range(plant.n_steps):
+        if plant.in_collision():
+            return "collision", np.array(states)
+        if plant.is_docked():
+            return "docked", np.array(states)
+        plant.step(expert.act(plant.t, plant.measure()))
+        states.append(plant.state.copy())
+    return "timeout", np.array(states)
+
+
+def moving_starts(n: int, max_speed: float) -> dict:
+    """The expert from a spawn that is not at rest: speed uniform in [0, max_speed] m/s in a
+    uniform direction, yaw rate uniform in +-0.05 rad/s (seeded per scenario)."""
+    outcomes, replans, stats = [], [], []
+    for i in range(n):
+        scenario = make_scenario(scenario_seed(MEASURE_SEED, "test", i))
+        rng = np.random.default_rng((scenario.seed, 5))
+        speed, angle = rng.uniform(0.0, max_speed), rng.uniform(-math.pi, math.pi)
+        nu0 = np.array([speed * math.cos(angle), speed * math.sin(angle), rng.uniform(-0.05, 0.05)])
+        expert = RrtStarPdExpert()
+        outcome, states = fly_from(scenario, expert, PlantConfig(), nu0)
+        outcomes.append(outcome)
+        replans.append(len(expert.diagnostics.replan_times))
+        stats.append(velocity_turn_angles(states[:, :3], states[:, 3:], 0.1, every_s=3.0))
+    p = pooled(stats)
+    return {
+        "max_speed": max_speed,
+        "scenarios": n,
+        "docked": outcomes.count("docked"),
+        "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
+        "replans_per_demo": statistics.mean(replans),
+        "demos_with_replans": sum(r > 0 for r in replans),
+        "samples": p.samples,
+        "samples_at_rest": p.at_rest,
+        "share_moving_above_45deg": p.share_above(45.0),
+    }
 
 
 def predicted_offset(expert: RrtStarPdExpert, plant: Plant, target_psi: float) -> float:
@@ -136,13 +183,21 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", type=int, default=30, help="scenarios of part 1")
     parser.add_argument("--dart-noise", type=float, default=1.0, help="noise fraction of part 1")
+    parser.add_argument("--start-speed", type=float, default=0.45, help="m/s, part 1b's most")
     parser.add_argument("--steady-scenarios", type=int, default=10, help="scenarios of part 2")
     parser.add_argument("--json", help="write the figures here")
     args = parser.parse_args(argv)
     result = {
         "recoveries": recoveries(args.scenarios, args.dart_noise),
+        "moving_starts": moving_starts(args.scenarios, args.start_speed),
         "steady": steady(args.steady_scenarios),
     }
+    m = result["moving_starts"]
+    print(
+        f"moving start (up to {m['max_speed']} m/s): docked {m['docked']}/{m['scenarios']} "
+        f"{m['outcomes']}, replans/demo {m['replans_per_demo']:.2f} ({m['demos_with_replans']} "
+        f"demos replanned), moving samples > 45 deg {100 * m['share_moving_above_45deg']:.1f} %"
+    )
     for label, r in result["recoveries"].items():
         print(
             f"noise {label} (fraction {r['fraction']}): docked {r['docked']}/{r['scenarios']}, "
