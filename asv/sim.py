@@ -9,7 +9,8 @@ The controller protocol is deliberately tiny (like Gymnasium's ``Env``, the othe
 
 The plant integrates the vessel model generated from the one symbolic definition in
 :mod:`asv.vessel`, with what a controller does not know: actuator saturation (always), optional
-first-order thruster lag, a constant current and random force gusts (seeded), plant parameters
+first-order thruster lag, a constant current and random force gusts (seeded), force noise on
+the executed force (seeded per scenario, DART-style: :class:`ForceNoise`), plant parameters
 that differ from the controllers' model (mass and damping scale factors) and measurement noise
 (seeded: the controller is given the noisy state, while the plant and the outcome checks use
 the true one). :mod:`asv.conditions` names such plant conditions. Outcomes are kept
@@ -331,7 +332,8 @@ class Plant:
 
     :func:`run_episode` and :class:`asv.envs.DockingEnv` both step this object, so a controller
     and a learning agent meet the same saturation, thruster lag, current and gusts (the gusts
-    drawn from ``numpy.random.default_rng(disturbance.seed)`` in the same order).
+    drawn from ``numpy.random.default_rng(disturbance.seed)`` in the same order), and the
+    same force noise (:class:`ForceNoise`, drawn at :meth:`reset` for the scenario).
 
     The plant's vessel is ``vessel`` scaled by the config's ``mass_scale`` and ``damping_scale``
     (:func:`scaled_vessel`; :attr:`vessel`); the nominal one is :attr:`nominal`, the model the
@@ -370,6 +372,9 @@ class Plant:
         self.scenario: Scenario | None = None
         self.state = np.zeros(6)
         self.k = 0
+        # The force-noise schedule of the episode, drawn at reset (ForceNoise).
+        self.injected = np.zeros((0, 3))  # (n_steps, 3) N, N, N m
+        self.noise_windows = np.zeros((0, 2))  # (W, 2) s
 
     @property
     def t(self) -> float:
