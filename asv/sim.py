@@ -143,7 +143,7 @@ class ForceNoise:
 
     Time is cut into windows of ``window_s``; each is noisy with probability ``on_fraction``,
     so there are clean stretches between the noisy ones. In a noisy window the force is
-    piecewise constant: every ``hold_s`` a new value per DOF, uniform in
+    piecewise constant: every ``hold_s`` from the window's start a new value per DOF, uniform in
     ``[-fraction, fraction] * tau_max``; the sum with the commanded force is saturated by the
     plant (:meth:`Plant.step`). The schedule is drawn at :meth:`Plant.reset` from
     ``default_rng((seed, scenario.seed, FORCE_NOISE_STREAM))``, so it depends on the scenario
@@ -207,11 +207,16 @@ def force_noise_schedule(
     window = max(hold, round(noise.window_s / dt))
     rng = np.random.default_rng((noise.seed, int(scenario_seed), FORCE_NOISE_STREAM))
     n_windows = -(-n_steps // window)
-    n_holds = -(-n_steps // hold)
-    on = rng.random(n_windows) < noise.on_fraction
-    levels = rng.uniform(-1.0, 1.0, (n_holds, 3)) * noise.fraction * np.asarray(tau_max)
+    holds = -(-window // hold)  # holds per window; each window starts a new hold
+    # One row of draws per window (on/off, then its levels), so that the schedule of a
+    # shorter run is the start of a longer one's.
+    draws = rng.random((n_windows, 1 + 3 * holds))
+    on = draws[:, 0] < noise.on_fraction
+    levels = (2.0 * draws[:, 1:] - 1.0).reshape(n_windows, holds, 3)
     k = np.arange(n_steps)
-    forces = levels[k // hold] * on[k // window][:, None]
+    w = k // window
+    forces = levels[w, (k % window) // hold] * on[w][:, None]
+    forces = forces * noise.fraction * np.asarray(tau_max, dtype=float)
     # Neighbouring noisy windows are one stretch of noise: record each run of them once.
     edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1) * window, np.flatnonzero(edges == -1) * window

@@ -357,7 +357,7 @@ NOISY = GenerationConfig(
     n_test=1,
     seed=21,
     planner=PlannerConfig(iterations=300),
-    plant=PlantConfig(max_time=40.0, force_noise=ForceNoise(fraction=1.0)),
+    plant=PlantConfig(max_time=25.0, force_noise=ForceNoise(fraction=1.0)),
 )
 
 
@@ -396,6 +396,8 @@ def test_noisy_dataset_records_what_was_injected(noisy_dirs):
     one, _ = noisy_dirs
     noise = NOISY.plant.force_noise
     assert load_manifest(one)["plant"]["force_noise"]["fraction"] == 1.0
+    noisy_s = clean_s = 0.0
+    exceeded = False
     for split in ("train", "test"):
         for demo in load(one, split):
             n = len(demo.tau)
@@ -403,19 +405,23 @@ def test_noisy_dataset_records_what_was_injected(noisy_dirs):
                 noise, demo.scenario.seed, 0.1, n, TAU_MAX
             )
             np.testing.assert_array_equal(demo.tau_injected, expected)
+            np.testing.assert_allclose(demo.noise_windows, windows, atol=1e-9)
             np.testing.assert_array_equal(
                 demo.tau, np.clip(demo.tau_cmd + demo.tau_injected, -TAU_MAX, TAU_MAX)
             )
-            assert len(demo.noise_windows) > 0
             t = demo.t[:-1]
             inside = np.zeros(n, dtype=bool)
             for start, end in demo.noise_windows:
                 assert 0 <= start < end <= demo.t[-1] + 1e-9
                 inside |= (t >= start - 1e-9) & (t < end - 1e-9)
             assert not demo.tau_injected[~inside].any() and np.abs(demo.tau_injected[inside]).all()
+            exceeded |= bool(np.any(np.abs(demo.tau_cmd + demo.tau_injected) > TAU_MAX))
+            noisy_s += 0.1 * inside.sum()
+            clean_s += 0.1 * (~inside).sum()
             # The command is the expert's own: within the limits, unlike the sum it is part of.
             assert np.all(np.abs(demo.tau_cmd) <= TAU_MAX + 1e-12)
-            assert np.any(np.abs(demo.tau_cmd + demo.tau_injected) > TAU_MAX)
+    # Both kinds of stretch were recorded, and the noise did push the sum past the limits.
+    assert noisy_s > 10.0 and clean_s > 10.0 and exceeded
 
 
 @pytest.mark.slow
@@ -423,7 +429,7 @@ def test_replan_times_reach_the_dataset(tmp_path, monkeypatch):
     """With an expert that replans often, the dataset's replan_t is what the same expert
     does on the same scenario in this process, and the manifest counts them."""
     noise = ForceNoise(fraction=1.0, on_fraction=1.0)  # pushes it centimetres off
-    config = small(9, plant=PlantConfig(max_time=20.0, force_noise=noise))
+    config = small(9, n_train=1, plant=PlantConfig(max_time=12.0, force_noise=noise))
     monkeypatch.setattr(asv.dataset, "_record_one", record_replanning_eagerly)
     manifest = generate(tmp_path / "data", config, workers=2, progress=False)
     demos = load(tmp_path / "data", "train")

@@ -512,6 +512,18 @@ def test_force_noise_is_seeded_by_the_scenario():
     assert not off.any() and w_off.shape == (0, 2)
 
 
+def test_a_shorter_schedule_is_the_start_of_a_longer_one():
+    """An episode that ends early (docked) recorded exactly the start of the full schedule;
+    windows that run past its end are cut there. Odd hold and window lengths included."""
+    for noise in (NOISE, ForceNoise(fraction=0.3, hold_s=0.7, window_s=3.3, on_fraction=0.6)):
+        full, full_w = force_noise_schedule(noise, 5, 0.1, 1500, TAU_MAX)
+        for n in (1, 37, 100, 451):
+            part, part_w = force_noise_schedule(noise, 5, 0.1, n, TAU_MAX)
+            np.testing.assert_array_equal(part, full[:n])
+            cut = np.minimum(full_w[full_w[:, 0] < n * 0.1 - 1e-9], n * 0.1)
+            np.testing.assert_allclose(part_w, cut, atol=1e-9)
+
+
 def test_injected_force_is_added_to_the_command_and_saturated_by_the_plant(mid):
     """The controller's command is recorded as it was given; the plant applies
     clip(command + noise), and the motion is that of commanding the sum directly."""
