@@ -512,6 +512,21 @@ def test_force_noise_is_seeded_by_the_scenario():
     assert not off.any() and w_off.shape == (0, 2)
 
 
+def test_every_window_starts_its_own_holds():
+    """A 3.3 s window is not a whole number of 0.7 s holds: the holds restart at each window
+    (33 steps), so the force is constant over [33 w + 7 j, 33 w + 7 j + 7) within window w."""
+    noise = ForceNoise(fraction=0.5, hold_s=0.7, window_s=3.3, on_fraction=1.0)
+    forces, windows = force_noise_schedule(noise, 9, 0.1, 330, TAU_MAX)
+    np.testing.assert_allclose(windows, [[0.0, 33.0]], atol=1e-9)
+    for w in range(10):
+        starts = [33 * w + 7 * j for j in range(5)]
+        for j, a in enumerate(starts):
+            b = min(a + 7, 33 * (w + 1))
+            assert np.all(forces[a:b] == forces[a]), (w, j)
+            if j:
+                assert np.all(forces[a] != forces[a - 1]), (w, j)
+
+
 def test_a_shorter_schedule_is_the_start_of_a_longer_one():
     """An episode that ends early (docked) recorded exactly the start of the full schedule;
     windows that run past its end are cut there. Odd hold and window lengths included."""
