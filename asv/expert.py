@@ -23,10 +23,11 @@ Choices, and why:
 Replanning (:class:`ReplanPolicy`). When the vessel is more than ``distance`` (0.5 m) from
 where its reference is, the expert plans again with RRT* (the same planner settings, 10,000
 iterations) from its current pose to the same target, builds a new reference that starts
-there at rest, and tracks that one. 0.5 m is four times the largest error the PD keeps against
-any force within the limits (a full 2 N surge force against Kp = 16.5 N/m is 0.12 m, the
-planner's safety margin), so the nominal expert never replans and the default dataset is
-unchanged; a vessel that starts moving, or is pushed beyond what the thrusters can hold, does.
+there at rest, and tracks that one. 0.5 m is four times the largest offset at which the PD
+holds the vessel against a steady force within the limits (2 N in surge against Kp = 16.5 N/m
+is 0.12 m, the planner's safety margin), so the nominal expert never replans and the default
+dataset is unchanged; a vessel that starts moving, or force noise that cancels the expert's
+thrust while its reference moves on, makes it replan.
 After a replan (or a failed one: RRT* finds no path from a pose too close to an obstacle, and
 the old reference is kept) the expert waits ``cooldown`` (5 s) before it replans again: a
 vessel at 0.4 m/s needs about 5 s at full thrust to stop, and during that time its error to a
