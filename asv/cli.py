@@ -125,7 +125,7 @@ def _generate(args: argparse.Namespace) -> int:
     check_dataset_dir(args.out)
     check_json_option(args.json)
     from asv.families import episode_time_limit
-    from asv.sim import PlantConfig
+    from asv.sim import ForceNoise, PlantConfig
 
     spec = harbour_option(args)
     family = args.family or "paper"
@@ -134,7 +134,7 @@ def _generate(args: argparse.Namespace) -> int:
         n_train=args.n_train,
         n_test=args.n_test,
         seed=args.seed,
-        plant=PlantConfig(max_time=max_time),
+        plant=PlantConfig(max_time=max_time, force_noise=ForceNoise(fraction=args.dart_noise)),
         family=family,
         harbour_spec=spec,
     )
@@ -247,6 +247,14 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--n-test", type=_count, default=50)
     gen.add_argument("--seed", type=seed_arg, default=0)
     gen.add_argument("--workers", type=positive_int, default=1)
+    gen.add_argument(
+        "--dart-noise",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="DART-style force noise on the executed force, as a fraction of each thrust limit "
+        "(0: off; see asv.sim.ForceNoise)",
+    )
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_family_options(gen, ("paper", "varied", "mixed"))
