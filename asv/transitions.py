@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from asv.envs.docking import RewardWeights, flat_observation, shaped_reward
-from asv.errors import DatasetError
+from asv.errors import ConfigurationError, DatasetError
 from asv.vessel import CYBERSHIP_II, VesselParams
 
 TERMINAL_OUTCOMES = ("docked", "collision", "invalid_state")
@@ -61,27 +61,38 @@ def to_transitions(
     feature_maps: bool = False,
     weights: RewardWeights | None = None,
     dt: float = 0.1,
+    action: str = "commanded",
 ) -> Transitions:
     """Transitions of recorded demonstrations (:class:`asv.dataset.Demonstration` or anything
-    with ``scenario``, ``eta`` (N+1, 3), ``nu`` (N+1, 3), ``tau`` (N, 3), ``outcome``).
+    with ``scenario``, ``eta`` (N+1, 3), ``nu`` (N+1, 3), ``tau`` (N, 3), ``outcome`` and,
+    optionally, ``tau_cmd`` (N, 3)).
 
     Parameters
     ----------
     demos : sequence of demonstrations
     vessel : VesselParams
-        ``acts = clip(tau / tau_max, -1, 1)``.
+        ``acts = clip(force / tau_max, -1, 1)`` for the force chosen by ``action``.
     feature_maps : bool
         Observations as the env's ``Dict`` layout with the feature maps (memory: 57 kB a step).
     weights : RewardWeights, optional
         Weights of ``rewards`` (the env's defaults when omitted).
     dt : float
         s, control period of the demonstrations (for the feature maps' 5 s history).
+    action : {"commanded", "applied"}
+        Which force labels the actions. "commanded" (the default) is the expert's own decision,
+        ``tau_cmd`` (``tau`` for records without it): with DART-style force noise the applied
+        ``tau`` also holds the injected force, which the expert did not choose, and imitating it
+        would teach the noise. "applied" is what the plant executed (replays the states exactly).
 
     Raises
     ------
     DatasetError
         A demonstration whose arrays do not line up.
+    ConfigurationError
+        An unknown ``action``.
     """
+    if action not in ("commanded", "applied"):
+        raise ConfigurationError(f"action must be 'commanded' or 'applied', got {action!r}")
     weights = weights or RewardWeights()
     tau_max = np.asarray(vessel.tau_max, dtype=float)
     obs, acts, next_obs, infos, rewards = [], [], [], [], []
@@ -90,6 +101,14 @@ def to_transitions(
     for i, demo in enumerate(demos):
         states = np.hstack([np.asarray(demo.eta, float), np.asarray(demo.nu, float)])
         tau = np.asarray(demo.tau, dtype=float).reshape(-1, 3)
+        commanded = getattr(demo, "tau_cmd", None)
+        if action == "commanded" and commanded is not None:
+            commanded = np.asarray(commanded, dtype=float).reshape(-1, 3)
+            if commanded.shape != tau.shape:
+                raise DatasetError(
+                    f"demonstration {i}: tau_cmd {commanded.shape} and tau {tau.shape} differ"
+                )
+            tau = commanded
         n = len(tau)
         if len(states) != n + 1:
             raise DatasetError(

@@ -10,7 +10,7 @@ import pytest
 
 from asv.dataset import GenerationConfig, generate, load, to_transitions
 from asv.envs import DockingEnv
-from asv.errors import DatasetError
+from asv.errors import ConfigurationError, DatasetError
 from asv.vessel import CYBERSHIP_II
 
 TAU_MAX = np.array(CYBERSHIP_II.tau_max)
@@ -71,7 +71,9 @@ def test_replaying_the_actions_in_the_env_gives_the_same_transitions(demos):
 @pytest.mark.slow
 def test_feature_maps_match_the_env(demos):
     short = dataclasses.replace(demos[0], eta=demos[0].eta[:8], nu=demos[0].nu[:8])
-    short = dataclasses.replace(short, tau=demos[0].tau[:7], t=demos[0].t[:8])
+    short = dataclasses.replace(
+        short, tau=demos[0].tau[:7], tau_cmd=demos[0].tau_cmd[:7], t=demos[0].t[:8]
+    )
     tr = to_transitions([short], feature_maps=True)
     assert tr.obs["maps"].shape == (7, 9, 40, 40) and tr.next_obs["state"].shape == (7, 6)
     env = DockingEnv(feature_maps=True)
@@ -86,10 +88,29 @@ def test_feature_maps_match_the_env(demos):
 @pytest.mark.slow
 def test_inconsistent_or_empty_demonstrations_raise(demos):
     bad = dataclasses.replace(demos[0], tau=demos[0].tau[:-1])
+    with pytest.raises(DatasetError, match="demonstration 0: tau_cmd"):
+        to_transitions([bad])
+    bad = dataclasses.replace(bad, tau_cmd=demos[0].tau_cmd[:-1])
     with pytest.raises(DatasetError, match="demonstration 0"):
         to_transitions([bad])
     empty = dataclasses.replace(
-        demos[0], eta=demos[0].eta[:1], nu=demos[0].nu[:1], tau=np.zeros((0, 3))
+        demos[0], eta=demos[0].eta[:1], nu=demos[0].nu[:1], tau=np.zeros((0, 3)), tau_cmd=None
     )
     with pytest.raises(DatasetError, match="no transitions"):
         to_transitions([empty])
+
+
+@pytest.mark.slow
+def test_actions_are_the_commanded_force_not_the_injected_noise(demos):
+    """With DART-style noise the applied force holds what the plant added; the label must stay
+    the expert's own command, or imitation would learn the noise."""
+    demo = demos[0]
+    noise = np.tile([0.3, -0.2, 0.1], (len(demo.tau), 1))
+    noisy = dataclasses.replace(demo, tau=np.asarray(demo.tau) + noise)
+    commanded = to_transitions([noisy])
+    np.testing.assert_allclose(commanded.acts, np.clip(demo.tau_cmd / TAU_MAX, -1, 1))
+    applied = to_transitions([noisy], action="applied")
+    np.testing.assert_allclose(applied.acts, np.clip(noisy.tau / TAU_MAX, -1, 1))
+    assert not np.allclose(commanded.acts, applied.acts)
+    with pytest.raises(ConfigurationError, match="action"):
+        to_transitions([noisy], action="executed")
