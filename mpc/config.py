@@ -26,6 +26,10 @@ user can write a new one in a TOML (or, with PyYAML installed, YAML) file:
     collision = "soft"                # "soft", "hard" or "off"
     speed_limits = [0.4, 0.2, 0.2, 0.15]   # u ahead, u astern, v (m/s), r (rad/s)
 
+    [observer]
+    enabled = true                    # predict with the estimated current and force bias
+    bias_time_constant = 5.0          # s
+
     [[terms]]
     name = "learned_reward"
     weight = 1.0
@@ -56,6 +60,7 @@ __all__ = [
     "ConstraintConfig",
     "ControllerSpec",
     "MpcConfig",
+    "ObserverConfig",
     "SolverConfig",
     "TermSpec",
     "load_spec",
@@ -254,6 +259,72 @@ class ConstraintConfig:
 
 
 @dataclass(frozen=True)
+class ObserverConfig:
+    """The ``[observer]`` section: the disturbance observer that makes the NMPC offset-free.
+
+    With ``enabled`` the controller runs :class:`mpc.observer.DisturbanceObserver` (an EKF on
+    the vessel model) every control step on the measured state and the force it commanded
+    last, and its prediction model uses the estimated world current and body force bias (the
+    NLP parameter ``disturbance``). The noise levels and time constants are the filter's design
+    (see :mod:`mpc.observer`); the plant's lag and saturation are unknown to it, the force bias
+    absorbs them.
+
+    Attributes
+    ----------
+    enabled : bool
+        Run the observer and predict with its estimate (false: calm water is predicted).
+    bias_time_constant, current_time_constant : float
+        Designed time constants T_b and T_c of the estimates, s.
+    position_std, heading_std, velocity_std, yaw_rate_std : float
+        Measurement noise the filter assumes: m, rad, m/s, rad/s.
+    eta_process_std, nu_process_std : float
+        Model error of the pose (m or rad) and velocity (m/s or rad/s) per step.
+    initial_current_std : float
+        Prior standard deviation of the current, m/s.
+    initial_bias_std : (3,) floats
+        Prior standard deviation of the force bias, N, N, N m.
+    max_current : float
+        The largest current speed the prediction is given, m/s: the estimate is scaled down to
+        it (and the bias clipped to the thrust limits) so that an outlier measurement cannot
+        hand the NLP a disturbance no vessel state explains.
+    substeps : int
+        RK4 sub-steps of the filter's prediction per control period.
+    """
+
+    enabled: bool = True
+    bias_time_constant: float = 5.0
+    current_time_constant: float = 10.0
+    position_std: float = 0.02
+    heading_std: float = math.radians(1.0)
+    velocity_std: float = 0.01
+    yaw_rate_std: float = 0.01
+    eta_process_std: float = 1e-4
+    nu_process_std: float = 1e-4
+    initial_current_std: float = 0.2
+    initial_bias_std: tuple[float, float, float] = (1.0, 1.0, 0.5)
+    max_current: float = 0.5
+    substeps: int = 2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigurationError(
+                f"observer.enabled must be true or false, got {self.enabled!r}"
+            )
+        object.__setattr__(
+            self,
+            "initial_bias_std",
+            _numbers("observer.initial_bias_std", self.initial_bias_std, 3, 0.0, strict=True),
+        )
+        for f in dataclasses.fields(self):
+            if f.name in ("enabled", "initial_bias_std", "substeps"):
+                continue
+            object.__setattr__(
+                self, f.name, _number(f"observer.{f.name}", getattr(self, f.name), 0.0, True)
+            )
+        _integer("observer.substeps", self.substeps, 1)
+
+
+@dataclass(frozen=True)
 class MpcConfig:
     """Discretisation, constraints, solver and reward-map handling of one NMPC.
 
@@ -288,6 +359,7 @@ class MpcConfig:
         plan used up and 1 s of braking. 0: no fallback, the first failure raises.
     solver : SolverConfig
     constraints : ConstraintConfig
+    observer : ObserverConfig
     """
 
     horizon: int = 20
@@ -303,6 +375,7 @@ class MpcConfig:
     map_every: int | None = None
     solver: SolverConfig = field(default_factory=SolverConfig)
     constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
 
     def __post_init__(self) -> None:
         _integer("mpc.horizon", self.horizon, 1)
@@ -333,6 +406,10 @@ class MpcConfig:
             raise ConfigurationError(f"mpc.solver must be a SolverConfig, got {self.solver!r}")
         if not isinstance(self.constraints, ConstraintConfig):
             raise ConfigurationError("mpc.constraints must be a ConstraintConfig")
+        if not isinstance(self.observer, ObserverConfig):
+            raise ConfigurationError(
+                f"mpc.observer must be an ObserverConfig, got {self.observer!r}"
+            )
         if self.map_every is not None and self.solver.name != "rti":
             raise ConfigurationError(
                 f"mpc.map_every ({self.map_every}) needs solver.name 'rti', got "
@@ -438,7 +515,16 @@ class ControllerSpec:
 
 # ---------------------------------------------------------------------------------- files
 
-_TOP_KEYS = {"name", "description", "reward_model", "mpc", "solver", "constraints", "terms"}
+_TOP_KEYS = {
+    "name",
+    "description",
+    "reward_model",
+    "mpc",
+    "solver",
+    "constraints",
+    "observer",
+    "terms",
+}
 
 
 def _section(data: Mapping[str, Any], cls: type, where: str, exclude=()) -> dict[str, Any]:
@@ -473,8 +559,13 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Controlle
         constraints = ConstraintConfig(
             **_section(data.get("constraints", {}), ConstraintConfig, "[constraints]")
         )
-        mpc_kwargs = _section(data.get("mpc", {}), MpcConfig, "[mpc]", ("solver", "constraints"))
-        mpc = MpcConfig(solver=solver, constraints=constraints, **mpc_kwargs)
+        observer = ObserverConfig(
+            **_section(data.get("observer", {}), ObserverConfig, "[observer]")
+        )
+        mpc_kwargs = _section(
+            data.get("mpc", {}), MpcConfig, "[mpc]", ("solver", "constraints", "observer")
+        )
+        mpc = MpcConfig(solver=solver, constraints=constraints, observer=observer, **mpc_kwargs)
         raw_terms = data.get("terms")
         if not isinstance(raw_terms, list) or not raw_terms:
             raise ConfigurationError("needs at least one [[terms]] entry (name and weight)")
@@ -573,9 +664,10 @@ def spec_to_dict(spec: ControllerSpec) -> dict[str, Any]:
         "name": spec.name,
         "description": spec.description,
         "reward_model": spec.reward_model,
-        "mpc": plain(spec.mpc, exclude=("solver", "constraints")),
+        "mpc": plain(spec.mpc, exclude=("solver", "constraints", "observer")),
         "solver": plain(spec.mpc.solver),
         "constraints": plain(spec.mpc.constraints),
+        "observer": plain(spec.mpc.observer),
         "terms": terms,
     }
 
@@ -601,7 +693,7 @@ def spec_to_toml(spec: ControllerSpec) -> str:
     lines = [f"# NMPC controller {spec.name!r} (see docs/mpc.md; mpc.config.load_spec reads it)"]
     for key in ("name", "description", "reward_model"):
         lines.append(f"{key} = {value(data[key])}")
-    for table in ("mpc", "solver", "constraints"):
+    for table in ("mpc", "solver", "constraints", "observer"):
         lines += ["", f"[{table}]"]
         lines += [f"{k} = {value(v)}" for k, v in data[table].items() if v != {}]
     for term in data["terms"]:

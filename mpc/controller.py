@@ -5,7 +5,12 @@ Each control step (:meth:`NmpcController.act`):
 1. the reward and soft value fields of the current state, when a cost term needs them
    (:class:`mpc.reward_field.RewardFieldSource`; ``mpc-handcrafted`` never runs a network);
 2. the other parameters (previous command, target, separating half-planes to the nearest
-   obstacle boxes, term weights times their activation) and the bounds (thrust, speed);
+   obstacle boxes, term weights times their activation, the disturbance estimate) and the
+   bounds (thrust, speed). With the variant's ``[observer]`` enabled, the disturbance
+   observer (:class:`mpc.observer.DisturbanceObserver`) is updated first with the measured
+   state and the force commanded at the previous step, and the prediction model is given its
+   estimate of the world current and the body force bias (offset-free NMPC); a non-finite
+   measurement is not used by the filter;
 3. one solve of the NLP built once at construction (:func:`mpc.model.build_nlp`, solved by
    :class:`mpc.solver.NlpSolver`), warm-started from the previous primal and dual solution
    shifted by one control period;
@@ -47,7 +52,17 @@ from mpc.constraints import (
     obstacle_boxes,
     separating_halfplanes,
 )
-from mpc.model import NU, NX, BuildContext, PredictionModel, StepInputs, build_nlp, shift_rows
+from mpc.model import (
+    NDIST,
+    NU,
+    NX,
+    BuildContext,
+    PredictionModel,
+    StepInputs,
+    build_nlp,
+    shift_rows,
+)
+from mpc.observer import DisturbanceObserver
 from mpc.registry import VARIANTS
 from mpc.reward_field import FieldMaps, RewardFieldSource, resolve_reward_model
 from mpc.solver import STATUS_FAILED, STATUS_MAX_ITER, STATUS_OK, NlpSolver, SolveResult
@@ -151,6 +166,11 @@ class NmpcController:
             value_grid=self.fields.value_grid if self.fields else None,
         )
         self.constraints = _constraints(cfg.constraints) + list(extra_constraints)
+        self.observer = (
+            DisturbanceObserver(cfg.observer, vessel, cfg.control_period)
+            if cfg.observer.enabled
+            else None
+        )
         self.nlp, self.solver = self._build_problem()
         self.build_seconds = time.perf_counter() - t0
 
@@ -177,11 +197,14 @@ class NmpcController:
 
     # ------------------------------------------------------------------------ protocol
     def reset(self, scenario: Scenario) -> None:
-        """Start an episode in ``scenario``: clears the plan, history and counters."""
+        """Start an episode in ``scenario``: clears the plan, history, counters and the
+        disturbance estimate."""
         self._scenario = scenario
         self._boxes = obstacle_boxes(scenario)
         self._plan: _Plan | None = None
         self._tau_prev = np.zeros(NU)
+        self._disturbance = np.zeros(NDIST)
+        self._observer_started = False
         dt = self.config.control_period
         n_back = int(round(self.reward_model.grid.history_s / dt)) if self.reward_model else 0
         self._history: deque = deque(maxlen=n_back + 1)
@@ -245,6 +268,7 @@ class NmpcController:
             self._history.append(state[:2].copy())
         if self._plan is not None:
             self._plan.age += 1
+        self._observe(state)
         if np.all(np.isfinite(state)):
             result = self._solve(float(t), state, timing)
         else:  # no NLP can start from it (and no map can be drawn around it)
@@ -291,9 +315,41 @@ class NmpcController:
             "plan_tau_ratio": tau_ratio,
             "solver_failures": float(self.failures),
         }
+        if self.observer is not None:
+            d = self._disturbance
+            self._diag.update(
+                {
+                    "current_x": float(d[0]),
+                    "current_y": float(d[1]),
+                    "bias_x": float(d[2]),
+                    "bias_y": float(d[3]),
+                    "bias_n": float(d[4]),
+                }
+            )
         return tau
 
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The disturbance (5,) the prediction model uses now: world current Vx, Vy (m/s),
+        body force bias X, Y (N), N (N m); zeros without an observer."""
+        return self._disturbance.copy()
+
     # ------------------------------------------------------------------------- helpers
+    def _observe(self, state: np.ndarray) -> None:
+        """Update the disturbance estimate with this measurement and the force that acted
+        since the last one (the previous command; the plant's lag and saturation are unknown
+        here, the force bias absorbs them). The filter starts at the first finite
+        measurement."""
+        if self.observer is None:
+            return
+        if not self._observer_started:
+            if np.all(np.isfinite(state)):
+                self.observer.reset(state)
+                self._observer_started = True
+            return
+        self.observer.update(self._tau_prev, state)
+        self._disturbance = self.observer.prediction_disturbance()
+
     def _build_problem(self) -> tuple[Any, NlpSolver]:
         """The NLP and its solver (a subclass may transcribe the problem differently)."""
         nlp = build_nlp(self.model, self.context, self.terms, self.constraints)
@@ -324,7 +380,7 @@ class NmpcController:
             x_init[2] += 2 * math.pi * round((psi_plan - x_init[2]) / (2 * math.pi))
         else:
             zero_u = np.zeros((self.config.horizon, NU))
-            xs = self.model.rollout(x_init, zero_u)
+            xs = self.model.rollout(x_init, zero_u, self._disturbance)
             w0 = self.nlp.layout.pack(xs, zero_u)
             lam_x0 = np.zeros(self.nlp.layout.size)
             lam_g0 = np.zeros(len(self.nlp.lbg))
@@ -337,7 +393,10 @@ class NmpcController:
     def _parameters(self, inputs: StepInputs, reference: np.ndarray, timing: dict) -> np.ndarray:
         names = self.nlp.params.slices
         state = inputs.state
-        values: dict[str, np.ndarray] = {"tau_prev": self._tau_prev}
+        values: dict[str, np.ndarray] = {
+            "tau_prev": self._tau_prev,
+            "disturbance": self._disturbance,
+        }
         gates = np.array([term.gate(inputs) for term in self.terms.values()])
         values["weights"] = self._weights * gates
         if "target" in names:

@@ -3,8 +3,12 @@
 The discrete-time model is :meth:`asv.vessel.VesselModel.rk4_step_function`, i.e. generated
 from the one symbolic definition of the dynamics that the simulator also integrates; nothing
 here restates an equation of motion. The MPC knows the vessel's parameters but not what the
-plant adds on purpose (thruster lag, current, gusts): those stay model mismatch. Unlike the
-simulator's step, the prediction never wraps psi, so a predicted heading is continuous.
+plant adds on purpose (thruster lag, current, gusts). What it can know of them comes from the
+disturbance observer (:mod:`mpc.observer`): the NLP parameter ``disturbance`` (5,) = [world
+current Vx, Vy (m/s), body force bias X, Y (N), N (N m)], held constant over the horizon and
+fed to the same model's ``current`` and ``tau_ext`` inputs (zero without an observer: calm
+water). Unlike the simulator's step, the prediction never wraps psi, so a predicted heading is
+continuous.
 
 Transcription (multiple shooting). The decision vector holds, stage by stage::
 
@@ -32,6 +36,7 @@ from asv.errors import ConfigurationError
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
 
 __all__ = [
+    "NDIST",
     "NU",
     "NX",
     "BuildContext",
@@ -50,6 +55,7 @@ __all__ = [
 
 NX = 6  # state [x m, y m, psi rad, u m/s, v m/s, r rad/s]
 NU = 3  # control [X N, Y N, N N m]
+NDIST = 5  # disturbance [Vx m/s, Vy m/s (world current), bX N, bY N, bN N m (body force bias)]
 
 
 class PredictionModel:
@@ -67,7 +73,9 @@ class PredictionModel:
     Attributes
     ----------
     F : casadi.Function
-        ``F(x[6], tau[3]) -> x_next[6]`` (SX), calm water, no external force.
+        ``F(x[6], tau[3], d[5]) -> x_next[6]`` (SX) under the disturbance
+        ``d = [Vx, Vy, bX, bY, bN]`` (world current m/s, body force bias N, N, N m); zeros
+        are calm water without an external force.
     tau_max : ndarray (3,)
         Force limits [X N, Y N, N N m].
     """
@@ -81,26 +89,36 @@ class PredictionModel:
         self.dt = float(dt)
         self.substeps = int(substeps)
         full = self.vessel.rk4_step_function(self.dt, self.substeps)
-        x, tau = ca.SX.sym("x", NX), ca.SX.sym("tau", NU)
-        # Bind current and external force to zero: the MPC predicts calm water. Calling the
-        # SX Function on SX symbols inlines its graph, so the NLP stays one flat SX expression.
-        x_next = full(x, tau, ca.DM.zeros(2), ca.DM.zeros(3))
-        self.F = ca.Function("F_mpc", [x, tau], [x_next], ["x", "tau"], ["x_next"])
+        x, tau, d = ca.SX.sym("x", NX), ca.SX.sym("tau", NU), ca.SX.sym("d", NDIST)
+        # The current and the force bias go into the model's own current and external-force
+        # inputs. Calling the SX Function on SX symbols inlines its graph, so the NLP stays one
+        # flat SX expression.
+        x_next = full(x, tau, d[:2], d[2:])
+        self.F = ca.Function(
+            "F_mpc", [x, tau, d], [x_next], ["x", "tau", "disturbance"], ["x_next"]
+        )
         self.tau_max = self.vessel.tau_max
 
     def __repr__(self) -> str:
         return f"PredictionModel(dt={self.dt}, substeps={self.substeps})"
 
-    def step(self, x: ArrayLike, tau: ArrayLike) -> NDArray[np.float64]:
-        """One prediction step, numerically: (6,) state after ``dt`` (psi not wrapped)."""
-        return np.asarray(self.F(np.asarray(x, float), np.asarray(tau, float))).reshape(NX)
+    def step(
+        self, x: ArrayLike, tau: ArrayLike, disturbance: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """One prediction step, numerically: (6,) state after ``dt`` (psi not wrapped) under
+        ``disturbance`` (5,) (default: none)."""
+        d = np.zeros(NDIST) if disturbance is None else np.asarray(disturbance, float)
+        return np.asarray(self.F(np.asarray(x, float), np.asarray(tau, float), d)).reshape(NX)
 
-    def rollout(self, x0: ArrayLike, taus: ArrayLike) -> NDArray[np.float64]:
-        """States (K+1, 6) from ``x0`` under controls ``taus`` (K, 3)."""
+    def rollout(
+        self, x0: ArrayLike, taus: ArrayLike, disturbance: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """States (K+1, 6) from ``x0`` under controls ``taus`` (K, 3) and a constant
+        ``disturbance`` (5,) (default: none)."""
         taus = np.asarray(taus, dtype=float).reshape(-1, NU)
         out = [np.asarray(x0, dtype=float).reshape(NX)]
         for tau in taus:
-            out.append(self.step(out[-1], tau))
+            out.append(self.step(out[-1], tau, disturbance))
         return np.array(out)
 
 
@@ -229,7 +247,8 @@ class Transcription:
     ss : list of SX (n_slack, 1)
         s_1..s_N (empty SX when n_slack == 0).
     defects : SX (6 N, 1)
-        Stacked ``x_{k+1} - F(x_k, u_k)`` (this sign and order let fatrop detect the stages).
+        Stacked ``x_{k+1} - F(x_k, u_k, d)`` (this sign and order let fatrop detect the
+        stages), ``d`` the disturbance parameter.
     layout : ShootingLayout
     """
 
@@ -241,13 +260,17 @@ class Transcription:
     layout: ShootingLayout
 
 
-def transcribe(model: PredictionModel, layout: ShootingLayout) -> Transcription:
-    """Decision symbols and shooting defects for ``layout`` with ``model``'s step."""
+def transcribe(
+    model: PredictionModel, layout: ShootingLayout, disturbance: Any = None
+) -> Transcription:
+    """Decision symbols and shooting defects for ``layout`` with ``model``'s step under the
+    ``disturbance`` (an SX (5, 1) parameter; None: no disturbance)."""
+    d = ca.DM.zeros(NDIST) if disturbance is None else disturbance
     w = ca.SX.sym("w", layout.size)
     xs = [w[layout.x_index(k).tolist()] for k in range(layout.horizon + 1)]
     us = [w[layout.u_index(k).tolist()] for k in range(layout.horizon)]
     ss = [w[layout.s_index(k).tolist()] for k in range(1, layout.horizon + 1)]
-    defects = ca.vertcat(*[xs[k + 1] - model.F(xs[k], us[k]) for k in range(layout.horizon)])
+    defects = ca.vertcat(*[xs[k + 1] - model.F(xs[k], us[k], d) for k in range(layout.horizon)])
     return Transcription(w=w, xs=xs, us=us, ss=ss, defects=defects, layout=layout)
 
 
@@ -330,7 +353,9 @@ class StepInputs:
     """The numbers of one control step, from which parameter values and gates are computed.
 
     The controller provides the values of the standard parameter names itself: ``tau_prev``
-    (3) the previous command, N, N, N m; ``target`` (3) the docking pose x, y m, psi rad;
+    (3) the previous command, N, N, N m; ``disturbance`` (5) the observer's estimate of the
+    world current (m/s) and body force bias (N, N, N m) that the prediction model uses (zeros
+    without an observer); ``target`` (3) the docking pose x, y m, psi rad;
     ``reward_coeffs`` / ``value_coeffs`` (n_y n_x) the fitted field coefficients,
     column-major; ``reward_centre`` / ``value_centre`` (2) the world position of the maps'
     grid centre, m; ``halfplanes`` (3 N n_discs n_boxes) the separating half-planes of the
@@ -431,6 +456,7 @@ def declare_parameters(
                     f"{par.size}"
                 )
     declared.setdefault("tau_prev", NU)  # stage 0's previous control, always available
+    declared.setdefault("disturbance", NDIST)  # the prediction model's, always available
     slices, offset = {}, 0
     for name, size in [("weights", len(terms)), *declared.items()]:
         slices[name] = slice(offset, offset + size)
@@ -532,7 +558,7 @@ def build_nlp(
 
     n_slack = sum(c.n_slack(context) for c in constraints)
     layout = ShootingLayout(context.horizon, n_slack)
-    tr = transcribe(model, layout)
+    tr = transcribe(model, layout, psyms["disturbance"])
 
     def stage_symbols(k: int) -> StageSymbols:
         u = tr.us[k] if k < context.horizon else None

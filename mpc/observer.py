@@ -1,5 +1,6 @@
 """Disturbance observer: an extended Kalman filter on the vessel model with a current and a
-force bias, the estimate an offset-free NMPC needs (issue 9; not wired into the NMPC yet).
+force bias, the estimate that makes the NMPC offset-free (:class:`mpc.controller.NmpcController`
+runs it when the variant's ``[observer]`` section is enabled and predicts with its estimate).
 
 States (11,): ``z = [x, y, psi, u, v, r, Vx, Vy, bX, bY, bN]``: the vessel state (m, rad,
 m/s, rad/s), a constant, irrotational current in the world frame (m/s) and a slowly varying
@@ -80,7 +81,6 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 
 import casadi as ca
 import numpy as np
@@ -88,58 +88,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from asv.errors import ConfigurationError
 from asv.vessel import CYBERSHIP_II, VesselParams, vessel_model, wrap_angle
+from mpc.config import ObserverConfig
+
+__all__ = ["NY", "NZ", "DisturbanceObserver", "ObserverConfig"]
 
 NZ = 11  # [eta (3), nu (3), current (2), bias (3)]
 NY = 6  # measured: the vessel state
-
-
-@dataclass(frozen=True)
-class ObserverConfig:
-    """Settings of :class:`DisturbanceObserver` (the future ``[observer]`` section of an NMPC
-    variant's TOML file); see the module docstring for the design."""
-
-    enabled: bool = True  # the NMPC uses the estimate (for when it is wired in)
-    bias_time_constant: float = 5.0  # s, T_b
-    current_time_constant: float = 10.0  # s, T_c
-    position_std: float = 0.02  # m, measurement noise the filter assumes
-    heading_std: float = math.radians(1.0)  # rad
-    velocity_std: float = 0.01  # m/s
-    yaw_rate_std: float = 0.01  # rad/s
-    eta_process_std: float = 1e-4  # m (rad) per step, model error of the pose
-    nu_process_std: float = 1e-4  # m/s (rad/s) per step, model error of the velocity
-    initial_current_std: float = 0.2  # m/s
-    initial_bias_std: tuple[float, float, float] = (1.0, 1.0, 0.5)  # N, N, N m
-    substeps: int = 2  # RK4 sub-steps of the prediction per period
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool):
-            raise ConfigurationError(
-                f"observer.enabled must be true or false, got {self.enabled!r}"
-            )
-        try:
-            initial = tuple(float(v) for v in self.initial_bias_std)
-        except (TypeError, ValueError):
-            initial = ()
-        if len(initial) != 3 or not all(math.isfinite(v) and v > 0 for v in initial):
-            raise ConfigurationError(
-                f"observer.initial_bias_std must be 3 numbers > 0, got {self.initial_bias_std!r}"
-            )
-        object.__setattr__(self, "initial_bias_std", initial)
-        for f in fields(self):
-            if f.name in ("enabled", "initial_bias_std", "substeps"):
-                continue
-            value = getattr(self, f.name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value <= 0:
-                raise ConfigurationError(f"observer.{f.name} must be a number > 0, got {value!r}")
-        if (
-            isinstance(self.substeps, bool)
-            or int(self.substeps) != self.substeps
-            or self.substeps < 1
-        ):
-            raise ConfigurationError(
-                f"observer.substeps must be an integer >= 1, got {self.substeps!r}"
-            )
 
 
 class DisturbanceObserver:
@@ -184,6 +138,8 @@ class DisturbanceObserver:
         self.H = np.hstack([np.eye(NY), np.zeros((NY, NZ - NY))])
         self.z = np.zeros(NZ)
         self.P = np.eye(NZ)
+        self.innovation = np.zeros(NY)
+        self.skipped = 0  # updates without a usable measurement or with a non-finite result
 
     # ------------------------------------------------------------------------- design
     def _measurement_std(self) -> NDArray[np.float64]:
@@ -215,6 +171,8 @@ class DisturbanceObserver:
         y = np.asarray(measured, dtype=float).reshape(NY)
         c = self.config
         self.z = np.concatenate([y, np.zeros(5)])
+        self.innovation = np.zeros(NY)
+        self.skipped = 0
         self.P = np.diag(
             np.concatenate(
                 [self._measurement_std() ** 2, np.full(2, c.initial_current_std**2)]
@@ -225,22 +183,35 @@ class DisturbanceObserver:
     def update(self, tau: ArrayLike, measured: ArrayLike) -> NDArray[np.float64]:
         """Predict over one period under ``tau`` (3,) (N, N, N m, the force over the period that
         just ended) and correct with the measured state (6,) at its end; returns the estimate
-        (11,) (a copy)."""
+        (11,) (a copy).
+
+        A measurement with a NaN or infinite entry is not used (the step is a prediction only),
+        and a step whose result is not finite (a state so far out that the model overflows)
+        leaves the estimate as it was; both count in :attr:`skipped`.
+        """
         tau = np.asarray(tau, dtype=float).reshape(3)
         y = np.asarray(measured, dtype=float).reshape(NY)
-        z_pred, A = self._predict(self.z, tau)
-        z_pred = np.asarray(z_pred, dtype=float).reshape(NZ)
-        A = np.asarray(A, dtype=float)
-        P = A @ self.P @ A.T + self.Q
-        innovation = y - self.H @ z_pred
-        innovation[2] = wrap_angle(float(innovation[2]))
-        S = self.H @ P @ self.H.T + self.R
-        K = np.linalg.solve(S, self.H @ P).T  # P H^T S^-1 (S and P symmetric)
-        self.z = z_pred + K @ innovation
-        self.z[2] = wrap_angle(float(self.z[2]))
-        I_KH = np.eye(NZ) - K @ self.H
-        self.P = I_KH @ P @ I_KH.T + K @ self.R @ K.T
-        self.innovation = innovation
+        with np.errstate(all="ignore"):  # an overflow is caught below, not warned about
+            z_pred, A = self._predict(self.z, tau)
+            z_pred = np.asarray(z_pred, dtype=float).reshape(NZ)
+            A = np.asarray(A, dtype=float)
+            P = A @ self.P @ A.T + self.Q
+            innovation = np.zeros(NY)
+            if np.all(np.isfinite(y)):
+                innovation = y - self.H @ z_pred
+                innovation[2] = wrap_angle(float(innovation[2]))
+                S = self.H @ P @ self.H.T + self.R
+                K = np.linalg.solve(S, self.H @ P).T  # P H^T S^-1 (S and P symmetric)
+                z_pred = z_pred + K @ innovation
+                I_KH = np.eye(NZ) - K @ self.H
+                P = I_KH @ P @ I_KH.T + K @ self.R @ K.T
+            else:
+                self.skipped += 1
+        if not (np.all(np.isfinite(z_pred)) and np.all(np.isfinite(P))):
+            self.skipped += 1
+            return self.z.copy()
+        z_pred[2] = wrap_angle(float(z_pred[2]))
+        self.z, self.P, self.innovation = z_pred, P, innovation
         return self.z.copy()
 
     @property
@@ -257,6 +228,18 @@ class DisturbanceObserver:
     def bias(self) -> NDArray[np.float64]:
         """Estimated body-frame force bias [bX N, bY N, bN N m] (3,)."""
         return self.z[8:11].copy()
+
+    def prediction_disturbance(self) -> NDArray[np.float64]:
+        """What the NMPC's prediction model is given (5,): ``[Vx, Vy, bX, bY, bN]``, the
+        current scaled down to ``config.max_current`` and the bias clipped to the thrust
+        limits (a larger bias could not be held against anyway; the bound keeps an outlier
+        measurement from handing the NLP an absurd disturbance)."""
+        current = self.current
+        speed = float(np.hypot(*current))
+        if speed > self.config.max_current:
+            current *= self.config.max_current / speed
+        tau_max = np.asarray(self.model.tau_max, dtype=float)
+        return np.concatenate([current, np.clip(self.bias, -tau_max, tau_max)])
 
     def disturbance_force(self) -> NDArray[np.float64]:
         """Body-frame force (3,) the estimated current and bias add at the estimated state:

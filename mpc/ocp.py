@@ -5,7 +5,7 @@ with ``u_{k-1}``, so its Hessian is not block-diagonal by stage, and structure-e
 solvers (HPIPM, fatrop: Riccati recursions over the stages) cannot take it. Here the force
 of the previous interval is part of the state,
 
-    z_k = [x_k (6), tau_{k-1} (3)],   z_{k+1} = [F(x_k, u_k), u_k],
+    z_k = [x_k (6), tau_{k-1} (3)],   z_{k+1} = [F(x_k, u_k, d), u_k],
 
 so every cost term and constraint of stage k sees only ``(z_k, u_k)``, and the problem is a
 standard OCP. ``tau_{-1}`` (the previous command) is fixed by the bounds of ``z_0``, as the
@@ -184,7 +184,7 @@ def build_ocp(
     for k in range(n + 1):
         st = stage_symbols(k)
         if not st.terminal:
-            gap = ca.vertcat(model.F(st.x, st.u), st.u) - zs[k + 1]
+            gap = ca.vertcat(model.F(st.x, st.u, psyms["disturbance"]), st.u) - zs[k + 1]
             add("defect", k, gap, np.zeros(NZ), np.zeros(NZ))
         for c in constraints:
             expr = c.stage(st, None)

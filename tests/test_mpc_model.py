@@ -159,7 +159,9 @@ def test_nlp_objective_is_weighted_sum_with_dt():
     us = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 2.0]])
     xs = model.rollout(np.array([0.5, 0, 0, 0, 0, 0]), us)
     w = nlp.layout.pack(xs, us)
-    p = nlp.params.pack({"weights": [2.0, 3.0], "tau_prev": np.zeros(3)})
+    p = nlp.params.pack(
+        {"weights": [2.0, 3.0], "tau_prev": np.zeros(3), "disturbance": np.zeros(5)}
+    )
     one = 0.2 * (1 + 1 + 4) + xs[-1, 0] ** 2
     f = float(ca.Function("f", [nlp.w, nlp.p], [nlp.f])(w, p))
     assert f == pytest.approx(5.0 * one, rel=1e-12)

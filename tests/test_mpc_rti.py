@@ -57,6 +57,7 @@ def parameters(nlp, ctx: BuildContext, tau_prev: np.ndarray) -> np.ndarray:
         "weights": RNG.uniform(0.2, 2.0, len(nlp.term_keys)),
         "target": np.array([3.0, -1.0, 0.4]),
         "tau_prev": tau_prev,
+        "disturbance": np.zeros(5),
         "halfplanes": planes.reshape(-1),
     }
     return nlp.params.pack({k: v for k, v in values.items() if k in nlp.params.slices})
@@ -134,14 +135,15 @@ def test_augmented_layout_packs_shifts_and_refuses_slacks():
 
 
 class LinearModel:
-    """x+ = A x + B tau: a linear prediction model (only ``F`` is used by build_ocp)."""
+    """x+ = A x + B tau: a linear prediction model (only ``F`` is used by build_ocp; it takes
+    the disturbance parameter and ignores it)."""
 
     def __init__(self) -> None:
-        x, tau = ca.SX.sym("x", NX), ca.SX.sym("tau", NU)
+        x, tau, d = ca.SX.sym("x", NX), ca.SX.sym("tau", NU), ca.SX.sym("d", 5)
         a = np.eye(NX) + 0.2 * np.diag(np.ones(3), 3) - 0.05 * np.diag([0, 0, 0, 1, 1, 1])
         b = np.zeros((NX, NU))
         b[3:, :] = 0.2 * np.diag([1 / 25.0, 1 / 33.0, 1 / 2.8])
-        self.F = ca.Function("F", [x, tau], [ca.mtimes(a, x) + ca.mtimes(b, tau)])
+        self.F = ca.Function("F", [x, tau, d], [ca.mtimes(a, x) + ca.mtimes(b, tau)])
 
 
 def linear_quadratic_problem():
@@ -158,7 +160,11 @@ def linear_quadratic_problem():
     }
     ocp = build_ocp(LinearModel(), ctx, terms, [RateLimits((3.0, 3.0, 3.0))])
     p = ocp.params.pack(
-        {"weights": np.array([0.05, 0.5, 1.0]), "tau_prev": np.array([1.5, -1.0, 0.5])}
+        {
+            "weights": np.array([0.05, 0.5, 1.0]),
+            "tau_prev": np.array([1.5, -1.0, 0.5]),
+            "disturbance": np.zeros(5),
+        }
     )
     lay = ocp.layout
     lbx, ubx = np.full(lay.size, -np.inf), np.full(lay.size, np.inf)
