@@ -17,8 +17,8 @@ smoothly as the vessel comes near; the gate is constant over one solve, so the N
 Terms are registered by name in :data:`TERMS`; :func:`build_term` makes one from a name and
 options (unknown names or options raise :class:`~asv.errors.ConfigurationError`).
 
-Names (see each class): ``learned_reward``, ``soft_value``, ``goal_pose``, ``effort``,
-``smoothness``, ``clearance``, ``heading_alignment``, ``velocity``.
+Names (see each class): ``learned_reward``, ``soft_value``, ``goal_pose``, ``cost_to_go``,
+``effort``, ``smoothness``, ``clearance``, ``heading_alignment``, ``velocity``.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ __all__ = [
     "TERMS",
     "Clearance",
     "CostTerm",
+    "CostToGo",
     "Effort",
     "GoalPose",
     "HeadingAlignment",
@@ -267,6 +268,71 @@ class GoalPose(CostTerm):
 
 
 @dataclass(frozen=True)
+class CostToGo(CostTerm):
+    """Pull along the shortest free-water path to the target, everywhere (no local minimum).
+
+    ``l = pseudo_huber(|p - w|; delta)``, ``w`` a waypoint on the shortest path from the
+    vessel's current position to the target (:meth:`mpc.cost_to_go.GeodesicMap.waypoint`:
+    at most ``lookahead`` m of path ahead, its chord from the vessel in free water; the
+    target itself at the end), fixed over one solve. Plus the path length from ``w`` on, a
+    constant of the solve, this is the distance to go, whose only stationary point is the
+    target: at rest anywhere else the waypoint lies in a direction the vessel can move, so
+    the cost always pulls (``goal_pose``'s straight distance pulls into the pier from the
+    bay beside the goal). Stage and terminal (times ``terminal_factor``).
+
+    Parameters: ``waypoint`` (2), computed in :meth:`values` from the measured position; the
+    distance map is built once per scenario (lattice ``resolution``, cells with at least
+    ``inflate`` m clearance).
+    """
+
+    name: ClassVar[str] = "cost_to_go"
+    delta: float = 0.5  # m
+    lookahead: float = 1.5  # m of path
+    terminal_factor: float = 2.0
+    resolution: float = 0.1  # m
+    inflate: float = 0.3  # m
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _finite("cost_to_go.delta", self.delta, 0.0, strict=True)
+        _finite("cost_to_go.lookahead", self.lookahead, 0.0, strict=True)
+        _finite("cost_to_go.terminal_factor", self.terminal_factor)
+        _finite("cost_to_go.resolution", self.resolution, 0.0, strict=True)
+        _finite("cost_to_go.inflate", self.inflate, 0.0, strict=True)
+
+    def parameters(self, context: BuildContext) -> tuple[Param, ...]:
+        return (Param("waypoint", 2),)
+
+    def _cost(self, s: StageSymbols) -> Any:
+        w = s.params["waypoint"]
+        return _pseudo_huber((s.x[0] - w[0]) ** 2 + (s.x[1] - w[1]) ** 2, self.delta)
+
+    def stage(self, s: StageSymbols) -> Any:
+        return self._cost(s)
+
+    def terminal(self, s: StageSymbols) -> Any:
+        return self.terminal_factor * self._cost(s) if self.terminal_factor else None
+
+    def geodesic_map(self, scenario: Any) -> Any:
+        """The distance map of ``scenario`` (built on first use, one scenario kept)."""
+        from mpc.cost_to_go import GeodesicMap  # noqa: PLC0415 - scipy and the planner
+
+        cached = _GEODESIC_CACHE.get(self)
+        if cached is None or cached.scenario is not scenario:
+            cached = GeodesicMap(scenario, self.resolution, self.inflate)
+            _GEODESIC_CACHE[self] = cached
+        return cached
+
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        x, y = float(inputs.state[0]), float(inputs.state[1])
+        return {"waypoint": self.geodesic_map(inputs.scenario).waypoint(x, y, self.lookahead)}
+
+
+#: The distance map of the scenario each cost_to_go term last saw (a frozen term cannot hold it).
+_GEODESIC_CACHE: dict[CostToGo, Any] = {}
+
+
+@dataclass(frozen=True)
 class HeadingAlignment(CostTerm):
     """Bow towards the goal while travelling, along the bay axis on the final approach.
 
@@ -423,6 +489,7 @@ TERMS: dict[str, type[CostTerm]] = {
         LearnedReward,
         SoftValueTerminal,
         GoalPose,
+        CostToGo,
         HeadingAlignment,
         Velocity,
         Effort,

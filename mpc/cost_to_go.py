@@ -1,0 +1,176 @@
+"""The shortest free-water distance to the docking target, and a waypoint on that path.
+
+Why: a cost that pulls the vessel straight at the target (``goal_pose``'s distance) has a local
+minimum wherever a pier or a moored hull stands between the two: in the bay next to the goal the
+straight pull points into the pier, the collision constraint holds the vessel, and it sits still
+(``mpc-handcrafted`` stopped 2.43 m from the target, bow in, in the free bay beside the goal, for
+the rest of the episode). The distance along the shortest path through free water has no such
+point: every free position but the target has a neighbour closer to the target along it.
+
+:class:`GeodesicMap` computes that distance once per scenario (Dijkstra on an 8-connected
+lattice of the basin, :func:`scipy.sparse.csgraph.dijkstra`, from the target), over the cells
+whose clearance (:class:`asv.planner.ClearanceField`) is at least ``inflate``, and keeps the
+shortest-path tree. :meth:`GeodesicMap.waypoint` walks that tree from the vessel's position and
+returns the farthest point within ``lookahead`` (path length) whose straight chord from the
+vessel stays in free water; the ``cost_to_go`` term (:mod:`mpc.costs`) pulls towards it. At
+rest anywhere but at the target that waypoint is a different point in free water in a
+direction the vessel can move, so the pull never vanishes and never points into an obstacle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from asv.errors import ConfigurationError
+from asv.harbour import Scenario
+from asv.planner import ClearanceField
+
+__all__ = ["GeodesicMap"]
+
+# 8-connected moves (row, column) and their lengths in cells; each undirected edge once.
+_MOVES = ((0, 1, 1.0), (1, 0, 1.0), (1, 1, math.sqrt(2.0)), (1, -1, math.sqrt(2.0)))
+
+
+class GeodesicMap:
+    """Shortest-path distance (m) to a scenario's target through free water.
+
+    Parameters
+    ----------
+    scenario : asv.harbour.Scenario
+        Obstacles, basin and target.
+    resolution : float
+        Lattice spacing, m (> 0).
+    inflate : float
+        Least clearance of a free cell, m (> 0): about the vessel's half beam plus a margin, so
+        that a path between piers is one the vessel fits through.
+
+    Attributes
+    ----------
+    distance : ndarray (H, W)
+        Path length from each lattice point to the target, m; inf where not free or not
+        connected to the target.
+    """
+
+    def __init__(self, scenario: Scenario, resolution: float = 0.1, inflate: float = 0.3) -> None:
+        for name, value in (("resolution", resolution), ("inflate", inflate)):
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigurationError(f"GeodesicMap {name} must be > 0 m, got {value!r}")
+        self.scenario = scenario
+        self.resolution = float(resolution)
+        self.inflate = float(inflate)
+        field = ClearanceField(scenario, self.resolution)
+        self.x0, self.y0 = field.x0, field.y0
+        self.clearance = field.values
+        n_rows, n_cols = self.clearance.shape
+        tx, ty = scenario.target[0], scenario.target[1]
+        self.target = np.array([tx, ty], dtype=float)
+        target_cell = self._cell(tx, ty)
+        free = self.clearance >= self.inflate
+        free[target_cell] = True  # the bay centre: always free in a real scenario
+        self.free = free
+        index = np.arange(n_rows * n_cols).reshape(n_rows, n_cols)
+        rows, cols, lengths = [], [], []
+        for di, dj, length in _MOVES:
+            a = (slice(0, n_rows - di), slice(max(0, -dj), n_cols - max(0, dj)))
+            b = (slice(di, n_rows), slice(max(0, dj), n_cols - max(0, -dj)))
+            ok = free[a] & free[b]
+            if di and dj:  # no corner cutting: both cells beside a diagonal move free too
+                ok &= free[a[0], b[1]] & free[b[0], a[1]]
+            rows.append(index[a][ok])
+            cols.append(index[b][ok])
+            lengths.append(np.full(int(ok.sum()), length * self.resolution))
+        n = n_rows * n_cols
+        graph = coo_matrix(
+            (np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+        ).tocsr()
+        dist, pred = dijkstra(
+            graph, directed=False, indices=int(index[target_cell]), return_predecessors=True
+        )
+        self.distance = dist.reshape(n_rows, n_cols)
+        self._pred = pred
+        self._n_cols = n_cols
+        self._target_index = int(index[target_cell])
+
+    # -------------------------------------------------------------------------- lattice
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        n_rows, n_cols = self.clearance.shape
+        i = int(round((y - self.y0) / self.resolution))
+        j = int(round((x - self.x0) / self.resolution))
+        return min(max(i, 0), n_rows - 1), min(max(j, 0), n_cols - 1)
+
+    def _point(self, index: int) -> np.ndarray:
+        i, j = divmod(index, self._n_cols)
+        return np.array([self.x0 + j * self.resolution, self.y0 + i * self.resolution])
+
+    def _clearance_at(self, x: float, y: float) -> float:
+        return float(self.clearance[self._cell(x, y)])
+
+    def _start(self, x: float, y: float) -> int | None:
+        """The lattice point the path starts from: the vessel's own, or, when that is not
+        connected (too close to an obstacle), the connected one within 1 m that minimises
+        straight distance plus path length."""
+        i, j = self._cell(x, y)
+        if math.isfinite(self.distance[i, j]):
+            return i * self._n_cols + j
+        r = int(math.ceil(1.0 / self.resolution))
+        n_rows, n_cols = self.distance.shape
+        i0, i1, j0, j1 = (
+            max(0, i - r),
+            min(n_rows, i + r + 1),
+            max(0, j - r),
+            min(n_cols, j + r + 1),
+        )
+        block = self.distance[i0:i1, j0:j1]
+        ii, jj = np.mgrid[i0:i1, j0:j1]
+        px, py = self.x0 + jj * self.resolution, self.y0 + ii * self.resolution
+        total = block + np.hypot(px - x, py - y)
+        if not np.isfinite(total).any():
+            return None
+        k = np.unravel_index(int(np.argmin(total)), total.shape)
+        return int(ii[k]) * self._n_cols + int(jj[k])
+
+    def _chord_free(self, a: np.ndarray, b: np.ndarray, floor: float) -> bool:
+        """Every point of the segment a-b (sampled at half a cell) keeps ``floor`` clearance."""
+        n = max(2, int(math.ceil(np.hypot(*(b - a)) / (0.5 * self.resolution))) + 1)
+        for s in np.linspace(0.0, 1.0, n):
+            p = a + s * (b - a)
+            if self._clearance_at(p[0], p[1]) < floor:
+                return False
+        return True
+
+    # ------------------------------------------------------------------------------ use
+    def distance_at(self, x: float, y: float) -> float:
+        """Path length (m) from the lattice point nearest (x, y); inf if not connected."""
+        return float(self.distance[self._cell(x, y)])
+
+    def waypoint(self, x: float, y: float, lookahead: float) -> np.ndarray:
+        """The point (2,) the vessel at (x, y) should head for, m.
+
+        The farthest point on the shortest path to the target within ``lookahead`` m of path
+        length whose straight chord from (x, y) keeps the clearance the vessel has (at most
+        ``inflate``); the target itself once it is that near. A position from which no
+        connected point lies within 1 m gives the target (the straight pull, as before).
+        """
+        p = np.array([x, y], dtype=float)
+        if not np.all(np.isfinite(p)):
+            return self.target.copy()
+        start = self._start(x, y)
+        if start is None or start == self._target_index:
+            return self.target.copy()
+        floor = min(self.inflate, self._clearance_at(x, y)) - 0.5 * self.resolution
+        best = self._point(start)
+        node, travelled, last = start, 0.0, self._point(start)
+        while node != self._target_index and travelled <= lookahead:
+            node = int(self._pred[node])
+            point = self.target if node == self._target_index else self._point(node)
+            travelled += float(np.hypot(*(point - last)))
+            last = point
+            if travelled > lookahead:
+                break
+            if self._chord_free(p, point, floor):
+                best = point
+        return np.array(best, dtype=float)
