@@ -57,7 +57,9 @@ def parameters(nlp, ctx: BuildContext, tau_prev: np.ndarray) -> np.ndarray:
         "weights": RNG.uniform(0.2, 2.0, len(nlp.term_keys)),
         "target": np.array([3.0, -1.0, 0.4]),
         "tau_prev": tau_prev,
-        "disturbance": np.zeros(5),
+        # A current and a force bias: both transcriptions must predict with them.
+        "disturbance": np.array([0.06, -0.04, 0.2, -0.1, 0.03]),
+        "waypoint": np.array([2.0, -0.5]),
         "halfplanes": planes.reshape(-1),
     }
     return nlp.params.pack({k: v for k, v in values.items() if k in nlp.params.slices})
