@@ -136,11 +136,12 @@ class GeodesicMap:
     def _chord_free(self, a: np.ndarray, b: np.ndarray, floor: float) -> bool:
         """Every point of the segment a-b (sampled at half a cell) keeps ``floor`` clearance."""
         n = max(2, int(math.ceil(np.hypot(*(b - a)) / (0.5 * self.resolution))) + 1)
-        for s in np.linspace(0.0, 1.0, n):
-            p = a + s * (b - a)
-            if self._clearance_at(p[0], p[1]) < floor:
-                return False
-        return True
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        pts = a + s * (b - a)
+        n_rows, n_cols = self.clearance.shape
+        i = np.clip(np.rint((pts[:, 1] - self.y0) / self.resolution).astype(int), 0, n_rows - 1)
+        j = np.clip(np.rint((pts[:, 0] - self.x0) / self.resolution).astype(int), 0, n_cols - 1)
+        return bool(np.all(self.clearance[i, j] >= floor))
 
     # ------------------------------------------------------------------------------ use
     def distance_at(self, x: float, y: float) -> float:
@@ -162,15 +163,18 @@ class GeodesicMap:
         if start is None or start == self._target_index:
             return self.target.copy()
         floor = min(self.inflate, self._clearance_at(x, y)) - 0.5 * self.resolution
-        best = self._point(start)
+        # The path ahead within the lookahead, then the farthest point of it in plain sight.
         node, travelled, last = start, 0.0, self._point(start)
-        while node != self._target_index and travelled <= lookahead:
+        ahead = [last]
+        while node != self._target_index:
             node = int(self._pred[node])
             point = self.target if node == self._target_index else self._point(node)
             travelled += float(np.hypot(*(point - last)))
-            last = point
             if travelled > lookahead:
                 break
+            ahead.append(point)
+            last = point
+        for point in reversed(ahead):
             if self._chord_free(p, point, floor):
-                best = point
-        return np.array(best, dtype=float)
+                return np.array(point, dtype=float)
+        return np.array(ahead[0], dtype=float)
