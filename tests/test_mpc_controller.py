@@ -24,7 +24,14 @@ from irl import mdp
 from irl.features import GridSpec
 from irl.model import HandcraftedRewardModel
 from mpc import controller as controller_module
-from mpc.config import ConstraintConfig, ControllerSpec, MpcConfig, SolverConfig, TermSpec
+from mpc.config import (
+    ConstraintConfig,
+    ControllerSpec,
+    MpcConfig,
+    ObserverConfig,
+    SolverConfig,
+    TermSpec,
+)
 from mpc.constraints import ConstraintTerm, hull_discs
 from mpc.controller import (
     FALLBACK_BRAKE,
@@ -93,11 +100,14 @@ def corner_state(scenario) -> np.ndarray:
 
 def goal_only_spec(collision: str = "soft") -> ControllerSpec:
     """Pull to the target and nothing else (no clearance term): only the collision rows keep
-    the plan off the pier."""
+    the plan off the pier. No observer: these tests hand the controller one state again and
+    again, which a filter would explain as a force holding the vessel there."""
     terms = (TermSpec("goal_pose", 10.0, (("heading_weight", 0.0),)), TermSpec("effort", 0.05))
-    return ControllerSpec(
-        "goal-only", terms, mpc=MpcConfig(constraints=ConstraintConfig(collision=collision))
+    mpc = MpcConfig(
+        constraints=ConstraintConfig(collision=collision),
+        observer=ObserverConfig(enabled=False),
     )
+    return ControllerSpec("goal-only", terms, mpc=mpc)
 
 
 # --------------------------------------------------------------------- the plan, not the clip

@@ -188,6 +188,7 @@ def test_registry_and_errors():
     assert set(TERMS) == {
         "learned_reward",
         "soft_value",
+        "cost_to_go",
         "goal_pose",
         "heading_alignment",
         "velocity",
