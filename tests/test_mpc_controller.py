@@ -340,13 +340,16 @@ def test_ctrl_c_during_a_solve_raises_keyboard_interrupt(scenario, handler, expe
     before = signal.getsignal(signal.SIGINT)
     timer = threading.Timer(0.5, signal.pthread_kill, (threading.get_ident(), signal.SIGINT))
     start = time.perf_counter()
+    # Python's own handler when the test brings none, also where the run was started with
+    # SIGINT ignored (a background job): there the solve would otherwise run on for 10^6
+    # iterations.
+    installed = handler or signal.default_int_handler
     try:
-        if handler is not None:
-            signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGINT, installed)
         with pytest.raises(expected, match=match):
             timer.start()
             ctl.act(0.0, state)
-        assert signal.getsignal(signal.SIGINT) is (handler or before)  # restored after the solve
+        assert signal.getsignal(signal.SIGINT) is installed  # restored after the solve
     finally:
         timer.cancel()
         timer.join()
