@@ -27,6 +27,29 @@ def register(sub) -> None:
         "--variant", default="two-stage", help="two-stage, env-only, one-stage or linear"
     )
     tr.add_argument("--epochs", type=positive_int, default=None, help="default: TrainConfig's")
+    tr.add_argument(
+        "--demos",
+        type=positive_int,
+        default=None,
+        help="train on the first N training demonstrations only (default: all)",
+    )
+    tr.add_argument(
+        "--kinematic-frame",
+        default="world",
+        help="velocity channels as the network sees them: world, goal or speed",
+    )
+    tr.add_argument(
+        "--rotate-velocity-p",
+        type=_probability,
+        default=0.0,
+        help="probability that a training sample's velocity is rotated by a random angle",
+    )
+    tr.add_argument(
+        "--drop-kinematics-p",
+        type=_probability,
+        default=0.0,
+        help="probability that a training sample's velocity and yaw rate are set to zero",
+    )
     tr.add_argument("--seed", type=seed_arg, default=0)
     tr.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     tr.add_argument("--json", help="write the training summary here")
@@ -84,10 +107,14 @@ def _train(args: argparse.Namespace) -> int:
         network=dataclasses.replace(base.network, variant=args.variant),
         epochs=base.epochs if args.epochs is None else args.epochs,
         seed=args.seed,
+        kinematic_frame=args.kinematic_frame,
+        rotate_velocity_p=args.rotate_velocity_p,
+        drop_kinematics_p=args.drop_kinematics_p,
     )
     manifest = load_manifest(args.data)
     t0 = time.perf_counter()
-    samples = samples_from_demos(load(args.data, "train"), config.grid, config.samples)
+    demos = load(args.data, "train")
+    samples = samples_from_demos(demos[: args.demos], config.grid, config.samples)
     fit, val = split_by_demo(samples, config.val_fraction, config.seed)
     feature_s = time.perf_counter() - t0
     model, info = train(fit, val, config, progress=not args.no_progress)
@@ -97,8 +124,7 @@ def _train(args: argparse.Namespace) -> int:
             "dataset_seed": manifest["seed"],
             "feature_seconds": feature_s,
             "total_seconds": time.perf_counter() - t0,
-            "command": f"asvdock train --data DATA --out {args.out} --variant {args.variant}"
-            f" --seed {args.seed}" + ("" if args.epochs is None else f" --epochs {args.epochs}"),
+            "command": _train_command(args),
         }
     )
     model.info = info
@@ -112,6 +138,35 @@ def _train(args: argparse.Namespace) -> int:
         args.json, {k: v for k, v in info.items() if k != "history"} | {"history": info["history"]}
     )
     return 0
+
+
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a probability in [0, 1], got {text!r}"
+        ) from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}")
+    return value
+
+
+def _train_command(args: argparse.Namespace) -> str:
+    """The command line that reproduces a training run, defaults left out."""
+    parts = [f"asvdock train --data DATA --out {args.out} --variant {args.variant}"]
+    parts.append(f"--seed {args.seed}")
+    if args.epochs is not None:
+        parts.append(f"--epochs {args.epochs}")
+    if args.demos is not None:
+        parts.append(f"--demos {args.demos}")
+    if args.kinematic_frame != "world":
+        parts.append(f"--kinematic-frame {args.kinematic_frame}")
+    if args.rotate_velocity_p:
+        parts.append(f"--rotate-velocity-p {args.rotate_velocity_p:g}")
+    if args.drop_kinematics_p:
+        parts.append(f"--drop-kinematics-p {args.drop_kinematics_p:g}")
+    return " ".join(parts)
 
 
 def _parse_baselines(text: str) -> dict[str, str]:
@@ -130,6 +185,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import torch
 
     from asv.dataset import load
+    from irl.counterfactual import evaluate_counterfactual
     from irl.model import load_model
     from irl.samples import samples_from_demos
     from irl.train import EvalConfig, TrainConfig, evaluate_model, split_by_demo, tune_handcrafted
@@ -150,12 +206,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     table = {}
     for name, model in models.items():
         table[name] = evaluate_model(model, test, EvalConfig(rollouts=args.rollouts))
+        table[name]["counterfactual"] = evaluate_counterfactual(model, test)
     print(f"{'model':24s} {'NLL/step':>9s} {'Hausdorff m':>12s} {'mod. Hausdorff m':>17s}")
     for name, row in table.items():
         print(
             f"{name:24s} {row['nll_per_step']:9.4f} {row['hausdorff_m']:12.3f} "
             f"{row['modified_hausdorff_m']:17.3f}"
         )
+    print(_counterfactual_table(table))
     write_json(
         args.json,
         {
@@ -167,6 +225,26 @@ def _evaluate(args: argparse.Namespace) -> int:
         },
     )
     return 0
+
+
+def _counterfactual_table(table: dict) -> str:
+    """The counterfactual turns as text: median / 90th percentile (deg) per velocity rotation."""
+    first = next(iter(table.values()))["counterfactual"]
+    rotations = list(first["rotations"])
+    lines = [
+        f"counterfactual turn from the expert's direction, median / p90 deg, on "
+        f"{first['n_samples']} test states under way (velocity rotated by):",
+        f"{'model':24s} " + " ".join(f"{r + ' deg':>13s}" for r in rotations),
+    ]
+    for name, row in table.items():
+        cells = row["counterfactual"]["rotations"]
+        lines.append(
+            f"{name:24s} "
+            + " ".join(
+                f"{cells[r]['median_deg']:6.1f}/{cells[r]['p90_deg']:6.1f}" for r in rotations
+            )
+        )
+    return "\n".join(lines)
 
 
 def _figure(args: argparse.Namespace) -> int:

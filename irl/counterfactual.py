@@ -20,7 +20,11 @@ Definitions (all directions in the grid's world-aligned frame, x = column, y = r
 * **Expert direction**: from the sample's first chain cell to the first cell of its
   demonstration chain whose path length along the chain reaches ``lookahead_m`` (or the chain's
   last cell when it is shorter). Samples whose expert displacement is under ``min_expert_m``
-  (docked, or about to stop) have no direction and are left out (counted).
+  (docked, or about to stop) have no direction and are left out (counted), and so are samples
+  whose speed is under ``min_speed`` (m/s, default 0.1): rotating a velocity of nearly zero
+  tests nothing, and more than half of the demonstration states are that slow (median speed
+  0.07 m/s on the paper family's test split: at the spawn, braking, in the bay), which would
+  hide the effect in the median.
 * **Turn**: the unsigned angle between the two, in degrees, ``[0, 180]``; 90 (no information)
   where the policy does not move on average.
 * **Rotation**: the world-frame velocity ``(vx, vy)`` (feature channels 4 and 5) rotated
@@ -37,11 +41,22 @@ import numpy as np
 import torch
 
 from asv.errors import ConfigurationError
+from irl.features import rotate_velocity
 from irl.mdp import expected_svf, pad_paths, soft_value_iteration
 from irl.samples import SampleSet
 
 #: Feature channels of the world-frame velocity (vx, vy), as made by irl.features.feature_maps.
 VX, VY = 4, 5
+__all__ = [
+    "CounterfactualConfig",
+    "rotate_velocity",
+    "expert_directions",
+    "ascent_directions",
+    "turn_angles",
+    "counterfactual_turns",
+    "summarise_turns",
+    "evaluate_counterfactual",
+]
 
 
 @dataclass(frozen=True)
@@ -52,6 +67,7 @@ class CounterfactualConfig:
     moves: int = 10  # policy moves averaged for the ascent direction (about 1 m)
     lookahead_m: float = 1.0  # path length ahead that gives the expert's direction
     min_expert_m: float = 0.3  # samples whose expert moves less than this are left out
+    min_speed: float = 0.1  # m/s; slower samples are left out (a rotation changes little)
     batch_size: int = 64
 
     def __post_init__(self) -> None:
@@ -64,29 +80,8 @@ class CounterfactualConfig:
                 f"need lookahead_m > 0 and 0 <= min_expert_m <= lookahead_m, got "
                 f"{self.lookahead_m}, {self.min_expert_m}"
             )
-
-
-def rotate_velocity(features: np.ndarray, angle_rad: float | np.ndarray) -> np.ndarray:
-    """Raw features (N, C, H, W) with the velocity (vx, vy) rotated counter-clockwise.
-
-    Parameters
-    ----------
-    features : (N, C, H, W) array, raw (not normalised) feature stacks
-    angle_rad : float or (N,) array
-        Rotation of each sample's velocity, rad, counter-clockwise (x towards y).
-
-    Returns
-    -------
-    A new float32 array; the other channels are unchanged.
-    """
-    out = np.array(features, dtype=np.float32, copy=True)
-    angle = np.broadcast_to(np.asarray(angle_rad, dtype=np.float64), (len(out),))
-    c = np.cos(angle).astype(np.float32)[:, None, None]
-    s = np.sin(angle).astype(np.float32)[:, None, None]
-    vx, vy = out[:, VX].copy(), out[:, VY].copy()
-    out[:, VX] = c * vx - s * vy
-    out[:, VY] = s * vx + c * vy
-    return out
+        if not (math.isfinite(self.min_speed) and self.min_speed >= 0):
+            raise ConfigurationError(f"min_speed must be >= 0 m/s, got {self.min_speed!r}")
 
 
 def cells_to_xy(cells: np.ndarray, resolution: float) -> np.ndarray:
@@ -155,12 +150,16 @@ def counterfactual_turns(
 
     Returns
     -------
-    {rotation_deg: (M,) array}, M the samples whose expert moves at least ``min_expert_m``.
+    {rotation_deg: (M,) array}, M the samples whose expert moves at least ``min_expert_m`` and
+    whose speed is at least ``min_speed``.
     """
     config = config or CounterfactualConfig()
     res = model.grid.resolution
     expert = expert_directions(samples.paths, res, config.lookahead_m)
-    keep = np.flatnonzero(np.linalg.norm(expert, axis=1) >= config.min_expert_m)
+    # The velocity channels are uniform over the grid: one cell gives the vessel's velocity.
+    speed = np.hypot(samples.features[:, VX, 0, 0], samples.features[:, VY, 0, 0])
+    moving = np.linalg.norm(expert, axis=1) >= config.min_expert_m
+    keep = np.flatnonzero(moving & (speed >= config.min_speed))
     turns: dict[float, list[np.ndarray]] = {float(a): [] for a in config.rotations_deg}
     for start in range(0, len(keep), config.batch_size):
         idx = keep[start : start + config.batch_size]

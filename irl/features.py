@@ -23,7 +23,9 @@ Channels, environment first (what :mod:`irl.network` expects):
 7-8. position encoding: (x - c) / c and (y - c) / c of the cell index, in [-1, 1].
 
 Normalisation statistics (per-channel mean and std) come from the training split and travel
-with the model (:class:`FeatureNormaliser`).
+with the model (:class:`FeatureNormaliser`). A model may see the velocity in another frame
+(:func:`encode_kinematics`, applied by the model before normalising); the feature stacks always
+hold the world frame.
 """
 
 from __future__ import annotations
@@ -289,3 +291,98 @@ class FeatureNormaliser:
         mean = np.asarray(self.mean, dtype=np.float32)[:, None, None]
         std = np.asarray(self.std, dtype=np.float32)[:, None, None]
         return ((np.asarray(features, dtype=np.float32) - mean) / std).astype(np.float32)
+
+
+#: How the velocity channels are presented to a network (``encode_kinematics``):
+#: ``world`` (the raw world-frame vx, vy), ``goal`` (along and across the direction to the
+#: docking target) or ``speed`` (the speed alone, vy channel zero: blind to the direction).
+KINEMATIC_FRAMES = ("world", "goal", "speed")
+
+
+def goal_directions(features: np.ndarray, grid: GridSpec) -> np.ndarray:
+    """Unit vectors (N, 2) (x, y) from the vessel towards the docking target.
+
+    Recovered from the goal proximity channel (``exp(-d / goal_scale)``): the distance ``d`` is
+    differentiated across the grid's centre (central differences over the 2 x 2 cells around the
+    vessel), and ``-grad d`` points at the target. Where the target is within a cell of the
+    vessel the gradient is meaningless; (1, 0) is returned when it vanishes.
+
+    Parameters
+    ----------
+    features : (N, C, H, W) raw feature stacks
+    grid : GridSpec
+
+    Returns
+    -------
+    (N, 2) float64 array of unit vectors.
+    """
+    prox = np.asarray(features, dtype=np.float64)[:, 1]
+    d = -grid.goal_scale * np.log(np.clip(prox, 1e-300, None))
+    c = grid.size // 2
+    block = d[:, c - 1 : c + 1, c - 1 : c + 1]  # rows c-1, c (y) and columns c-1, c (x)
+    gx = (block[:, :, 1] - block[:, :, 0]).mean(axis=1)
+    gy = (block[:, 1, :] - block[:, 0, :]).mean(axis=1)
+    g = -np.stack([gx, gy], axis=1)
+    norm = np.linalg.norm(g, axis=1, keepdims=True)
+    return np.where(norm > 1e-9, g / np.where(norm > 1e-9, norm, 1.0), [[1.0, 0.0]])
+
+
+def check_kinematic_frame(frame: str) -> str:
+    """``frame`` if it is one of :data:`KINEMATIC_FRAMES`, else a ConfigurationError."""
+    if frame not in KINEMATIC_FRAMES:
+        raise ConfigurationError(
+            f"unknown kinematic frame {frame!r}; known frames: {', '.join(KINEMATIC_FRAMES)}"
+        )
+    return frame
+
+
+def rotate_velocity(features: np.ndarray, angle_rad: float | np.ndarray) -> np.ndarray:
+    """Raw features (N, C, H, W) with the world velocity (vx, vy) rotated counter-clockwise.
+
+    Parameters
+    ----------
+    features : (N, C, H, W) array, raw (not normalised, world frame) feature stacks
+    angle_rad : float or (N,) array
+        Rotation of each sample's velocity, rad, counter-clockwise (x towards y).
+
+    Returns
+    -------
+    A new float32 array; the other channels (the yaw rate included) are unchanged.
+    """
+    out = np.array(features, dtype=np.float32, copy=True)
+    angle = np.broadcast_to(np.asarray(angle_rad, dtype=np.float64), (len(out),))
+    c = np.cos(angle).astype(np.float32)[:, None, None]
+    s = np.sin(angle).astype(np.float32)[:, None, None]
+    vx, vy = out[:, 4].copy(), out[:, 5].copy()
+    out[:, 4] = c * vx - s * vy
+    out[:, 5] = s * vx + c * vy
+    return out
+
+
+def encode_kinematics(features: np.ndarray, grid: GridSpec, frame: str) -> np.ndarray:
+    """Raw features (N, C, H, W) with the velocity channels (4, 5) in ``frame``.
+
+    ``world`` returns the input unchanged; ``goal`` puts the velocity's component towards the
+    docking target in channel 4 and its component to the left of that direction in channel 5;
+    ``speed`` puts the speed in channel 4 and 0 in channel 5. The yaw rate (6) is kept. The
+    feature stacks themselves (and the datasets) always hold the world frame, so one
+    counterfactual rotation of (vx, vy) means the same for every encoding.
+
+    Returns
+    -------
+    (N, C, H, W) float32 array (the input itself for ``world``).
+    """
+    check_kinematic_frame(frame)
+    features = np.asarray(features, dtype=np.float32)
+    if frame == "world":
+        return features
+    out = features.copy()
+    vx, vy = features[:, 4], features[:, 5]
+    if frame == "speed":
+        out[:, 4] = np.hypot(vx, vy)
+        out[:, 5] = 0.0
+        return out
+    u = goal_directions(features, grid).astype(np.float32)[:, :, None, None]
+    out[:, 4] = u[:, 0] * vx + u[:, 1] * vy
+    out[:, 5] = u[:, 0] * vy - u[:, 1] * vx
+    return out

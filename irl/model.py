@@ -27,7 +27,14 @@ import torch.nn.functional as F
 from asv.atomic import atomic_write
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
-from irl.features import CHANNEL_NAMES, FeatureNormaliser, GridSpec, feature_maps
+from irl.features import (
+    CHANNEL_NAMES,
+    FeatureNormaliser,
+    GridSpec,
+    check_kinematic_frame,
+    encode_kinematics,
+    feature_maps,
+)
 from irl.mdp import expected_svf, soft_value_iteration
 from irl.network import NetworkConfig, build_network
 
@@ -103,7 +110,13 @@ class RewardModel:
 
 
 class LearnedRewardModel(RewardModel):
-    """A trained reward network with its feature normalisation."""
+    """A trained reward network with its feature normalisation.
+
+    ``kinematic_frame`` says how the network sees the velocity channels
+    (:func:`irl.features.encode_kinematics`; ``"world"``, the raw channels, for checkpoints
+    written before the option existed); the normaliser's statistics are those of the encoded
+    features.
+    """
 
     def __init__(
         self,
@@ -113,14 +126,17 @@ class LearnedRewardModel(RewardModel):
         horizon: int,
         discount: float = 1.0,
         info: dict | None = None,
+        kinematic_frame: str = "world",
     ) -> None:
         super().__init__(grid, horizon, discount)
         self.network = network.eval()
         self.normaliser = normaliser
         self.info = dict(info or {})
+        self.kinematic_frame = check_kinematic_frame(kinematic_frame)
 
     def reward_maps(self, features):
-        x = torch.as_tensor(self.normaliser.apply(np.asarray(features)))
+        raw = encode_kinematics(np.asarray(features), self.grid, self.kinematic_frame)
+        x = torch.as_tensor(self.normaliser.apply(raw))
         return self.network(x)
 
 
@@ -172,6 +188,7 @@ def save_checkpoint(path: str | Path, model: LearnedRewardModel) -> None:
         "channels": list(CHANNEL_NAMES),
         "horizon": model.horizon,
         "discount": model.discount,
+        "kinematic_frame": model.kinematic_frame,
         "normaliser": {"mean": list(model.normaliser.mean), "std": list(model.normaliser.std)},
         "state_dict": {k: v.detach().cpu() for k, v in model.network.state_dict().items()},
         "versions": {"torch": str(torch.__version__), "asv-docking": _package_version()},
@@ -260,6 +277,8 @@ def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRe
         int(payload["horizon"]),
         float(payload["discount"]),
         payload.get("info"),
+        # Checkpoints from before the option saw the world frame.
+        str(payload.get("kinematic_frame", "world")),
     )
 
 

@@ -26,7 +26,13 @@ import numpy as np
 import torch
 
 from asv.errors import ConfigurationError
-from irl.features import FeatureNormaliser, GridSpec
+from irl.features import (
+    FeatureNormaliser,
+    GridSpec,
+    check_kinematic_frame,
+    encode_kinematics,
+    rotate_velocity,
+)
 from irl.mdp import (
     demo_log_likelihood,
     demo_svf,
@@ -55,6 +61,12 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     drop_env_p: float = 0.3  # Zhang's augmentation: environment channels replaced by constants
+    # How the network sees the velocity (irl.features.encode_kinematics), stored in the model.
+    kinematic_frame: str = "world"
+    # Velocity augmentations against "keep going" (the target stays the expert's own path):
+    # the velocity of a sample rotated by a uniform random angle, or set to zero (at rest).
+    rotate_velocity_p: float = 0.0
+    drop_kinematics_p: float = 0.0
     val_fraction: float = 0.1  # of the training demonstrations, held out for model selection
     discount: float = 1.0
     seed: int = 0
@@ -76,11 +88,16 @@ class TrainConfig:
             )
         if not 0 < self.val_fraction < 1 or not 0 <= self.drop_env_p <= 1:
             raise ConfigurationError("val_fraction must be in (0, 1) and drop_env_p in [0, 1]")
+        for name in ("rotate_velocity_p", "drop_kinematics_p"):
+            value = getattr(self, name)
+            if not 0 <= value <= 1:
+                raise ConfigurationError(f"TrainConfig.{name} must be in [0, 1], got {value!r}")
+        check_kinematic_frame(self.kinematic_frame)
 
 
 @dataclass(frozen=True)
 class Batch:
-    features: torch.Tensor  # (B, C, H, W) normalised
+    features: np.ndarray  # (B, C, H, W) raw (world frame, not normalised)
     paths: torch.Tensor  # (B, Lmax + 1, 2) long
     lengths: torch.Tensor  # (B,) long
 
@@ -95,15 +112,35 @@ def split_by_demo(samples: SampleSet, fraction: float, seed: int) -> tuple[Sampl
     return samples.subset(~is_val), samples.subset(is_val)
 
 
-def make_batches(
-    samples: SampleSet, normaliser: FeatureNormaliser, batch_size: int, order: np.ndarray
-):
+def make_batches(samples: SampleSet, batch_size: int, order: np.ndarray):
     """Yield :class:`Batch` objects over ``samples`` in ``order``."""
     for start in range(0, len(order), batch_size):
         idx = order[start : start + batch_size]
         paths, lengths = pad_paths([samples.paths[i] for i in idx])
-        feats = torch.from_numpy(normaliser.apply(samples.features[idx]))
-        yield Batch(feats, paths, lengths)
+        yield Batch(samples.features[idx], paths, lengths)
+
+
+def augment_kinematics(
+    features: np.ndarray, config: TrainConfig, rng: np.random.Generator
+) -> np.ndarray:
+    """Raw features (B, C, H, W) with the velocity augmentations of ``config`` applied.
+
+    With probability ``rotate_velocity_p`` a sample's velocity (vx, vy) is rotated by an angle
+    uniform in [0, 2 pi); with probability ``drop_kinematics_p`` its velocity and yaw rate are
+    set to zero. Both keep the sample's target, the expert's own path, so the network learns
+    that the vessel's momentum alone does not say where to go. Nothing is drawn for a
+    probability of 0, so the default settings leave ``rng`` (and the training) as before.
+    """
+    batch = len(features)
+    if config.rotate_velocity_p > 0:
+        turn = rng.random(batch) < config.rotate_velocity_p
+        angle = np.where(turn, rng.uniform(0.0, 2 * np.pi, batch), 0.0)
+        features = rotate_velocity(features, angle)
+    if config.drop_kinematics_p > 0:
+        drop = rng.random(batch) < config.drop_kinematics_p
+        features = np.array(features, dtype=np.float32, copy=True)
+        features[drop, 4:7] = 0.0
+    return features
 
 
 def _policy(reward: torch.Tensor, lengths: torch.Tensor, discount: float):
@@ -139,10 +176,20 @@ def train(
     torch.manual_seed(config.seed)
     gen = torch.Generator().manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    normaliser = FeatureNormaliser.fit(fit.features)
+    aug_rng = np.random.default_rng([config.seed, 1])  # apart from the batch order's stream
+    normaliser = FeatureNormaliser.fit(
+        encode_kinematics(fit.features, config.grid, config.kinematic_frame)
+    )
     network = build_network(config.network)
+    model = LearnedRewardModel(
+        network,
+        normaliser,
+        config.grid,
+        config.samples.max_horizon,
+        config.discount,
+        kinematic_frame=config.kinematic_frame,
+    )
     opt = torch.optim.Adam(network.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    horizon = config.samples.max_horizon
     history: dict[str, list] = {"epoch": [], "batch": [], "train_nll": [], "val_nll": []}
     best = (math.inf, None, -1)
     n_batches = math.ceil(len(fit) / config.batch_size)
@@ -159,8 +206,10 @@ def train(
     for epoch in range(config.epochs):
         network.train()
         order = rng.permutation(len(fit))
-        for batch in make_batches(fit, normaliser, config.batch_size, order):
-            x = batch.features
+        for batch in make_batches(fit, config.batch_size, order):
+            raw = augment_kinematics(batch.features, config, aug_rng)
+            raw = encode_kinematics(raw, config.grid, config.kinematic_frame)
+            x = torch.from_numpy(normaliser.apply(raw))
             if config.drop_env_p > 0:
                 x = drop_environment(x, config.network.n_env_channels, config.drop_env_p, gen)
             reward = network(x)
@@ -177,7 +226,7 @@ def train(
             step += 1
             bar.update()
             if step % val_every == 0 or step == config.epochs * n_batches:
-                val_nll = mean_nll(network, normaliser, val, config)
+                val_nll = mean_nll(model, val)
                 history["epoch"].append(epoch)
                 history["batch"].append(step)
                 history["train_nll"].append(float(np.mean(running)))
@@ -199,18 +248,19 @@ def train(
         "n_fit_samples": len(fit),
         "n_val_samples": len(val),
     }
-    model = LearnedRewardModel(network, normaliser, config.grid, horizon, config.discount, info)
+    model.network.eval()
+    model.info = info
     return model, info
 
 
 @torch.no_grad()
-def mean_nll(network, normaliser, samples: SampleSet, config: TrainConfig) -> float:
-    """Mean NLL per step of ``samples`` under the network's policy."""
-    network.eval()
+def mean_nll(model: LearnedRewardModel, samples: SampleSet) -> float:
+    """Mean NLL per step of ``samples`` under the model's policy (puts it in eval mode)."""
+    model.network.eval()
     total, count = 0.0, 0
     order = np.arange(len(samples))
-    for batch in make_batches(samples, normaliser, 64, order):
-        nll = batch_nll(network(batch.features), batch, config.discount)
+    for batch in make_batches(samples, 64, order):
+        nll = batch_nll(model.reward_maps(batch.features), batch, model.discount)
         total += float(nll.sum())
         count += len(nll)
     return total / max(count, 1)

@@ -140,6 +140,15 @@ def test_samples_without_expert_motion_are_left_out():
     assert out["n_samples"] == 1 and out["n_left_out"] == 1
 
 
+def test_slow_samples_are_left_out():
+    samples = make_samples([0.0, 0.0, 0.0], [0.0] * 3)
+    samples.features[1, 4:6] *= 0.09 / 0.5  # 0.09 m/s: under the default 0.1 m/s
+    out = evaluate_counterfactual(VelocityChaser(), samples)
+    assert out["n_samples"] == 2 and out["n_left_out"] == 1
+    config = CounterfactualConfig(min_speed=0.0)
+    assert evaluate_counterfactual(VelocityChaser(), samples, config)["n_samples"] == 3
+
+
 def test_expert_direction_looks_one_metre_ahead():
     # 5 moves along +x, then 20 along +y: the cell 1 m of path ahead is 0.5 m x, 0.5 m y.
     path = np.concatenate([straight_chain(0.0, 5), straight_chain(90.0, 20)[1:] + [0, 5]])

@@ -620,3 +620,43 @@ class TestFeatureNormaliser:
         assert np.abs(y[:, 2]).max() < 0.05  # spread 1e-6 over a floor of 1e-3
         loose = FeatureNormaliser.fit(x, min_std=0.5)
         assert loose.std[6] == 0.5
+
+
+# ------------------------------------------------------------------------------ kinematic frames
+class TestKinematicFrames:
+    """encode_kinematics against the geometry: the unit vector to the target from the state."""
+
+    @pytest.mark.parametrize(
+        ("x", "y", "psi", "u", "v"),
+        [(2.0, 2.0, 0.3, 0.4, 0.1), (8.0, 1.0, -2.0, 0.2, -0.15), (5.3, 2.5, 1.0, 0.3, 0.0)],
+    )
+    def test_goal_frame_is_along_and_left_of_the_target_direction(self, scenario, x, y, psi, u, v):
+        from irl.features import encode_kinematics, goal_directions
+
+        maps = feature_maps(scenario, state_at(x, y, psi, u, v, 0.05), None, GRID)[None]
+        to_goal = np.array(TARGET_1) - (x, y)
+        to_goal /= np.linalg.norm(to_goal)
+        np.testing.assert_allclose(goal_directions(maps, GRID)[0], to_goal, atol=1e-3)
+        vel = np.array([maps[0, 4, 0, 0], maps[0, 5, 0, 0]], dtype=float)
+        out = encode_kinematics(maps, GRID, "goal")
+        along = vel @ to_goal
+        left = to_goal[0] * vel[1] - to_goal[1] * vel[0]
+        np.testing.assert_allclose(out[0, 4], along, atol=1e-3)
+        np.testing.assert_allclose(out[0, 5], left, atol=1e-3)
+        np.testing.assert_array_equal(out[:, [0, 1, 2, 3, 6, 7, 8]], maps[:, [0, 1, 2, 3, 6, 7, 8]])
+
+    def test_speed_frame_and_world_frame(self, scenario):
+        from irl.features import encode_kinematics
+
+        maps = feature_maps(scenario, state_at(2.0, 2.0, 0.5, 0.3, -0.4, 0.1), None, GRID)[None]
+        out = encode_kinematics(maps, GRID, "speed")
+        np.testing.assert_allclose(out[0, 4], 0.5, atol=1e-6)
+        np.testing.assert_array_equal(out[0, 5], 0.0)
+        np.testing.assert_array_equal(out[0, 6], maps[0, 6])
+        assert encode_kinematics(maps, GRID, "world") is maps
+
+    def test_unknown_frame(self):
+        from irl.features import encode_kinematics
+
+        with pytest.raises(ConfigurationError, match="world, goal, speed"):
+            encode_kinematics(np.zeros((1, 9, 40, 40), np.float32), GRID, "body")

@@ -24,6 +24,7 @@ from irl.model import (
     HandcraftedRewardModel,
     HandcraftedWeights,
     LearnedRewardModel,
+    default_model_path,
     load_model,
     save_checkpoint,
 )
@@ -235,6 +236,49 @@ class TestCheckpointRoundTrip:
         pb = loaded.predict(scenario, st, with_svf=False)
         np.testing.assert_array_equal(pa.reward, pb.reward)
         np.testing.assert_array_equal(pa.value, pb.value)
+
+    def test_kinematic_frame_round_trips_and_reaches_the_rewards(
+        self, tmp_path, learned, train_features
+    ):
+        goal = LearnedRewardModel(
+            learned.network, learned.normaliser, GRID, 25, kinematic_frame="goal"
+        )
+        path = tmp_path / "goal.pt"
+        save_checkpoint(path, goal)
+        loaded = load_model(path)
+        assert loaded.kinematic_frame == "goal"
+        with torch.no_grad():
+            a, b = goal.reward_maps(train_features), loaded.reward_maps(train_features)
+            world = learned.reward_maps(train_features)
+        assert torch.equal(a, b)
+        assert not torch.equal(a, world)  # the network sees other velocity channels
+
+    def test_checkpoint_without_kinematic_frame_is_world(self, tmp_path, ckpt, train_features):
+        # Checkpoints written before the option (the shipped one) saw the raw world channels.
+        payload = _payload(ckpt)
+        del payload["kinematic_frame"]
+        path = tmp_path / "old.pt"
+        torch.save(payload, path)
+        old = load_model(path)
+        assert old.kinematic_frame == "world"
+        with torch.no_grad():
+            direct = old.network(torch.as_tensor(old.normaliser.apply(train_features)))
+            np.testing.assert_array_equal(old.reward_maps(train_features).numpy(), direct.numpy())
+
+    def test_shipped_model_loads_as_before(self, train_features):
+        shipped = load_model(None)
+        payload = torch.load(default_model_path(), map_location="cpu", weights_only=True)
+        assert shipped.kinematic_frame == payload.get("kinematic_frame", "world")
+        with torch.no_grad():
+            x = torch.as_tensor(shipped.normaliser.apply(train_features))
+            if shipped.kinematic_frame == "world":
+                np.testing.assert_array_equal(
+                    shipped.reward_maps(train_features).numpy(), shipped.network(x).numpy()
+                )
+
+    def test_unknown_kinematic_frame(self, learned):
+        with pytest.raises(ConfigurationError, match="kinematic frame"):
+            LearnedRewardModel(learned.network, learned.normaliser, GRID, 5, kinematic_frame="x")
 
     def test_network_is_in_eval_mode(self, ckpt):
         assert not load_model(ckpt).network.training

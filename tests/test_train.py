@@ -136,3 +136,67 @@ def test_train_config_refuses_what_cannot_train(kwargs):
 
     with pytest.raises(ConfigurationError):
         TrainConfig(**kwargs)
+
+
+# ------------------------------------------------------------------ velocity augmentations
+def _moving_features(n: int = 64) -> np.ndarray:
+    feats = np.zeros((n, 9, 4, 4), dtype=np.float32)
+    feats[:, 4], feats[:, 5], feats[:, 6] = 0.3, -0.4, 0.1  # 0.5 m/s
+    feats[:, 1] = 0.7
+    return feats
+
+
+def test_default_augmentation_changes_nothing_and_draws_nothing():
+    from irl.train import augment_kinematics
+
+    feats = _moving_features()
+    rng = np.random.default_rng(0)
+    out = augment_kinematics(feats, TrainConfig(), rng)
+    np.testing.assert_array_equal(out, feats)
+    assert rng.random() == np.random.default_rng(0).random()
+
+
+def test_rotation_keeps_the_speed_and_turns_about_the_share_asked_for():
+    from irl.train import augment_kinematics
+
+    feats = _moving_features(400)
+    cfg = dataclasses.replace(CONFIG, rotate_velocity_p=0.5)
+    out = augment_kinematics(feats, cfg, np.random.default_rng(0))
+    np.testing.assert_allclose(np.hypot(out[:, 4], out[:, 5]), 0.5, rtol=1e-5)
+    turned = ~np.isclose(out[:, 4, 0, 0], 0.3, atol=1e-4)
+    assert 0.4 < turned.mean() < 0.6
+    np.testing.assert_array_equal(out[:, [0, 1, 2, 3, 6, 7, 8]], feats[:, [0, 1, 2, 3, 6, 7, 8]])
+    # Uniform angles: the rotated velocities' mean direction cancels out.
+    assert abs(out[turned, 4, 0, 0].mean()) < 0.1 and abs(out[turned, 5, 0, 0].mean()) < 0.1
+
+
+def test_kinematic_dropout_zeroes_velocity_and_yaw_rate_only():
+    from irl.train import augment_kinematics
+
+    feats = _moving_features()
+    cfg = dataclasses.replace(CONFIG, drop_kinematics_p=1.0)
+    out = augment_kinematics(feats, cfg, np.random.default_rng(0))
+    np.testing.assert_array_equal(out[:, 4:7], 0.0)
+    np.testing.assert_array_equal(out[:, :4], feats[:, :4])
+    assert feats[0, 4, 0, 0] == pytest.approx(0.3)  # the input is not modified
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"rotate_velocity_p": 1.5}, {"drop_kinematics_p": -0.1}, {"kinematic_frame": "body"}],
+)
+def test_train_config_refuses_bad_kinematic_options(kwargs):
+    from asv.errors import ConfigurationError
+
+    with pytest.raises(ConfigurationError):
+        TrainConfig(**kwargs)
+
+
+def test_goal_frame_model_trains_and_keeps_its_frame(tmp_path):
+    samples = _synthetic(48, 5)
+    fit, val = split_by_demo(samples, 0.25, 0)
+    cfg = dataclasses.replace(CONFIG, epochs=1, kinematic_frame="goal", rotate_velocity_p=0.5)
+    model, _ = train(fit, val, cfg, progress=False)
+    assert model.kinematic_frame == "goal"
+    save_checkpoint(tmp_path / "g.pt", model)
+    assert load_model(tmp_path / "g.pt").kinematic_frame == "goal"
