@@ -35,11 +35,13 @@ from irl.features import (
 )
 from irl.mdp import (
     demo_log_likelihood,
+    demo_log_likelihood_exp,
     demo_svf,
-    expected_svf,
+    expected_svf_exp,
     pad_paths,
     sample_rollouts,
     soft_value_iteration,
+    soft_values_exp,
 )
 from irl.metrics import hausdorff, modified_hausdorff
 from irl.model import HandcraftedRewardModel, HandcraftedWeights, LearnedRewardModel, RewardModel
@@ -143,15 +145,10 @@ def augment_kinematics(
     return features
 
 
-def _policy(reward: torch.Tensor, lengths: torch.Tensor, discount: float):
-    _, log_pi = soft_value_iteration(reward, int(lengths.max()), discount)
-    return log_pi
-
-
 def batch_nll(reward: torch.Tensor, batch: Batch, discount: float) -> torch.Tensor:
-    """NLL per step of each sample's chain, (B,)."""
-    log_pi = _policy(reward, batch.lengths, discount)
-    ll = demo_log_likelihood(log_pi, batch.paths, batch.lengths)
+    """NLL per step of each sample's chain, (B,), float64 (exp-space values)."""
+    values = soft_values_exp(reward, int(batch.lengths.max()), discount)
+    ll = demo_log_likelihood_exp(values, reward, batch.paths, batch.lengths)
     return -ll / batch.lengths.clamp_min(1)
 
 
@@ -214,11 +211,13 @@ def train(
                 x = drop_environment(x, config.network.n_env_channels, config.drop_env_p, gen)
             reward = network(x)
             with torch.no_grad():
-                log_pi = _policy(reward.detach(), batch.lengths, config.discount)
-                start_cells = batch.paths[:, 0]
-                mu_e = expected_svf(log_pi, start_cells, batch.lengths, config.discount)
+                # The exp-space form of the soft value and SVF (docs/irl.md, "Speed"): the
+                # same recursion as soft_value_iteration + expected_svf, several times faster.
+                values = soft_values_exp(reward, int(batch.lengths.max()), config.discount)
+                mu_e = expected_svf_exp(values, batch.paths[:, 0], batch.lengths)
+                mu_e = mu_e.to(reward.dtype)
                 mu_d = demo_svf(batch.paths, reward.shape[1:], config.discount, batch.lengths)
-                nll = -demo_log_likelihood(log_pi, batch.paths, batch.lengths)
+                nll = -demo_log_likelihood_exp(values, reward, batch.paths, batch.lengths)
                 running.append(float((nll / batch.lengths).mean()))
             opt.zero_grad()
             reward.backward(-(mu_d - mu_e) / len(batch.lengths))

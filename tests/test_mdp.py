@@ -518,3 +518,72 @@ def test_soft_value_last_rejects_bad_input():
         mdp.soft_value_last(np.zeros((3, 3)), -1)
     with pytest.raises(ValueError, match="discount"):
         mdp.soft_value_last(np.zeros((3, 3)), 2, 1.5)
+
+
+# --------------------------------------------------------------------------------------------
+# The exp-space training path against the dense reference and the logsumexp implementation
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("shape", GRIDS)
+@pytest.mark.parametrize("g", DISCOUNTS)
+def test_exp_space_values_and_svf_match_dense_reference(shape, g):
+    h, w = shape
+    rng = np.random.default_rng(17)
+    trans, mask = mdp.transition_matrix(shape), mdp.valid_action_mask(shape)
+    reward = torch.from_numpy(rng.normal(size=(3, h, w)) * 2.0)
+    ev = mdp.soft_values_exp(reward, 7, g)
+    values = ev.values()
+    for b, n_moves in itertools.product(range(3), [0, 1, 4, 7]):
+        v_ref, pi_ref = ref_partition(trans, mask, reward[b].numpy().reshape(-1), n_moves, g)
+        for k in range(n_moves + 1):
+            np.testing.assert_allclose(
+                values[b, k].numpy().reshape(-1), v_ref[n_moves - k], atol=1e-9
+            )
+        start = (int(rng.integers(h)), int(rng.integers(w)))
+        d0 = np.zeros(h * w)
+        d0[start[0] * w + start[1]] = 1.0
+        mu_ref = ref_occupancy(trans, pi_ref, d0, n_moves, g).sum(0)
+        one = mdp.ExpValues(
+            ev.z[b : b + 1], ev.log_scale[b : b + 1], ev.step_max[b : b + 1], ev.e[b : b + 1], g
+        )
+        mu = mdp.expected_svf_exp(one, torch.tensor([start]), torch.tensor([n_moves]))
+        np.testing.assert_allclose(mu[0].numpy().reshape(-1), mu_ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("g", DISCOUNTS)
+@pytest.mark.parametrize("scale", [1.0, 5.0])
+def test_exp_space_training_quantities_match_logsumexp(g, scale):
+    # The training batch shape: 40 x 40, horizons 0..60 in one batch, rewards whose value maps
+    # span about 470 nats at scale 5 (more than float32 exp space could hold, less than the
+    # 690 of float64).
+    rng = np.random.default_rng(5)
+    reward = torch.from_numpy(rng.normal(size=(6, 40, 40)) * scale)
+    hor = torch.tensor([60, 45, 30, 1, 0, 17])
+    start = torch.from_numpy(rng.integers(0, 40, (6, 2)))
+    values, log_pi = mdp.soft_value_iteration(reward, 60, g)
+    ev = mdp.soft_values_exp(reward.float(), 60, g)
+    if g == 1.0 and scale > 1:
+        assert float(values[:, 60].amax() - values[:, 60].amin()) > 200
+    mu_ref = mdp.expected_svf(log_pi, start, hor, g)
+    # float32 rewards in, float64 inside: the reward's own rounding (1e-7 relative) is all.
+    np.testing.assert_allclose(ev.values().numpy(), values.numpy(), rtol=1e-6, atol=1e-4 * scale)
+    np.testing.assert_allclose(
+        mdp.expected_svf_exp(ev, start, hor).numpy(), mu_ref.numpy(), atol=1e-4
+    )
+    paths = mdp.sample_rollouts(log_pi, start, hor, 1, torch.Generator().manual_seed(0))[:, 0]
+    ll_ref = mdp.demo_log_likelihood(log_pi, paths, hor)
+    ll = mdp.demo_log_likelihood_exp(ev, reward.float(), paths, hor)
+    np.testing.assert_allclose(ll.numpy(), ll_ref.numpy(), rtol=1e-5, atol=1e-3 * scale)
+
+
+def test_exp_space_svf_from_a_distribution_keeps_its_mass():
+    rng = np.random.default_rng(2)
+    reward = torch.from_numpy(rng.normal(size=(2, 6, 5)))
+    d0 = torch.from_numpy(rng.random((2, 6, 5)))
+    d0 /= d0.sum((1, 2), keepdim=True)
+    ev = mdp.soft_values_exp(reward, 9, 1.0)
+    mu = mdp.expected_svf_exp(ev, d0, torch.tensor([9, 4]))
+    _, log_pi = mdp.soft_value_iteration(reward, 9, 1.0)
+    torch.testing.assert_close(mu, mdp.expected_svf(log_pi, d0, torch.tensor([9, 4])))
+    np.testing.assert_allclose(mu.sum((1, 2)).numpy(), [10.0, 5.0])
