@@ -11,7 +11,9 @@ torch thread and with torch's default number of threads:
 * ``torch_loop``: a Python loop over the samples calling the same functions with B = 1 (each
   to its own horizon), the straightforward baseline;
 * ``numpy_loop``: a pure-numpy per-sample implementation (next-state index gathers and
-  ``np.bincount``; a dense (S, A, S) matrix would be 184 MB for 40 x 40).
+  ``np.bincount``; a dense (S, A, S) matrix would be 184 MB for 40 x 40);
+* ``exp``: the training path, ``irl.mdp.soft_values_exp`` then ``irl.mdp.expected_svf_exp``
+  (exp space, two small matrix products a step, float64 with a per-step rescale).
 
 All three are checked to agree before timing. The figure is the median wall time over the
 repeats, after one warm-up call; the implementations are interleaved round-robin so that
@@ -25,8 +27,9 @@ JSON (``--json PATH``), stable keys::
                  "loadavg_1min_end"},
      "runs": [{"threads", "batched_s", "batched_vi_s", "batched_svf_s", "torch_loop_s",
                "numpy_loop_s", "speedup_vs_torch_loop", "speedup_vs_numpy_loop",
-               "batched_per_sample_ms"}, ...],
-     "max_abs_diff": {"torch_loop", "numpy_loop"}}
+               "batched_per_sample_ms", "exp_s", "exp_vi_s", "exp_svf_s",
+               "exp_speedup_vs_batched"}, ...],
+     "max_abs_diff": {"torch_loop", "numpy_loop", "exp"}}
 
 On a shared machine under load, torch's default OpenMP busy-waiting can make the
 multi-thread figures collapse (seen here: 5 s instead of 0.15 s per batch at load 4 on 2
@@ -95,6 +98,14 @@ def torch_loop(
     return torch.cat(out)
 
 
+def exp_space(
+    reward: torch.Tensor, starts: torch.Tensor, horizons: torch.Tensor, discount: float
+) -> torch.Tensor:
+    """The training path: exp-space values to max(horizons), then the exp-space SVF."""
+    values = mdp.soft_values_exp(reward, int(horizons.max()), discount)
+    return mdp.expected_svf_exp(values, starts, horizons)
+
+
 def _no_grad(fn: Callable[..., object], *args: object) -> object:
     with torch.no_grad():
         return fn(*args)
@@ -159,7 +170,11 @@ def run(
         "numpy_loop": float(np.abs(numpy_loop(*np_args) - ref.numpy()).max()),
     }
     tol = 1e-3 if torch_dtype == torch.float32 else 1e-9
-    if max(diff.values()) > tol:
+    # The exp-space path computes in float64 from the same rewards: its reference is the
+    # float64 logsumexp path (float32 rounding of the reference alone reaches 1e-3).
+    ref64 = batched(reward.to(torch.float64), starts, horizons, discount)
+    diff["exp"] = float((exp_space(reward, starts, horizons, discount) - ref64).abs().max())
+    if max(diff["torch_loop"], diff["numpy_loop"]) > tol or diff["exp"] > 1e-9:
         raise RuntimeError(f"implementations disagree: max abs differences {diff}")
 
     k_max = int(horizons.max())
@@ -171,6 +186,7 @@ def run(
             torch.set_num_threads(threads)
             with torch.no_grad():
                 _, log_pi = mdp.soft_value_iteration(reward, k_max, discount)
+            values = mdp.soft_values_exp(reward, k_max, discount)
             t = _median_times(
                 {
                     "batched": lambda: batched(reward, starts, horizons, discount),
@@ -180,10 +196,13 @@ def run(
                     ),
                     "torch_loop": lambda: torch_loop(reward, starts, horizons, discount),
                     "numpy_loop": lambda: numpy_loop(*np_args),
+                    "exp": lambda: exp_space(reward, starts, horizons, discount),
+                    "exp_vi": lambda: mdp.soft_values_exp(reward, k_max, discount),
+                    "exp_svf": lambda ev=values: mdp.expected_svf_exp(ev, starts, horizons),
                 },
                 repeats,
             )
-            del log_pi
+            del log_pi, values
             t_batched, t_vi, t_svf = t["batched"], t["vi"], t["svf"]
             t_loop, t_np = t["torch_loop"], t["numpy_loop"]
             runs.append(
@@ -197,6 +216,10 @@ def run(
                     "speedup_vs_torch_loop": t_loop / t_batched,
                     "speedup_vs_numpy_loop": t_np / t_batched,
                     "batched_per_sample_ms": 1e3 * t_batched / batch,
+                    "exp_s": t["exp"],
+                    "exp_vi_s": t["exp_vi"],
+                    "exp_svf_s": t["exp_svf"],
+                    "exp_speedup_vs_batched": t_batched / t["exp"],
                 }
             )
     finally:
@@ -276,14 +299,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"{'threads':>7} {'batched':>9} {'(VI':>8} {'+ SVF)':>8} {'torch loop':>11} "
-        f"{'numpy loop':>11} {'x torch':>8} {'x numpy':>8}"
+        f"{'numpy loop':>11} {'x torch':>8} {'x numpy':>8} {'exp':>9} {'(VI':>8} {'+ SVF)':>8} "
+        f"{'x batched':>9}"
     )
     for r in result["runs"]:
         print(
             f"{r['threads']:>7} {r['batched_s'] * 1e3:>7.1f}ms {r['batched_vi_s'] * 1e3:>6.1f}ms "
             f"{r['batched_svf_s'] * 1e3:>6.1f}ms {r['torch_loop_s'] * 1e3:>9.1f}ms "
             f"{r['numpy_loop_s'] * 1e3:>9.1f}ms {r['speedup_vs_torch_loop']:>7.2f}x "
-            f"{r['speedup_vs_numpy_loop']:>7.2f}x"
+            f"{r['speedup_vs_numpy_loop']:>7.2f}x {r['exp_s'] * 1e3:>7.1f}ms "
+            f"{r['exp_vi_s'] * 1e3:>6.1f}ms {r['exp_svf_s'] * 1e3:>6.1f}ms "
+            f"{r['exp_speedup_vs_batched']:>8.2f}x"
         )
     mach = result["machine"]
     print(
@@ -292,7 +318,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"max |difference| vs batched: torch loop {result['max_abs_diff']['torch_loop']:.2e}, "
-        f"numpy loop {result['max_abs_diff']['numpy_loop']:.2e}"
+        f"numpy loop {result['max_abs_diff']['numpy_loop']:.2e}, "
+        f"exp (against float64 batched) {result['max_abs_diff']['exp']:.2e}"
     )
     if args.train_data:
         result["training"] = _time_training(args.train_data)
