@@ -53,13 +53,16 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from shapely.geometry import LineString, Polygon, box
+from shapely.ops import nearest_points
 
 from asv.controllers import register
-from asv.errors import ConfigurationError, OracleFailure
+from asv.errors import ConfigurationError, OracleFailure, PlanningFailure
 from asv.expert import PDTracker, design_pd_gains
 from asv.harbour import Scenario, hull_polygon
-from asv.planner import PlannerConfig, make_edge_checker, plan_path
+from asv.planner import PlannerConfig, make_edge_checker, pre_docking_point
 from asv.reference import Reference, ReferenceConfig, build_reference
+from asv.shortest_path import planner_free_space
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
 
 Box = tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax), m
@@ -70,6 +73,7 @@ class OracleConfig:
     """Transcription and solver settings of the oracle OCP."""
 
     nodes: tuple[int, int] = (60, 40)  # shooting intervals in the waterway and bay-column phases
+    min_phase_nodes: int = 10  # at least this many per waterway segment when the path bends
     substeps: int = 2  # RK4 steps per shooting interval
     thrust_fraction: float = 0.9  # share of each force limit the OCP may use (rest: feedback)
     effort_weight: float = 0.01  # s per (force / tau_max)^2 s: small, so time dominates
@@ -83,8 +87,8 @@ class OracleConfig:
     def __post_init__(self) -> None:
         if len(self.nodes) != 2 or min(self.nodes) < 2:
             raise ConfigurationError(f"nodes needs two counts >= 2, got {self.nodes}")
-        if self.substeps < 1 or self.max_iter < 1:
-            raise ConfigurationError("substeps and max_iter must be >= 1")
+        if self.substeps < 1 or self.max_iter < 1 or self.min_phase_nodes < 1:
+            raise ConfigurationError("substeps, max_iter and min_phase_nodes must be >= 1")
         if not 0 < self.thrust_fraction <= 1:
             raise ConfigurationError(
                 f"thrust_fraction must be in (0, 1], got {self.thrust_fraction}"
@@ -106,7 +110,7 @@ class OcpSolution:
     t: np.ndarray  # (N+1,) s, node times
     x: np.ndarray  # (N+1, 6) states [x, y, psi (unwrapped), u, v, r]
     tau: np.ndarray  # (N, 3) force held over each interval, N and N m
-    phase_durations: tuple[float, float]  # s, waterway phase and bay-column phase
+    phase_durations: tuple[float, ...]  # s, one per corridor segment (the last: the bay column)
     status: str  # IPOPT's return status
     iterations: int
     solve_seconds: float  # wall time of the IPOPT call
@@ -118,14 +122,59 @@ class OcpSolution:
         return float(self.t[-1])
 
 
-def corridor(scenario: Scenario, margin: float = 0.0) -> tuple[Box, Box]:
+@dataclass(frozen=True)
+class Region:
+    """A convex region of the corridor: a box cut by half-planes ``normals @ p <= offsets``.
+
+    Every hull vertex of a node in this region's phase must lie in it.
+    """
+
+    box: Box  # (xmin, ymin, xmax, ymax), m
+    normals: np.ndarray  # (H, 2) unit outward normals of the half-planes
+    offsets: np.ndarray  # (H,) m
+
+    def polygon(self) -> Polygon:
+        """The region as a shapely polygon (empty when the constraints leave nothing)."""
+        region = box(*self.box)
+        x0, y0, x1, y1 = self.box
+        far = 2.0 * (x1 - x0 + y1 - y0) + 1.0
+        for n, b in zip(self.normals, self.offsets, strict=True):
+            # The half-plane as a big square whose edge lies on the line n . p = b.
+            foot = n * b
+            tangent = np.array([-n[1], n[0]])
+            corners = [foot + far * tangent, foot - far * tangent]
+            corners += [corners[1] - 2 * far * n, corners[0] - 2 * far * n]
+            region = region.intersection(Polygon(corners))
+        return region
+
+    def contains(self, points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """(K,) bool: which of ``points`` (K, 2) lie in the region (within ``tol`` m)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        x0, y0, x1, y1 = self.box
+        inside = (p[:, 0] >= x0 - tol) & (p[:, 0] <= x1 + tol)
+        inside &= (p[:, 1] >= y0 - tol) & (p[:, 1] <= y1 + tol)
+        if len(self.offsets):
+            inside &= np.all(p @ self.normals.T <= self.offsets + tol, axis=1)
+        return inside
+
+
+@dataclass(frozen=True)
+class Corridor:
+    """The oracle's corridor: the exact shortest path and one convex region per segment."""
+
+    path: np.ndarray  # (S+1, 2) m: spawn, bends, pre-docking point, docking target
+    regions: tuple[Region, ...]  # (S,): segment i's phase keeps its hull in regions[i]
+
+
+def harbour_boxes(scenario: Scenario, margin: float = 0.0) -> tuple[Box, Box]:
     """The waterway box and the goal bay's column box, each shrunk by ``margin`` (m).
 
     Returns
     -------
     waterway, column : (xmin, ymin, xmax, ymax)
         Waterway: between the end walls in x and the quay faces in y. Column: the goal bay's x
-        range, from the far quay face of the waterway to the back wall of the goal bay.
+        range, from the far quay face of the waterway to the back wall of the goal bay. Piers,
+        walls and moored vessels lie outside both; clutter may lie inside.
     """
     cfg = scenario.config
     x_lo, _, x_hi, _ = cfg.bounds
@@ -135,6 +184,96 @@ def corridor(scenario: Scenario, margin: float = 0.0) -> tuple[Box, Box]:
     column = (bx0, min(by0, -half), bx1, max(by1, half))
     shrink = lambda b: (b[0] + margin, b[1] + margin, b[2] - margin, b[3] - margin)  # noqa: E731
     return shrink(waterway), shrink(column)
+
+
+def separating_half_plane(
+    segment: np.ndarray, obstacle: Polygon, margin: float = 0.0
+) -> tuple[np.ndarray, float]:
+    """The half-plane ``n @ p <= b`` on the segment's side of the obstacle's convex hull.
+
+    Its line touches the hull at the hull's point nearest to the segment and is perpendicular
+    to the shortest link between them (for two convex sets that line separates them), moved
+    ``margin`` (m) towards the segment: the most room the obstacle leaves along the segment.
+
+    Parameters
+    ----------
+    segment : (2, 2) m
+    obstacle : shapely Polygon
+    margin : float, m
+
+    Returns
+    -------
+    n : (2,) unit normal, pointing at the obstacle
+    b : float, m
+
+    Raises
+    ------
+    OracleFailure
+        The segment touches the obstacle's convex hull, so no line separates them (a
+        non-convex obstacle whose hull covers the path).
+    """
+    line = LineString(segment)
+    hull = obstacle.convex_hull
+    gap = line.distance(hull)
+    if gap <= 1e-9:
+        raise OracleFailure(
+            f"the corridor segment {segment.tolist()} touches the convex hull of an obstacle "
+            f"at {np.round(hull.centroid.coords[0], 3).tolist()}: no half-plane separates them"
+        )
+    p_seg, p_obs = nearest_points(line, hull)
+    n = (np.array(p_obs.coords[0]) - np.array(p_seg.coords[0])) / gap
+    return n, float(n @ np.array(p_obs.coords[0])) - margin
+
+
+def _clutter_in(scenario: Scenario, region_box: Box) -> list[Polygon]:
+    """Obstacles that overlap the box by more than a touch (clutter in the waterway)."""
+    b = box(*region_box)
+    return [o.polygon for o in scenario.obstacles if o.polygon.intersection(b).area > 1e-9]
+
+
+def corridor(
+    scenario: Scenario, margin: float = 0.0, planner: PlannerConfig | None = None
+) -> Corridor:
+    """The oracle's corridor along the exact shortest path of ``scenario``.
+
+    The path is :func:`asv.shortest_path.planner_free_space`'s shortest path from the spawn to
+    the pre-docking point (the planner's configuration space), then the final approach to the
+    docking target. Each waterway segment's region is the waterway box, the final approach's
+    the goal bay's column box (:func:`harbour_boxes`, shrunk by ``margin``), each cut by one
+    :func:`separating_half_plane` (``margin`` inside) per obstacle that overlaps its box.
+
+    The vessel's footprint centred anywhere on a segment lies in that segment's region: the
+    segment keeps the planner's radius (circumscribed radius plus ``planner.safety_margin``,
+    which must exceed ``margin``) from every obstacle, so the shortest path itself, flown at
+    any heading, is a feasible warm start, and consecutive regions share the path vertex
+    between them.
+
+    Raises
+    ------
+    OracleFailure
+        No shortest path (spawn or pre-docking point too close to an obstacle, or cut off),
+        or an obstacle that no half-plane separates from its segment.
+    """
+    planner = planner or PlannerConfig()
+    free = planner_free_space(scenario, planner)
+    approach = pre_docking_point(scenario, planner.approach_distance)
+    try:
+        route = free.path(scenario.spawn[:2], approach)
+    except PlanningFailure as exc:
+        raise OracleFailure(f"seed {scenario.seed}: no corridor: {exc}") from exc
+    path = np.vstack([route.points, np.asarray(scenario.target[:2], dtype=float)])
+    waterway, column = harbour_boxes(scenario, margin)
+    regions = []
+    for i in range(len(path) - 1):
+        region_box = column if i == len(path) - 2 else waterway
+        planes = [
+            separating_half_plane(path[i : i + 2], poly, margin)
+            for poly in _clutter_in(scenario, region_box)
+        ]
+        normals = np.array([n for n, _ in planes], dtype=float).reshape(-1, 2)
+        offsets = np.array([b for _, b in planes], dtype=float)
+        regions.append(Region(box=region_box, normals=normals, offsets=offsets))
+    return Corridor(path=path, regions=tuple(regions))
 
 
 def _intersect(a: Box, b: Box) -> Box:
@@ -163,29 +302,33 @@ def _rk4(f: ca.Function, x, tau, h, current, substeps: int):
 @dataclass(frozen=True)
 class _Transcription:
     solver: ca.Function
-    n_x: int  # number of decision variables
-    n_nodes: int  # N + 1
-    n1: int
-    n2: int
+    phase_nodes: tuple[int, ...]  # shooting intervals per phase
+    n_planes: int  # half-plane slots per node (unused ones are padded with 0 <= 1)
 
 
-@functools.lru_cache(maxsize=4)
-def _transcription(config: OracleConfig, vessel: VesselParams) -> _Transcription:
-    """The NLP, built once per process and configuration; scenario data enter as bounds."""
+@functools.lru_cache(maxsize=16)
+def _transcription(
+    config: OracleConfig, vessel: VesselParams, phase_nodes: tuple[int, ...], n_planes: int
+) -> _Transcription:
+    """The NLP, built once per process, configuration and phase layout.
+
+    Scenario data enter as bounds (start, goal, boxes) and parameters (current, half-planes).
+    """
     model = VesselModel(vessel)
     f = model.continuous_function()
-    n1, n2 = config.nodes
-    n = n1 + n2
+    n = sum(phase_nodes)
+    phase_of = np.repeat(np.arange(len(phase_nodes)), phase_nodes)  # interval -> phase
     tau_max = ca.DM(model.tau_max)
     X = ca.SX.sym("X", 6, n + 1)
     U = ca.SX.sym("U", 3, n)  # force / tau_max
-    T = ca.SX.sym("T", 2)
+    T = ca.SX.sym("T", len(phase_nodes))
     current = ca.SX.sym("current", 2)
+    planes = ca.SX.sym("planes", 3, n_planes * (n + 1))  # (nx, ny, b) per slot, node-major
     verts = hull_vertices_body(vessel.length, vessel.beam)
-    dyn, geo = [], []
+    dyn, geo, cut = [], [], []
     effort = 0
     for k in range(n):
-        h = T[0] / n1 if k < n1 else T[1] / n2
+        h = T[phase_of[k]] / phase_nodes[phase_of[k]]
         tau = U[:, k] * tau_max
         dyn.append(X[:, k + 1] - _rk4(f, X[:, k], tau, h, current, config.substeps))
         effort += h * ca.sumsqr(U[:, k])
@@ -193,10 +336,15 @@ def _transcription(config: OracleConfig, vessel: VesselParams) -> _Transcription
         x, y, psi = X[0, k], X[1, k], X[2, k]
         c, s = ca.cos(psi), ca.sin(psi)
         for bx, by in verts:
-            geo.append(ca.vertcat(x + c * bx - s * by, y + s * bx + c * by))
+            px, py = x + c * bx - s * by, y + s * bx + c * by
+            geo.append(ca.vertcat(px, py))
+            for j in range(n_planes):
+                a = planes[:, k * n_planes + j]
+                cut.append(a[0] * px + a[1] * py - a[2])
     w = ca.vertcat(ca.vec(X), ca.vec(U), T)
-    g = ca.vertcat(*dyn, *geo)
-    nlp = {"x": w, "p": current, "f": T[0] + T[1] + config.effort_weight * effort, "g": g}
+    g = ca.vertcat(*dyn, *geo, *cut)
+    objective = ca.sum1(T) + config.effort_weight * effort
+    nlp = {"x": w, "p": ca.vertcat(current, ca.vec(planes)), "f": objective, "g": g}
     opts = {
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
@@ -205,31 +353,53 @@ def _transcription(config: OracleConfig, vessel: VesselParams) -> _Transcription
         "print_time": False,
     }
     solver = ca.nlpsol("oracle", "ipopt", nlp, opts)
-    return _Transcription(solver=solver, n_x=int(w.numel()), n_nodes=n + 1, n1=n1, n2=n2)
+    return _Transcription(solver=solver, phase_nodes=phase_nodes, n_planes=n_planes)
 
 
-def _phase_split(reference: Reference, scenario: Scenario, margin: float, verts: np.ndarray):
-    """Index into ``reference`` where the warm start passes from the waterway to the column.
+def phase_nodes(path: np.ndarray, config: OracleConfig) -> tuple[int, ...]:
+    """Shooting intervals per corridor segment: ``config.nodes[0]`` shared by the waterway
+    segments in proportion to their lengths (at least ``config.min_phase_nodes`` each), and
+    ``config.nodes[1]`` for the final approach."""
+    lengths = np.linalg.norm(np.diff(path[:-1], axis=0), axis=1)
+    if len(lengths) == 1:
+        return (config.nodes[0], config.nodes[1])
+    share = config.nodes[0] * lengths / max(float(lengths.sum()), 1e-9)
+    waterway = [max(config.min_phase_nodes, round(float(v))) for v in share]
+    return (*waterway, config.nodes[1])
 
-    The latest sample whose hull lies in both boxes after which the hull stays in the column;
-    when there is none, the first sample after which the hull stays in the column.
+
+def _split_times(reference: Reference, route: Corridor, verts: np.ndarray) -> np.ndarray:
+    """Times (S-1,) s at which the warm start passes from one corridor phase to the next.
+
+    Between waterway segments: the sample nearest to the path vertex they share, searched in
+    order along the reference. Into the bay column: the latest sample whose hull lies in both
+    the last waterway region and the column region after which the hull stays in the column
+    (when there is none, the first sample after which it stays there), as the oracle split
+    before its corridor followed the shortest path, so that straight paths keep their optimum.
     """
-    waterway, column = corridor(scenario, margin)
     eta = reference.eta
+    times, first = [], 0
+    for vertex in route.path[1:-2]:
+        k = first + int(np.argmin(np.linalg.norm(eta[first:, :2] - vertex, axis=1)))
+        times.append(float(reference.t[k]))
+        first = k
     c, s = np.cos(eta[:, 2])[:, None], np.sin(eta[:, 2])[:, None]
     vx = eta[:, 0:1] + c * verts[:, 0] - s * verts[:, 1]
     vy = eta[:, 1:2] + s * verts[:, 0] + c * verts[:, 1]
+    pts = np.stack([vx, vy], axis=-1)  # (K, V, 2)
 
-    def inside(b: Box) -> np.ndarray:
-        return np.all((vx >= b[0]) & (vx <= b[2]) & (vy >= b[1]) & (vy <= b[3]), axis=1)
+    def inside(region: Region) -> np.ndarray:
+        return region.contains(pts.reshape(-1, 2)).reshape(pts.shape[:2]).all(axis=1)
 
-    in_w, in_c = inside(waterway), inside(column)
+    in_w, in_c = inside(route.regions[-2]), inside(route.regions[-1])
+    in_w[:first], in_c[:first] = False, False
     outside_c = np.flatnonzero(~in_c)
-    first_c = int(outside_c[-1]) + 1 if len(outside_c) else 0
-    first_c = min(first_c, len(eta) - 1)
+    first_c = min(int(outside_c[-1]) + 1 if len(outside_c) else first, len(eta) - 1)
     both = np.flatnonzero(in_w & in_c)
     both = both[both >= first_c]
-    return int(both[-1]) if len(both) else first_c
+    k = int(both[-1]) if len(both) else first_c
+    times.append(float(reference.t[k]))
+    return np.asarray(times)
 
 
 def solve_min_time(
@@ -238,40 +408,46 @@ def solve_min_time(
     config: OracleConfig | None = None,
     current: tuple[float, float] = (0.0, 0.0),
     vessel: VesselParams = CYBERSHIP_II,
+    route: Corridor | None = None,
 ) -> OcpSolution:
     """Solve the oracle OCP for ``scenario`` (see the module docstring).
 
     Parameters
     ----------
     scenario : Scenario
-        Spawn pose and velocity (the start), docking target (end at rest), corridor boxes.
+        Spawn pose and velocity (the start), docking target (end at rest).
     warm_start : Reference
-        The expert's reference trajectory; interpolated onto the nodes as the initial guess.
+        A reference along the corridor's path (the oracle flies the shortest path with the
+        expert's time parameterisation); interpolated onto the nodes as the initial guess, the
+        phases split where it passes the path's vertices.
     config : OracleConfig, optional
     current : (2,) m/s
         Constant world-frame current the OCP knows about (the plant's, for a fair bound).
     vessel : VesselParams
+    route : Corridor, optional
+        Default: :func:`corridor` of ``scenario`` with ``config.margin``.
 
     Raises
     ------
     OracleFailure
-        IPOPT did not reach an optimal (or acceptable) point.
+        No corridor, or IPOPT did not reach an optimal (or acceptable) point.
     """
     config = config or OracleConfig()
-    tr = _transcription(config, vessel)
-    n1, n2, n = tr.n1, tr.n2, tr.n1 + tr.n2
+    route = route or corridor(scenario, config.margin)
+    nodes = phase_nodes(route.path, config)
+    n_planes = 2 * max(len(r.offsets) for r in route.regions)
+    tr = _transcription(config, vessel, nodes, n_planes)
+    n = sum(nodes)
     model = VesselModel(vessel)
     tau_max = model.tau_max
-    verts = hull_vertices_body(vessel.length, vessel.beam)
 
-    # Warm start: the expert's reference, phase by phase.
-    split = _phase_split(warm_start, scenario, config.margin, verts)
+    # Warm start: the reference, phase by phase.
     t_ref = warm_start.t
-    t_split = float(t_ref[split])
-    t1 = max(t_split, 1e-2)
-    t2 = max(float(t_ref[-1]) - t_split, 1e-2)
+    verts = hull_vertices_body(vessel.length, vessel.beam)
+    edges = np.concatenate([[0.0], _split_times(warm_start, route, verts), [t_ref[-1]]])
+    durations0 = np.maximum(np.diff(edges), 1e-2)
     t_nodes = np.concatenate(
-        [np.linspace(0.0, t_split, n1 + 1), np.linspace(t_split, t_ref[-1], n2 + 1)[1:]]
+        [[0.0]] + [np.linspace(edges[i], edges[i + 1], m + 1)[1:] for i, m in enumerate(nodes)]
     )
     x_guess = np.stack(
         [np.interp(t_nodes, t_ref, warm_start.eta[:, i]) for i in range(3)]
@@ -282,7 +458,7 @@ def solve_min_time(
     u_guess = np.stack([np.interp(t_mid, t_ref, warm_start.tau_ff[:, i]) for i in range(3)], axis=1)
     u_guess = np.clip(u_guess / tau_max, -config.thrust_fraction, config.thrust_fraction)
 
-    # Boundary conditions and bounds, as variable bounds (the NLP has no scenario parameters).
+    # Boundary conditions and bounds, as variable bounds.
     target = np.array(scenario.target, dtype=float)
     final_psi = target[2] + 2 * math.pi * round((warm_start.eta[-1, 2] - target[2]) / (2 * math.pi))
     start = np.array([*scenario.spawn, *scenario.spawn_velocity])
@@ -295,29 +471,33 @@ def solve_min_time(
     x_lb[-1] = x_ub[-1] = goal
     u_lb = np.full((n, 3), -config.thrust_fraction)
     u_ub = np.full((n, 3), config.thrust_fraction)
-    lbx = np.concatenate([x_lb.ravel(), u_lb.ravel(), [0.0, 0.0]])
-    ubx = np.concatenate([x_ub.ravel(), u_ub.ravel(), [config.max_duration] * 2])
-    x0 = np.concatenate([x_guess.ravel(), u_guess.ravel(), [t1, t2]])
+    n_phases = len(nodes)
+    lbx = np.concatenate([x_lb.ravel(), u_lb.ravel(), np.zeros(n_phases)])
+    ubx = np.concatenate([x_ub.ravel(), u_ub.ravel(), np.full(n_phases, config.max_duration)])
+    x0 = np.concatenate([x_guess.ravel(), u_guess.ravel(), durations0])
 
-    waterway, column = corridor(scenario, config.margin)
-    both = _intersect(waterway, column)
+    # Node k belongs to the phases of the intervals on either side of it: inside both regions.
+    phase_of = np.repeat(np.arange(n_phases), nodes)
     n_verts = len(verts)
-    g_lb = [np.zeros(6 * n)]
-    g_ub = [np.zeros(6 * n)]
+    box_lb, box_ub, plane_rows = [], [], []
     for k in range(n + 1):
-        box = waterway if k < n1 else (both if k == n1 else column)
-        g_lb.append(np.tile([box[0], box[1]], n_verts))
-        g_ub.append(np.tile([box[2], box[3]], n_verts))
+        phases = sorted({int(phase_of[max(k - 1, 0)]), int(phase_of[min(k, n - 1)])})
+        node_box = functools.reduce(_intersect, [route.regions[i].box for i in phases])
+        box_lb.append(np.tile(node_box[:2], n_verts))
+        box_ub.append(np.tile(node_box[2:], n_verts))
+        rows = [
+            np.column_stack([route.regions[i].normals, route.regions[i].offsets]) for i in phases
+        ]
+        rows = np.concatenate(rows) if rows else np.zeros((0, 3))
+        pad = np.tile([0.0, 0.0, 1.0], (n_planes - len(rows), 1))
+        plane_rows.append(np.concatenate([rows, pad]))
+    n_cut = (n + 1) * n_verts * n_planes
+    lbg = np.concatenate([np.zeros(6 * n), *box_lb, np.full(n_cut, -np.inf)])
+    ubg = np.concatenate([np.zeros(6 * n), *box_ub, np.zeros(n_cut)])
+    params = np.concatenate([np.asarray(current, dtype=float), np.concatenate(plane_rows).ravel()])
 
     start_time = time.perf_counter()
-    res = tr.solver(
-        x0=x0,
-        lbx=lbx,
-        ubx=ubx,
-        lbg=np.concatenate(g_lb),
-        ubg=np.concatenate(g_ub),
-        p=np.asarray(current, dtype=float),
-    )
+    res = tr.solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=params)
     solve_seconds = time.perf_counter() - start_time
     stats = tr.solver.stats()
     status = str(stats.get("return_status", "unknown"))
@@ -332,12 +512,10 @@ def solve_min_time(
     # CasADi's vec() is column-major: X[:, k] is contiguous, so reshape (n+1, 6) row by node.
     x_sol = w[:n_state].reshape(n + 1, 6)
     u_sol = w[n_state : n_state + 3 * n].reshape(n, 3)
-    durations = (float(w[-2]), float(w[-1]))
+    durations = tuple(float(v) for v in w[-n_phases:])
+    edges = np.concatenate([[0.0], np.cumsum(durations)])
     t_sol = np.concatenate(
-        [
-            np.linspace(0.0, durations[0], n1 + 1),
-            durations[0] + np.linspace(0, durations[1], n2 + 1)[1:],
-        ]
+        [[0.0]] + [np.linspace(edges[i], edges[i + 1], m + 1)[1:] for i, m in enumerate(nodes)]
     )
     return OcpSolution(
         t=t_sol,
@@ -406,11 +584,9 @@ class OracleController:
     vessel : VesselParams
     current : (2,) m/s
         The constant current the OCP accounts for (the benchmark passes the plant's).
-    warm_path : (P, 2) array, optional
-        The expert's planned path for this scenario; without it ``reset`` plans one with the
-        expert's planner (seeded by the scenario, so the same path).
     planner : PlannerConfig, optional
-        Only used when ``warm_path`` is None.
+        The planner whose configuration space (radius, approach distance) the corridor's
+        shortest path lives in, and whose edge checker validates the warm start's corner arcs.
     """
 
     name = "oracle"
@@ -420,33 +596,32 @@ class OracleController:
         config: OracleConfig | None = None,
         vessel: VesselParams = CYBERSHIP_II,
         current: tuple[float, float] = (0.0, 0.0),
-        warm_path: np.ndarray | None = None,
         planner: PlannerConfig | None = None,
     ) -> None:
         self.config = config or OracleConfig()
         self.vessel = vessel
         self.current = (float(current[0]), float(current[1]))
-        self.warm_path = None if warm_path is None else np.asarray(warm_path, dtype=float)
         self.planner_config = planner or PlannerConfig()
         self.model = VesselModel(vessel)
         self.tracker = PDTracker(self.model, design_pd_gains(self.model))
+        self.corridor: Corridor | None = None
         self.solution: OcpSolution | None = None
         self.reference: Reference | None = None
 
     def reset(self, scenario: Scenario) -> None:
-        """Build the warm start, solve the OCP, sample the tracking reference.
+        """Build the corridor and the warm start along it, solve the OCP, sample the reference.
 
         Raises
         ------
         OracleFailure
-            The OCP did not converge.
+            No corridor, or the OCP did not converge.
         """
+        self.corridor = corridor(scenario, self.config.margin, self.planner_config)
         checker = make_edge_checker(scenario, self.planner_config)
-        points = self.warm_path
-        if points is None:
-            points = plan_path(scenario, self.planner_config, checker).points
-        warm = build_reference(points, scenario.spawn[2], self.model, checker)
-        self.solution = solve_min_time(scenario, warm, self.config, self.current, self.vessel)
+        warm = build_reference(self.corridor.path, scenario.spawn[2], self.model, checker)
+        self.solution = solve_min_time(
+            scenario, warm, self.config, self.current, self.vessel, self.corridor
+        )
         self.reference = solution_reference(self.solution, self.config, self.current, self.vessel)
 
     @property
@@ -463,10 +638,12 @@ class OracleController:
 def _build_oracle(**options) -> OracleController:
     """The registry's ``oracle``: options go to :class:`OracleController`.
 
-    With no options it works alone (calm water, plans its own warm start with the expert's
-    planner, seeded by the scenario). The benchmark passes ``config`` (an
-    :class:`OracleConfig`), ``current`` (the plant's, m/s) and ``warm_path`` (the expert's
-    planned path, (P, 2) m). ``model`` is accepted and ignored: the oracle needs no reward model.
+    With no options it works alone (calm water). The benchmark passes ``config`` (an
+    :class:`OracleConfig`) and ``current`` (the plant's, m/s). ``model`` is accepted and
+    ignored (the oracle needs no reward model), and so is ``warm_path`` (the expert's planned
+    path, which the benchmark still offers): the oracle's corridor and warm start follow the
+    exact shortest path instead, whose convex regions the expert's zig-zag may leave.
     """
     options.pop("model", None)
+    options.pop("warm_path", None)
     return OracleController(**options)

@@ -3,29 +3,45 @@ numeric model and the harbour's collision test, and its tracked run in the simul
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
-from shapely.geometry import box
+from shapely.geometry import LineString, box
 
 from asv import controllers
 from asv.dataset import scenario_seed
-from asv.harbour import make_scenario
-from asv.planner import PlannerConfig, make_edge_checker, plan_path
+from asv.errors import OracleFailure
+from asv.families import family_scenario
+from asv.harbour import Obstacle, make_scenario
+from asv.planner import PlannerConfig, footprint_radius, make_edge_checker, pre_docking_point
 from asv.reference import build_reference
 from asv.sim import run_episode
 from asv.vessel import CYBERSHIP_II, VesselModel
-from benchmarks.oracle import OracleConfig, OracleController, corridor, solve_min_time
+from benchmarks.oracle import (
+    OracleConfig,
+    OracleController,
+    corridor,
+    harbour_boxes,
+    separating_half_plane,
+    solve_min_time,
+)
 
 # Test scenario 3 of seed 0: a short docking (the expert needs about 35 s).
 SCENARIO = make_scenario(scenario_seed(0, "test", 3))
+# Its OCP duration (s) before the corridor followed the shortest path (two boxes, RRT* warm
+# start): a straight corridor must keep it.
+SCENARIO_OCP_BEFORE = 13.826729
+# Varied test scenario 1 of seed 0: a pontoon across the straight way to the goal.
+VARIED = family_scenario("varied", scenario_seed(0, "test", 1))
+CLEARANCE_RADIUS = footprint_radius(CYBERSHIP_II.length, CYBERSHIP_II.beam)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 11, 12])
-def test_corridor_boxes_are_free_water_that_holds_spawn_and_target(seed):
+def test_harbour_boxes_are_free_water_that_holds_spawn_and_target(seed):
     scenario = make_scenario(seed)
-    waterway, column = corridor(scenario)
+    waterway, column = harbour_boxes(scenario)
     for b in (waterway, column):
         assert box(*b).intersection(scenario.obstacle_union).area == pytest.approx(0.0, abs=1e-12)
     assert box(*column).contains(scenario.footprint(scenario.target))
@@ -33,14 +49,82 @@ def test_corridor_boxes_are_free_water_that_holds_spawn_and_target(seed):
     assert box(*column).intersects(box(*waterway))
 
 
+def test_half_plane_separates_a_square_from_a_segment_as_solved_by_hand():
+    square = box(0.0, 0.0, 1.0, 1.0)
+    # Above the square: y >= 1 + margin.
+    n, b = separating_half_plane(np.array([[-1.0, 2.0], [3.0, 2.0]]), square, margin=0.1)
+    np.testing.assert_allclose(n, [0.0, -1.0], atol=1e-12)
+    assert b == pytest.approx(-1.1)
+    # Diagonal segment on x + y = 3: the line x + y = 2 through the corner (1, 1).
+    n, b = separating_half_plane(np.array([[3.0, 0.0], [0.0, 3.0]]), square)
+    np.testing.assert_allclose(n, -np.ones(2) / math.sqrt(2), atol=1e-12)
+    assert b == pytest.approx(-math.sqrt(2))
+    with pytest.raises(OracleFailure, match="touches the convex hull"):
+        separating_half_plane(np.array([[0.5, -1.0], [0.5, 2.0]]), square)
+
+
+def _blocked(scenario, obstacle):
+    """``scenario`` with ``obstacle`` added (a hand-made piece of clutter)."""
+    return dataclasses.replace(scenario, obstacles=(*scenario.obstacles, obstacle))
+
+
+def _check_corridor(scenario, route, margin):
+    """Every region is free water, holds the vessel on its segment at any heading, and
+    consecutive regions share their path vertex."""
+    for i, region in enumerate(route.regions):
+        poly = region.polygon()
+        assert poly.intersection(scenario.obstacle_union).area == pytest.approx(0.0, abs=1e-9)
+        seg = LineString(route.path[i : i + 2])
+        assert poly.buffer(1e-9).contains(seg.buffer(CLEARANCE_RADIUS - margin, quad_segs=32))
+    for i in range(len(route.regions) - 1):
+        vertex = route.path[i + 1 : i + 2]
+        assert route.regions[i].contains(vertex) and route.regions[i + 1].contains(vertex)
+
+
+def test_corridor_bends_round_a_hand_made_block_and_excludes_it():
+    paper = make_scenario(6)  # a 7.8 m straight way from the spawn to the pre-docking point
+    approach = pre_docking_point(paper, PlannerConfig().approach_distance)
+    mid = 0.5 * (np.array(paper.spawn[:2]) + np.array(approach))
+    block = box(mid[0] - 0.3, mid[1] - 0.3, mid[0] + 0.3, mid[1] + 0.3)
+    scenario = _blocked(paper, Obstacle("anchored", block))
+    assert LineString([paper.spawn[:2], approach]).intersects(block)
+    route = corridor(scenario, margin=0.05)
+    assert len(route.path) >= 4  # spawn, a bend, pre-docking point, target
+    assert all(len(r.offsets) == 1 for r in route.regions[:-1])  # the block, once per segment
+    _check_corridor(scenario, route, margin=0.05)
+    # The shortest path keeps the planner's radius from the block.
+    radius = CLEARANCE_RADIUS + PlannerConfig().safety_margin
+    assert LineString(route.path).distance(block) >= radius - 1e-9
+
+
+def test_paper_corridor_is_the_straight_line_in_the_old_boxes():
+    route = corridor(SCENARIO, margin=0.05)
+    approach = pre_docking_point(SCENARIO, PlannerConfig().approach_distance)
+    np.testing.assert_allclose(
+        route.path, [SCENARIO.spawn[:2], approach, SCENARIO.target[:2]], atol=1e-12
+    )
+    assert [r.box for r in route.regions] == list(harbour_boxes(SCENARIO, 0.05))
+    assert all(len(r.offsets) == 0 for r in route.regions)
+
+
+def test_varied_corridor_is_free_water():
+    route = corridor(VARIED, margin=0.05)
+    _check_corridor(VARIED, route, margin=0.05)
+
+
 @pytest.fixture(scope="module")
 def solved():
     model = VesselModel(CYBERSHIP_II)
     checker = make_edge_checker(SCENARIO, PlannerConfig())
-    plan = plan_path(SCENARIO, PlannerConfig(), checker)
-    warm = build_reference(plan.points, SCENARIO.spawn[2], model, checker)
     config = OracleConfig()
-    return warm, config, solve_min_time(SCENARIO, warm, config)
+    route = corridor(SCENARIO, config.margin)
+    warm = build_reference(route.path, SCENARIO.spawn[2], model, checker)
+    return warm, config, solve_min_time(SCENARIO, warm, config, route=route)
+
+
+def test_paper_ocp_is_unchanged_by_the_shortest_path_corridor(solved):
+    _, _, sol = solved
+    assert sol.duration == pytest.approx(SCENARIO_OCP_BEFORE, abs=1e-3)
 
 
 def test_ocp_reaches_target_at_rest_faster_than_expert_within_limits(solved):
@@ -94,3 +178,33 @@ def test_bad_oracle_config_is_refused():
         OracleConfig(thrust_fraction=1.5)
     with pytest.raises(ConfigurationError, match="nodes"):
         OracleConfig(nodes=(1, 40))
+
+
+@pytest.fixture(scope="module")
+def varied_episode():
+    import benchmarks.oracle  # noqa: F401 - registers "oracle"
+
+    oracle = controllers.build("oracle", model=None)
+    return oracle, run_episode(VARIED, oracle)
+
+
+@pytest.mark.slow
+def test_varied_oracle_hull_never_touches_clutter_across_the_straight_way(varied_episode):
+    approach = pre_docking_point(VARIED, PlannerConfig().approach_distance)
+    straight = LineString([VARIED.spawn[:2], approach])
+    clutter = [o.polygon for o in VARIED.obstacles if o.kind in ("anchored", "pontoon", "buoy")]
+    assert any(straight.intersects(c) for c in clutter)  # the test's premise
+    oracle, _ = varied_episode
+    assert len(oracle.corridor.path) >= 4  # the corridor bends
+    # The OCP's trajectory between its nodes, every 0.05 s (the OCP's own integrator).
+    for pose in oracle.reference.eta:
+        assert not VARIED.footprint(pose).intersects(VARIED.obstacle_union), pose
+    assert np.all(np.abs(oracle.solution.tau) <= 0.9 * np.array(CYBERSHIP_II.tau_max) + 1e-6)
+
+
+@pytest.mark.slow
+def test_varied_oracle_docks_in_the_simulator(varied_episode):
+    oracle, episode = varied_episode
+    assert episode.outcome == "docked", episode.message
+    assert episode.duration <= oracle.solution.duration + 5.0
+    np.testing.assert_allclose(oracle.solution.x[0, 3:], VARIED.spawn_velocity, atol=1e-8)
