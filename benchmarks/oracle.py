@@ -12,32 +12,45 @@ Formulation (what is optimised)
 State x = [x, y, psi, u, v, r] and force tau = [X, Y, N] as in :mod:`asv.vessel`, whose
 :meth:`~asv.vessel.VesselModel.xdot_expr` is the only definition of the dynamics used here.
 
-    minimise    T_1 + T_2 + w  sum_k h_k |tau_k / tau_max|^2
+    minimise    sum_i T_i + w  sum_k h_k |tau_k / tau_max|^2
     subject to  x_{k+1} = RK4(x_k, tau_k, h_k)            (multiple shooting, ``substeps`` RK4
                                                             steps per interval, current known)
                 x_0 = [spawn, spawn_velocity],  x_N = [target, 0, 0, 0]  (at rest at the end)
                 |tau_k| <= thrust_fraction * tau_max      (elementwise)
-                every hull vertex at node k inside the corridor box of node k, ``margin`` inside
-                T_1, T_2 >= 0
+                every hull vertex at node k inside the corridor region of node k's phase(s)
+                T_i >= 0
 
-Time is free in two phases, each of ``nodes[i]`` intervals of h = T_i / nodes[i]:
+The corridor (:func:`corridor`) follows the **exact shortest path** of the planner's point
+vessel (:mod:`asv.shortest_path`) from the spawn to the pre-docking point, then the final
+approach into the goal bay. Each path segment is one phase of free duration T_i and one convex
+region: the **waterway** box (between the quay faces and the end walls; piers, walls and moored
+vessels lie outside it) for the waterway segments, the goal bay's **column** box (its x range,
+from the far side of the waterway to the back wall; the goal bay is free) for the final
+approach, each cut by one half-plane per piece of clutter that overlaps the box. The half-plane
+touches the obstacle's convex hull where the hull is nearest to the segment and is
+perpendicular to that shortest link, so it separates the two and leaves the vessel all the
+room the obstacle allows along that segment (:func:`separating_half_plane`), ``margin`` inside.
+The segment keeps the planner's radius (circumscribed radius plus safety margin) from every
+obstacle, so the vessel centred on it at any heading lies in its region: the shortest path is
+a feasible route, and consecutive regions share the path vertex between them. A node between
+two phases lies in both regions. The hull is the convex footprint of
+:func:`asv.harbour.hull_polygon`, so its vertices inside a convex region put the whole hull
+inside. The vessel may not nose into other free bays, a small restriction. A straight path
+with no clutter in the boxes (the paper family) gives exactly the former two-box OCP. The
+heading's final value is the target's, with the winding (multiple of 2 pi) the warm start ends
+with.
 
-* phase 1, in the **waterway**: the rectangle between the quay faces and the end walls (free of
-  obstacles by construction: piers, walls and moored vessels all lie outside it);
-* phase 2, in the **bay column**: the goal bay's x range, from the far side of the waterway to
-  the quay wall at the back of the bay (the goal bay is free, so this box is free too).
+Waterway segments share ``nodes[0]`` intervals in proportion to their lengths (at least
+``min_phase_nodes`` each), the final approach has ``nodes[1]``; one NLP is built per phase
+layout and number of half-planes (cached).
 
-Both boxes are convex and their union is exactly the water a vessel needs to reach the goal bay
-(it may not nose into other free bays, a small restriction); the node between the phases lies in
-their intersection, so the vessel passes from one box to the other through water both allow. The
-hull is the convex footprint of :func:`asv.harbour.hull_polygon`, so its vertices inside a box
-put the whole hull inside. The heading's final value is the target's, with the winding (multiple
-of 2 pi) the expert's reference ends with.
-
-The OCP is non-convex: IPOPT finds a local optimum near its warm start, the expert's own
-reference (RRT* path, time-parameterised) interpolated onto the nodes with T_i the expert's
-phase durations. The oracle is therefore the best time in the expert's homotopy class and
-corridor, not a proven global bound; a controller can in principle beat it (ratio below 1).
+The OCP is non-convex: IPOPT finds a local optimum near its warm start, the expert's time
+parameterisation (:func:`asv.reference.build_reference`) of the corridor's own path,
+interpolated onto the nodes. Phases split where it passes the path's bends, and into the
+column where its hull last lies in both boxes (as before the corridor followed the shortest
+path, so that straight corridors keep their optimum). The oracle is therefore the best time
+near the shortest route, not a proven global bound; a controller can in principle beat it
+(ratio below 1).
 
 Tracking (``thrust_fraction``): a minimum-time trajectory rides the force limits, which would
 leave the tracker no authority to correct errors; the OCP uses 90 % of each limit by default and
