@@ -151,12 +151,15 @@ class Region:
         region = box(*self.box)
         x0, y0, x1, y1 = self.box
         far = 2.0 * (x1 - x0 + y1 - y0) + 1.0
+        centre = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
         for n, b in zip(self.normals, self.offsets, strict=True):
-            # The half-plane as a big square whose edge lies on the line n . p = b.
-            foot = n * b
+            # The half-plane as a big rectangle with one edge on the line n . p = b, about the
+            # box centre's projection onto the line, wide and deep enough to hold the box.
+            foot = centre - (n @ centre - b) * n
             tangent = np.array([-n[1], n[0]])
+            depth = far + abs(n @ centre - b)
             corners = [foot + far * tangent, foot - far * tangent]
-            corners += [corners[1] - 2 * far * n, corners[0] - 2 * far * n]
+            corners += [corners[1] - depth * n, corners[0] - depth * n]
             region = region.intersection(Polygon(corners))
         return region
 

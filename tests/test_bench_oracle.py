@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from shapely.geometry import LineString, box
+from shapely.geometry import LineString, Point, box
 
 from asv import controllers
 from asv.dataset import scenario_seed
@@ -92,6 +92,14 @@ def test_corridor_bends_round_a_hand_made_block_and_excludes_it():
     assert len(route.path) >= 4  # spawn, a bend, pre-docking point, target
     assert all(len(r.offsets) == 1 for r in route.regions[:-1])  # the block, once per segment
     _check_corridor(scenario, route, margin=0.05)
+    # The region's polygon and its point test agree (points off the boundary by > 1 mm).
+    rng = np.random.default_rng(0)
+    for region in route.regions:
+        poly = region.polygon()
+        x0, y0, x1, y1 = region.box
+        pts = rng.uniform([x0 - 1, y0 - 1], [x1 + 1, y1 + 1], size=(400, 2))
+        pts = pts[[poly.exterior.distance(Point(p)) > 1e-3 for p in pts]]
+        np.testing.assert_array_equal(region.contains(pts), [poly.contains(Point(p)) for p in pts])
     # The shortest path keeps the planner's radius from the block.
     radius = CLEARANCE_RADIUS + PlannerConfig().safety_margin
     assert LineString(route.path).distance(block) >= radius - 1e-9
