@@ -41,7 +41,7 @@ heading's final value is the target's, with the winding (multiple of 2 pi) the w
 with.
 
 Waterway segments share ``nodes[0]`` intervals in proportion to their lengths (at least
-``min_phase_nodes`` each), the final approach has ``nodes[1]``; one NLP is built per phase
+:data:`MIN_PHASE_NODES` each), the final approach has ``nodes[1]``; one NLP is built per phase
 layout and number of half-planes (cached).
 
 The OCP is non-convex: IPOPT finds a local optimum near its warm start, the expert's time
@@ -80,13 +80,17 @@ from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
 
 Box = tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax), m
 
+#: Shooting intervals at least per waterway segment of a bending corridor. A constant, not an
+#: :class:`OracleConfig` field: the configuration is part of the benchmark's result settings,
+#: and paper results (whose corridors never bend) should keep resuming.
+MIN_PHASE_NODES = 10
+
 
 @dataclass(frozen=True)
 class OracleConfig:
     """Transcription and solver settings of the oracle OCP."""
 
     nodes: tuple[int, int] = (60, 40)  # shooting intervals in the waterway and bay-column phases
-    min_phase_nodes: int = 10  # at least this many per waterway segment when the path bends
     substeps: int = 2  # RK4 steps per shooting interval
     thrust_fraction: float = 0.9  # share of each force limit the OCP may use (rest: feedback)
     effort_weight: float = 0.01  # s per (force / tau_max)^2 s: small, so time dominates
@@ -100,8 +104,8 @@ class OracleConfig:
     def __post_init__(self) -> None:
         if len(self.nodes) != 2 or min(self.nodes) < 2:
             raise ConfigurationError(f"nodes needs two counts >= 2, got {self.nodes}")
-        if self.substeps < 1 or self.max_iter < 1 or self.min_phase_nodes < 1:
-            raise ConfigurationError("substeps, max_iter and min_phase_nodes must be >= 1")
+        if self.substeps < 1 or self.max_iter < 1:
+            raise ConfigurationError("substeps and max_iter must be >= 1")
         if not 0 < self.thrust_fraction <= 1:
             raise ConfigurationError(
                 f"thrust_fraction must be in (0, 1], got {self.thrust_fraction}"
@@ -374,13 +378,13 @@ def _transcription(
 
 def phase_nodes(path: np.ndarray, config: OracleConfig) -> tuple[int, ...]:
     """Shooting intervals per corridor segment: ``config.nodes[0]`` shared by the waterway
-    segments in proportion to their lengths (at least ``config.min_phase_nodes`` each), and
+    segments in proportion to their lengths (at least :data:`MIN_PHASE_NODES` each), and
     ``config.nodes[1]`` for the final approach."""
     lengths = np.linalg.norm(np.diff(path[:-1], axis=0), axis=1)
     if len(lengths) == 1:
         return (config.nodes[0], config.nodes[1])
     share = config.nodes[0] * lengths / max(float(lengths.sum()), 1e-9)
-    waterway = [max(config.min_phase_nodes, round(float(v))) for v in share]
+    waterway = [max(MIN_PHASE_NODES, round(float(v))) for v in share]
     return (*waterway, config.nodes[1])
 
 
