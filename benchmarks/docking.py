@@ -6,7 +6,7 @@ paper family's is ``make_scenario(scenario_seed(seed, split, i))``), so no datas
 needed. The unit of work is one episode, (scenario, controller):
 
 1. the expert (RRT*+PD) runs first on every scenario: its trajectory is the reference of the
-   similarity metrics and its planned path the oracle's warm start;
+   similarity metrics;
 2. then the oracle (registered as ``oracle`` by :mod:`benchmarks.oracle`) and every other
    controller, each built by name through :func:`asv.controllers.build`.
 
@@ -69,7 +69,6 @@ class EpisodeJob:
     scenario: int
     controller: str
     expert_trace: np.ndarray | None = None  # (M, 4) expert's sampled trajectory
-    expert_path: np.ndarray | None = None  # (P, 2) expert's planned path
 
 
 def load_providers(modules: Iterable[str]) -> None:
@@ -85,21 +84,19 @@ def controller_options(
     config: BenchConfig,
     name: str,
     current: tuple[float, float] = (0.0, 0.0),
-    warm_path: np.ndarray | None = None,
 ) -> dict:
-    """The factory options of row ``name``: the oracle knows the plant's current and starts
-    from the expert's path; every other controller gets the reward model (``model=``)."""
+    """The factory options of row ``name``: the oracle knows the plant's current (its corridor
+    and warm start follow the exact shortest path); every other controller gets the reward
+    model (``model=``)."""
     if name == ORACLE:
-        return {"config": config.oracle_config, "current": current, "warm_path": warm_path}
+        return {"config": config.oracle_config, "current": current}
     return {"model": config.model}
 
 
 def _build_controller(job: EpisodeJob, plant):
     from asv import controllers
 
-    options = controller_options(
-        job.config, job.controller, plant.disturbance.current, job.expert_path
-    )
+    options = controller_options(job.config, job.controller, plant.disturbance.current)
     return controllers.build(job.controller, **options)
 
 
@@ -312,7 +309,6 @@ def _run_locked(
                         i,
                         c,
                         expert_trace=None if expert is None else expert.trace,
-                        expert_path=None if expert is None else expert.path,
                     )
                 )
             run(others)

@@ -660,10 +660,8 @@ def _build_oracle(**options) -> OracleController:
 
     With no options it works alone (calm water). The benchmark passes ``config`` (an
     :class:`OracleConfig`) and ``current`` (the plant's, m/s). ``model`` is accepted and
-    ignored (the oracle needs no reward model), and so is ``warm_path`` (the expert's planned
-    path, which the benchmark still offers): the oracle's corridor and warm start follow the
-    exact shortest path instead, whose convex regions the expert's zig-zag may leave.
+    ignored (the oracle needs no reward model). Its corridor and warm start follow the exact
+    shortest path, not the expert's RRT* path, whose zig-zag may leave the corridor's regions.
     """
     options.pop("model", None)
-    options.pop("warm_path", None)
     return OracleController(**options)

@@ -349,7 +349,8 @@ def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
             "## Oracle",
             "",
             "Minimum-time OCP from the spawn to the docking pose (IPOPT, multiple shooting on "
-            "the vessel model, waterway and bay-column corridor, warm-started from the expert), "
+            "the vessel model, in a corridor of convex regions along the exact shortest path, "
+            "warm-started from that path), "
             "tracked by the expert's PD tracker in the same simulator (see docs/benchmark.md). "
             f"OCP duration median {fmt_cell(oracle['ocp_time_s_median'], 1)} s; solve time median "
             f"{fmt_cell(oracle['ocp_solve_s_median'], 2)} s, max "

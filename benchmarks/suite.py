@@ -135,7 +135,6 @@ def _run_locked(config: SuiteConfig, out: Path, engine, progress: bool, fresh: b
                         i,
                         row,
                         expert_trace=None if expert is None else expert.trace,
-                        expert_path=None if expert is None else expert.path,
                     )
                 )
             run(others)
