@@ -476,7 +476,8 @@ def run_episode(
     plant: PlantConfig | None = None,
     vessel: VesselParams = CYBERSHIP_II,
 ) -> Episode:
-    """Run ``controller`` from the scenario's spawn, at rest, until an outcome.
+    """Run ``controller`` from the scenario's spawn (moving at its ``spawn_velocity``, at rest
+    unless the scenario says otherwise) until an outcome.
 
     Terminates on docked (the harbour's docked predicate), collision (footprint against the
     obstacles at every step), timeout, or an error. A controller that raises is recorded as

@@ -23,6 +23,7 @@ with ``tau_hold = C(nu_r) nu_r + D(nu_r) nu_r`` at the relative velocity ``nu_r 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
@@ -77,19 +78,11 @@ def recoveries(n: int, fraction: float) -> dict:
 
 
 def fly_from(scenario, expert, config: PlantConfig, nu0: np.ndarray) -> tuple[str, np.ndarray]:
-    """The episode loop of :func:`asv.sim.run_episode`, from the spawn moving at ``nu0``
-    (body frame); returns the outcome and the states (N+1, 6)."""
-    plant = Plant(config)
-    states = [plant.reset(scenario, np.array([*scenario.spawn, *nu0], dtype=float))]
-    expert.reset(scenario)
-    for _ in range(plant.n_steps):
-        if plant.in_collision():
-            return "collision", np.array(states)
-        if plant.is_docked():
-            return "docked", np.array(states)
-        plant.step(expert.act(plant.t, plant.measure()))
-        states.append(plant.state.copy())
-    return "timeout", np.array(states)
+    """:func:`asv.sim.run_episode` from the spawn moving at ``nu0`` (body frame: u, v m/s, r
+    rad/s); returns the outcome and the states (N+1, 6)."""
+    moving = dataclasses.replace(scenario, spawn_velocity=tuple(float(v) for v in nu0))
+    episode = run_episode(moving, expert, config)
+    return episode.outcome, np.hstack([episode.eta, episode.nu])
 
 
 def moving_starts(n: int, max_speed: float) -> dict:

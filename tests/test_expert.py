@@ -4,6 +4,7 @@ shapely."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -25,7 +26,7 @@ from asv.expert import (
 from asv.harbour import DockingTolerance, make_scenario
 from asv.planner import PlannerConfig, make_edge_checker, plan_path
 from asv.reference import ReferenceConfig, build_reference
-from asv.sim import Disturbance, ForceNoise, Plant, PlantConfig, run_episode
+from asv.sim import Disturbance, ForceNoise, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
 
 SEEDS = (0, 1, 2)
@@ -411,19 +412,11 @@ def test_expert_with_another_vessel():
 
 # ------------------------------------------------------ off-nominal starts and replanning
 def fly(sc, nu0, expert, plant=None):
-    """Run ``expert`` on a plant reset to the spawn moving at body velocity ``nu0``; returns
-    the outcome and the states (the simulator's episode loop starts at rest)."""
-    plant = Plant(plant or PlantConfig())
-    states = [plant.reset(sc, np.array([*sc.spawn, *nu0], dtype=float))]
-    expert.reset(sc)
-    for _ in range(plant.n_steps):
-        if plant.in_collision():
-            return "collision", np.array(states)
-        if plant.is_docked():
-            return "docked", np.array(states)
-        plant.step(expert.act(plant.t, plant.measure()))
-        states.append(plant.state.copy())
-    return "timeout", np.array(states)
+    """Run ``expert`` from the spawn moving at body velocity ``nu0`` (the scenario's
+    ``spawn_velocity``); returns the outcome and the states (N+1, 6)."""
+    moving = dataclasses.replace(sc, spawn_velocity=tuple(float(v) for v in nu0))
+    episode = run_episode(moving, expert, plant or PlantConfig())
+    return episode.outcome, np.hstack([episode.eta, episode.nu])
 
 
 @pytest.mark.slow
