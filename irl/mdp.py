@@ -149,6 +149,24 @@ def _check_grid_shape(grid_shape: Sequence[int]) -> tuple[int, int]:
     return int(grid_shape[0]), int(grid_shape[1])
 
 
+def _check_value_inputs(
+    reward: torch.Tensor, max_horizon: int, discount: float
+) -> tuple[int, float]:
+    """Check a (B, H, W) float reward batch, the horizon and the discount; both iterations'
+    inputs. Returns the horizon as an int and the checked discount."""
+    if reward.ndim != 3 or not reward.is_floating_point():
+        raise ConfigurationError(
+            f"reward must be a float tensor of shape (B, H, W), got {tuple(reward.shape)} "
+            f"{reward.dtype}"
+        )
+    max_horizon = int(max_horizon)
+    if max_horizon < 0:
+        raise ConfigurationError(f"max_horizon must be >= 0, got {max_horizon}")
+    if not bool(torch.isfinite(reward).all()):
+        raise ConfigurationError("reward contains NaN or infinite values")
+    return max_horizon, _check_discount(discount)
+
+
 def _check_discount(discount: float) -> float:
     discount = float(discount)
     if not 0.0 < discount <= 1.0:
@@ -269,17 +287,7 @@ def soft_value_iteration(
     >>> V.shape, log_pi.shape
     (torch.Size([1, 3, 3, 3]), torch.Size([1, 3, 9, 3, 3]))
     """
-    if reward.ndim != 3 or not reward.is_floating_point():
-        raise ConfigurationError(
-            f"reward must be a float tensor of shape (B, H, W), got {tuple(reward.shape)} "
-            f"{reward.dtype}"
-        )
-    max_horizon = int(max_horizon)
-    if max_horizon < 0:
-        raise ConfigurationError(f"max_horizon must be >= 0, got {max_horizon}")
-    discount = _check_discount(discount)
-    if not bool(torch.isfinite(reward).all()):
-        raise ConfigurationError("reward contains NaN or infinite values")
+    max_horizon, discount = _check_value_inputs(reward, max_horizon, discount)
     _, h, w = reward.shape
     valid = _valid_mask_hw(h, w, reward.device)
     # Additive 0 / -inf mask: -inf drops the move from the log-sum-exp, and autograd sends it
@@ -564,18 +572,8 @@ def soft_values_exp(reward: torch.Tensor, max_horizon: int, discount: float = 1.
     -------
     ExpValues
     """
-    if reward.ndim != 3 or not reward.is_floating_point():
-        raise ConfigurationError(
-            f"reward must be a float tensor of shape (B, H, W), got {tuple(reward.shape)} "
-            f"{reward.dtype}"
-        )
-    max_horizon = int(max_horizon)
-    if max_horizon < 0:
-        raise ConfigurationError(f"max_horizon must be >= 0, got {max_horizon}")
-    discount = _check_discount(discount)
+    max_horizon, discount = _check_value_inputs(reward, max_horizon, discount)
     r = reward.detach().to(torch.float64)
-    if not bool(torch.isfinite(r).all()):
-        raise ConfigurationError("reward contains NaN or infinite values")
     batch, h, w = r.shape
     t_h, t_w = _band(h), _band(w)
     r_max = r.amax((1, 2))
