@@ -262,6 +262,15 @@ def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
 
 
 # ------------------------------------------------------------------------------- table
+OUTCOME_RATES = ("success_rate", "collision_rate", "timeout_rate", "error_rate")
+
+
+def outcome_rate_cells(summary: dict) -> list[str]:
+    """The success, collision, timeout and error rates of a row summary as percent cells, in
+    that order (the bench table and the suite table both show them)."""
+    return [fmt_cell(summary[key], percent=True) for key in OUTCOME_RATES]
+
+
 def fmt_cell(value, digits: int = 2, percent: bool = False) -> str:
     """A table cell: ``-`` for a missing or non-finite value, else fixed digits or a percent."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
@@ -289,10 +298,7 @@ def markdown_table(summary: dict) -> str:
                 [
                     name,
                     str(s["episodes"]),
-                    fmt_cell(s["success_rate"], percent=True),
-                    fmt_cell(s["collision_rate"], percent=True),
-                    fmt_cell(s["timeout_rate"], percent=True),
-                    fmt_cell(s["error_rate"], percent=True),
+                    *outcome_rate_cells(s),
                     fmt_cell(s["time_to_dock_s_median"], 1),
                     fmt_cell(s["time_ratio_to_oracle_median"], 2),
                     fmt_cell(s["path_length_m_median"], 2),
