@@ -64,6 +64,13 @@ def register(sub) -> None:
         default="",
         help="comma-separated NAME=CHECKPOINT pairs of other trained models (ablations)",
     )
+    ev.add_argument(
+        "--family",
+        default=None,
+        choices=("paper", "varied"),
+        help="score only the test demonstrations of this harbour family (a mixed dataset's "
+        "half; default: all)",
+    )
     ev.add_argument("--rollouts", type=positive_int, default=20, help="policy rollouts per sample")
     ev.add_argument("--seed", type=seed_arg, default=0, help="seed of the validation split")
     ev.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
@@ -77,11 +84,19 @@ def register(sub) -> None:
         "--seed", type=seed_arg, default=None, help="scenario seed (default: a preset)"
     )
     fig.add_argument(
+        "--family",
+        default="paper",
+        choices=("paper", "varied"),
+        help="harbour family of the scenario (default: paper; varied's preset seed has a "
+        "shortest path that bends round clutter)",
+    )
+    fig.add_argument(
         "--case",
         default="all",
-        choices=("front", "between", "inside", "all"),
+        choices=("front", "between", "inside", "bend", "all"),
         help="state in front of the free goal bay, between an occupied and a free bay, "
-        "inside the bay, or all three",
+        "inside the bay, before the shortest path's first bend round clutter, or all of the "
+        "family's (paper: front, between, inside; varied: bend, front, inside)",
     )
     fig.add_argument("--state", default=None, help="x,y,psi[,u,v,r] instead of a case")
     fig.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
@@ -191,6 +206,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     from irl.train import EvalConfig, TrainConfig, evaluate_model, split_by_demo, tune_handcrafted
 
     torch.set_num_threads(args.threads)
+    train_demos = load(args.data, "train")
+    test_demos = load(args.data, "test")
+    if args.family is not None:
+        test_demos = [d for d in test_demos if d.scenario.family == args.family]
+        if not test_demos:
+            raise ConfigurationError(
+                f"{args.data}: no {args.family} demonstrations in the test split"
+            )
     main = load_model(args.model)
     models = {"two-stage (this model)": main}
     for name, path in baselines.items():
@@ -198,11 +221,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     cfg = TrainConfig(seed=args.seed)
     # The hand-crafted baseline picks its weights on the same validation demonstrations the
     # learned models were selected on: never on the test split.
-    train_samples = samples_from_demos(load(args.data, "train"), main.grid, cfg.samples)
+    train_samples = samples_from_demos(train_demos, main.grid, cfg.samples)
     _, val = split_by_demo(train_samples, cfg.val_fraction, cfg.seed)
     handcrafted, tuning = tune_handcrafted(val, main.grid, main.horizon, main.discount)
     models["hand-crafted"] = handcrafted
-    test = samples_from_demos(load(args.data, "test"), main.grid, cfg.samples)
+    test = samples_from_demos(test_demos, main.grid, cfg.samples)
     table = {}
     for name, model in models.items():
         table[name] = evaluate_model(model, test, EvalConfig(rollouts=args.rollouts))
@@ -220,6 +243,8 @@ def _evaluate(args: argparse.Namespace) -> int:
             "table": table,
             "handcrafted_weights": dataclasses.asdict(handcrafted.weights),
             "handcrafted_tuning": tuning,
+            "family": args.family,
+            "n_test_demonstrations": len(test_demos),
             "n_test_samples": len(test),
             "rollouts": args.rollouts,
         },
@@ -254,7 +279,12 @@ def _figure(args: argparse.Namespace) -> int:
 
     state = None if args.state is None else parse_state(args.state)
     summary = reward_figure(
-        args.out, seed=args.seed, case=args.case, state=state, model_path=args.model
+        args.out,
+        seed=args.seed,
+        case=args.case,
+        state=state,
+        model_path=args.model,
+        family=args.family,
     )
     print(f"wrote {args.out}")
     write_json(args.json, summary)

@@ -12,11 +12,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from asv.errors import ConfigurationError  # noqa: E402
+from asv.families import CLUTTER_KINDS, family_scenario  # noqa: E402
 from asv.harbour import Scenario, make_scenario  # noqa: E402
 from asv.plotting import save_figure  # noqa: E402
 from irl.model import RewardModel, load_model  # noqa: E402
 
-CASES = ("front", "between", "inside")
+CASES = ("front", "between", "inside", "bend")
+#: The cases ``case="all"`` draws, per harbour family.
+ALL_CASES = {"paper": ("front", "between", "inside"), "varied": ("bend", "front", "inside")}
+#: m, how far before the bend (along the path) the ``bend`` case puts the vessel: inside the
+#: 4 m window's half-width, so the bend and the clutter it turns round are in view.
+BEND_LEAD = 1.5
 
 
 def _neighbour_occupied(scenario: Scenario) -> int | None:
@@ -30,12 +36,105 @@ def _neighbour_occupied(scenario: Scenario) -> int | None:
     return None
 
 
-def preset_seed() -> int:
-    """The first scenario seed whose goal bay has an occupied neighbour on its side."""
+def clutter_bend(scenario: Scenario, min_turn_deg: float = 20.0) -> tuple[np.ndarray, int] | None:
+    """The exact shortest path from the spawn to the pre-docking point and its first bend
+    round clutter.
+
+    A bend round an obstacle is a run of consecutive path vertices whose nearest obstacle is
+    that one (the path follows its polygonised grown outline); it counts when the obstacle is
+    clutter (moored alongside, anchored, pontoon, buoy, mole) and the path turns there by at
+    least ``min_turn_deg`` (incoming against outgoing segment).
+
+    Returns
+    -------
+    (points, k) or None
+        ``points`` (P, 2), m, the path of :func:`asv.shortest_path.planner_free_space` (the
+        planner's own configuration space); ``k`` the index of the bend's first vertex. None
+        when the path turns round no clutter.
+    """
+    from shapely.geometry import Point  # noqa: PLC0415
+
+    from asv.planner import PlannerConfig, pre_docking_point  # noqa: PLC0415 (OMPL import)
+    from asv.shortest_path import planner_free_space  # noqa: PLC0415
+
+    planner = PlannerConfig()
+    space = planner_free_space(scenario, planner)
+    start = (float(scenario.spawn[0]), float(scenario.spawn[1]))
+    points = space.path(start, pre_docking_point(scenario, planner.approach_distance)).points
+    nearest = [
+        min(range(len(scenario.obstacles)), key=lambda j: scenario.obstacles[j].polygon.distance(p))
+        for p in map(Point, points[1:-1])
+    ]
+    k = 1
+    while k < len(points) - 1:
+        end = k  # the run of vertices on the same obstacle's outline
+        while end + 1 < len(points) - 1 and nearest[end] == nearest[k - 1]:
+            end += 1
+        a, b = points[k] - points[k - 1], points[end + 1] - points[end]
+        turn = abs(math.degrees(math.atan2(a[0] * b[1] - a[1] * b[0], a @ b)))
+        if scenario.obstacles[nearest[k - 1]].kind in CLUTTER_KINDS and turn >= min_turn_deg:
+            return points, k
+        k = end + 1
+    return None
+
+
+def preset_seed(family: str = "paper") -> int:
+    """The preset scenario seed of a family.
+
+    ``paper``: the first seed whose goal bay has an occupied neighbour on its side;
+    ``varied``: the first seed whose exact shortest path bends round clutter at least
+    :data:`BEND_LEAD` m from the spawn.
+    """
     for seed in range(1000):
-        if _neighbour_occupied(make_scenario(seed)) is not None:
+        if family == "paper":
+            if _neighbour_occupied(make_scenario(seed)) is not None:
+                return seed
+            continue
+        bend = clutter_bend(family_scenario(family, seed))
+        if bend is not None and _path_distance(bend[0], bend[1]) >= BEND_LEAD:
             return seed
-    raise ConfigurationError("no preset scenario found")  # pragma: no cover
+    raise ConfigurationError(f"no preset scenario found for family {family!r}")  # pragma: no cover
+
+
+def _path_distance(points: np.ndarray, k: int) -> float:
+    """Length (m) of the polyline ``points`` from its start to vertex ``k``."""
+    return float(np.sum(np.linalg.norm(np.diff(points[: k + 1], axis=0), axis=1)))
+
+
+def _point_along(points: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The point (2,) at arc length ``s`` (m, clipped to the path) and the unit tangent there."""
+    seg = np.diff(points, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    s = float(np.clip(s, 0.0, lengths.sum()))
+    i = int(np.searchsorted(np.cumsum(lengths), s, side="left"))
+    i = min(i, len(seg) - 1)
+    before = float(np.sum(lengths[:i]))
+    tangent = seg[i] / lengths[i]
+    return points[i] + (s - before) * tangent, tangent
+
+
+def bend_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """The ``bend`` case: on the exact shortest path, :data:`BEND_LEAD` m before its first
+    bend round clutter, heading along the path at 0.15 m/s, with 5 s of that path behind it.
+
+    Returns
+    -------
+    state : (6,) x, y (m), psi (rad), u, v (m/s), r (rad/s)
+    history : (26, 2) m, the last 5 s of positions, oldest first
+    """
+    bend = clutter_bend(scenario)
+    if bend is None:
+        raise ConfigurationError(
+            f"{scenario.family} seed {scenario.seed}: the shortest path to the goal turns round "
+            "no clutter; pick another seed (the varied family's default has such a bend)"
+        )
+    points, k = bend
+    s = max(_path_distance(points, k) - BEND_LEAD, 0.0)
+    (x, y), tangent = _point_along(points, s)
+    speed = 0.15
+    state = np.array([x, y, math.atan2(tangent[1], tangent[0]), speed, 0.0, 0.0])
+    history = np.array([_point_along(points, s - d)[0] for d in np.linspace(5.0, 0.0, 26) * speed])
+    return state, history
 
 
 def case_state(scenario: Scenario, case: str) -> tuple[np.ndarray, np.ndarray]:
@@ -43,8 +142,11 @@ def case_state(scenario: Scenario, case: str) -> tuple[np.ndarray, np.ndarray]:
 
     ``front``: 1.2 m out from the goal bay's entrance on its axis, heading in at 0.15 m/s;
     ``between``: 1.2 m out in front of the pier between the goal bay and an occupied
-    neighbour; ``inside``: at the docking target, at rest.
+    neighbour; ``inside``: at the docking target, at rest; ``bend``: before the shortest
+    path's first bend round clutter (:func:`bend_state`).
     """
+    if case == "bend":
+        return bend_state(scenario)
     tx, ty, tpsi = scenario.target
     side = 1.0 if ty > 0 else -1.0
     entrance = side * scenario.config.waterway_width / 2
@@ -109,29 +211,32 @@ def reward_figure(
     state: str | np.ndarray | None = None,
     model_path: str | None = None,
     model: RewardModel | None = None,
+    family: str = "paper",
 ) -> dict:
     """Draw environment / reward / SVF rows for the chosen states; returns a summary.
 
     ``state`` (a (6,) or (3,) array, or its text for :func:`parse_state`) replaces the cases.
+    ``family`` is the harbour family of scenario ``seed`` (:mod:`asv.families`); ``case="all"``
+    draws its :data:`ALL_CASES`.
     """
     if isinstance(state, str):
         state = parse_state(state)
     elif state is not None:
         state = parse_state(",".join(str(float(v)) for v in np.ravel(state)))
-    seed = preset_seed() if seed is None else seed
-    scenario = make_scenario(seed)
+    seed = preset_seed(family) if seed is None else seed
+    scenario = family_scenario(family, seed)
     model = model or load_model(model_path)
     rows = []
     if state is not None:
         rows.append(("state", state, None))
     else:
-        for name in CASES if case == "all" else (case,):
+        for name in ALL_CASES[family] if case == "all" else (case,):
             st, hist = case_state(scenario, name)
             rows.append((name, st, hist))
     fig, axes = plt.subplots(
         len(rows), 3, figsize=(10, 3.2 * len(rows)), squeeze=False, constrained_layout=True
     )
-    summary = {"seed": seed, "cases": {}}
+    summary = {"family": family, "seed": seed, "cases": {}}
     for r, (name, st, hist) in enumerate(rows):
         feats = model.features(scenario, st, hist)
         pred = model.predict(scenario, st, hist, with_svf=True)
@@ -157,6 +262,11 @@ def reward_figure(
         )
         for ax in axes[r]:
             ax.plot(st[0], st[1], "c+", ms=10, mew=2)
+            if name == "bend":  # the exact shortest path the window has to see round
+                points = clutter_bend(scenario)[0]
+                ax.plot(points[:, 0], points[:, 1], "c--", lw=1)
+                ax.set_xlim(xs[0] - 0.05, xs[-1] + 0.05)
+                ax.set_ylim(ys[0] - 0.05, ys[-1] + 0.05)
         peak = np.unravel_index(np.argmax(pred.svf), pred.svf.shape)
         summary["cases"][name] = {
             "state": st.tolist(),
@@ -166,7 +276,7 @@ def reward_figure(
             ),
         }
     fig.suptitle(
-        f"scenario seed {seed}: occupied bays {list(scenario.occupied)}, goal bay "
+        f"{family} scenario seed {seed}: occupied bays {list(scenario.occupied)}, goal bay "
         f"{scenario.goal_bay}",
         fontsize=9,
     )

@@ -50,6 +50,8 @@ CASES = [
     # A flipped byte in a split file.
     ("train-corrupt", "train --data {bad} --out {tmp}/m.pt", "train.npz"),
     ("evaluate-corrupt", "evaluate --data {bad}", "train.npz"),
+    ("evaluate-family-absent", "evaluate --data {data} --family varied", "no varied"),
+    ("figure-bend-paper", "reward-figure --case bend --seed 0 --out {tmp}/f.png", "no clutter"),
     ("plot-corrupt", "plot --data {bad} --split train --out {tmp}/p.png", "train.npz"),
     # A checkpoint of random bytes: torch's many-line text must not come through.
     ("evaluate-junk-model", "evaluate --data {data} --model {junk_pt}", "junk.pt"),

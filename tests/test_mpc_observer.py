@@ -125,6 +125,13 @@ def test_the_observer_is_on_where_the_issue_asks_and_off_in_the_before_variants(
         assert replace(VARIANTS[name].mpc, observer=twin.mpc.observer) == twin.mpc
 
 
+def test_the_local_only_variant_is_mpc_learned_without_the_route():
+    local, full = VARIANTS["mpc-learned-local"], VARIANTS["mpc-learned"]
+    assert "cost_to_go" in [t.name for t in full.terms]
+    assert local.terms == tuple(t for t in full.terms if t.name != "cost_to_go")
+    assert local.mpc == full.mpc and local.reward_model == full.reward_model
+
+
 def test_the_observer_section_round_trips_through_toml(tmp_path):
     base = VARIANTS["mpc-handcrafted"]
     custom = ObserverConfig(bias_time_constant=7.5, initial_bias_std=(2.0, 1.5, 0.25))
