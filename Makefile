@@ -21,10 +21,13 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 # The main job on its built-in default: the closed-loop docking benchmark (expert, oracle,
-# mpc-learned with the shipped model, mpc-handcrafted) on the first 10 test-split scenarios.
-# Prints the table; writes the report, figures and JSON to out/bench.
+# mpc-learned with the shipped model, mpc-handcrafted) on the first 10 test-split scenarios of
+# each harbour family: the paper's harbour, then the varied family (new harbours, clutter,
+# moving starts). Prints both tables; writes the reports, figures and JSON to out/bench and
+# out/bench-varied.
 bench: $(STAMP)
 	$(BIN)/asvdock bench --out out/bench --json out/bench/summary.json
+	$(BIN)/asvdock bench --family varied --out out/bench-varied --json out/bench-varied/summary.json
 
 # The behaviour-cloning example (examples/behaviour_cloning.py): small dataset, BC policy,
 # evaluation in the Gymnasium env, and a 3-scenario benchmark beside mpc-learned (about 2 min).
