@@ -5,6 +5,7 @@
     import gymnasium as gym
     import asv.envs  # noqa: F401 - registers asv-docking/Dock-v0
     env = gym.make("asv-docking/Dock-v0", disturbances=("calm", "gusts"))
+    env = gym.make("asv-docking/Dock-v0", family="varied")  # a new harbour per seed
 
 or, without the import, ``gym.make("asv.envs:asv-docking/Dock-v0")`` (Gymnasium imports the
 module before the id). Adapters to and from the controller protocol are in

@@ -14,7 +14,12 @@ Action: a ``Box`` [-1, 1]^3, float32: the generalised force normalised by the th
 ``tau = action * tau_max`` (N, N, N m); out-of-range values are clipped, non-finite ones raise.
 
 Episodes end as :func:`asv.sim.run_episode` ends them: ``terminated`` on docked, collision or a
-non-finite state, ``truncated`` when ``max_time`` is reached; ``info["outcome"]`` names it.
+non-finite state, ``truncated`` when the time limit is reached; ``info["outcome"]`` names it.
+
+Scenarios come from a harbour family (``family``, :mod:`asv.families`: ``paper``, the default,
+or ``varied``, a new harbour with clutter per seed) or a user's harbour (``harbour_spec``, a
+:class:`~asv.families.HarbourSpec`, e.g. from :func:`asv.harbour_file.load_harbour`); the vessel
+starts at the scenario's spawn pose and ``spawn_velocity``, as in the benchmark.
 """
 
 from __future__ import annotations
@@ -29,12 +34,14 @@ import numpy as np
 from gymnasium import spaces
 
 from asv.errors import ConfigurationError, ScenarioError
-from asv.harbour import HarbourConfig, Scenario, make_scenario
+from asv.families import FAMILIES, VARIED, HarbourSpec, episode_time_limit, scenario_for
+from asv.harbour import HarbourConfig, Scenario
 from asv.sim import Disturbance, Plant, PlantConfig
 from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 
 REWARDS = ("shaped", "learned")
 OBS_SIZE = 9  # state (6) + target pose (3)
+SCENARIO_DRAWS = 20  # scenario seeds tried by reset before it gives up
 
 
 @dataclass(frozen=True)
@@ -56,33 +63,106 @@ class RewardWeights:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """What :class:`DockingEnv` simulates and rewards."""
+    """What :class:`DockingEnv` simulates and rewards.
+
+    ``family`` (a name in :data:`asv.families.FAMILIES`) or ``harbour_spec`` (a user's harbour,
+    which then must come without a family other than ``paper``) say where the scenarios come
+    from; ``harbour`` is the paper family's layout and is refused beside the others, which
+    draw their own. ``max_time`` None: :func:`asv.families.episode_time_limit` (150 s for the
+    paper family, 300 s otherwise), see :attr:`time_limit`.
+    """
 
     harbour: HarbourConfig = field(default_factory=HarbourConfig)
     vessel: VesselParams = CYBERSHIP_II
     dt: float = 0.1  # s, control period
-    max_time: float = 150.0  # s, then truncated
+    max_time: float | None = None  # s, then truncated; None: the family's time limit
     thrust_time_constant: float | None = None  # s; None: the vessel's own (as PlantConfig)
     disturbances: tuple[str, ...] = ("calm",)  # presets of Disturbance.named; reset draws one
     reward: str = "shaped"  # or "learned": the reward model's reward at the vessel's cell
     reward_model: str | None = None  # checkpoint for reward="learned"; None: the shipped one
     weights: RewardWeights = field(default_factory=RewardWeights)
     feature_maps: bool = False  # observe the reward model's feature maps too (a Dict space)
+    family: str = "paper"  # harbour family of the scenarios (asv.families)
+    harbour_spec: HarbourSpec | None = None  # a user's harbour instead of a family
 
     def __post_init__(self) -> None:
+        if self.family not in FAMILIES:
+            raise ConfigurationError(
+                f"unknown harbour family {self.family!r}; known: {', '.join(FAMILIES)}"
+            )
+        if self.harbour_spec is not None:
+            if not isinstance(self.harbour_spec, HarbourSpec):
+                raise ConfigurationError(
+                    f"harbour_spec must be an asv.families.HarbourSpec (asv.harbour_file."
+                    f"load_harbour reads one from a TOML file), got {self.harbour_spec!r}"
+                )
+            if self.family != "paper":
+                raise ConfigurationError(
+                    f"family {self.family!r} and harbour_spec {self.harbour_spec.name!r}: "
+                    "give one of them"
+                )
+        if self.drawn_harbour and self.harbour != HarbourConfig():
+            raise ConfigurationError(
+                f"harbour (a HarbourConfig) is the paper family's layout; the "
+                f"{self.scenario_source} harbour draws its own: leave harbour at its default"
+            )
         if self.reward not in REWARDS:
             raise ConfigurationError(f"unknown reward {self.reward!r}; known: {REWARDS}")
         if not self.disturbances:
             raise ConfigurationError("disturbances needs at least one preset name")
         for name in self.disturbances:
             Disturbance.named(name)  # raises on an unknown name
-        PlantConfig(dt=self.dt, max_time=self.max_time)  # validates dt and max_time
+        PlantConfig(dt=self.dt, max_time=self.time_limit)  # validates dt and max_time
+
+    @property
+    def drawn_harbour(self) -> bool:
+        """True when the scenarios are not the paper family's (varied or a user's harbour)."""
+        return self.family != "paper" or self.harbour_spec is not None
+
+    @property
+    def scenario_source(self) -> str:
+        """The family's name, or the user's harbour's (as recorded in ``Scenario.family``)."""
+        return self.family if self.harbour_spec is None else self.harbour_spec.name
+
+    @property
+    def time_limit(self) -> float:
+        """s, the episode time limit: ``max_time``, or the family's when that is None."""
+        if self.max_time is not None:
+            return self.max_time
+        return episode_time_limit(self.family, self.harbour_spec)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax), m, that holds every scenario's basin (and so its target).
+
+        The varied family's basins grow with each of its ranges, so the harbour of all the
+        largest values bounds them all.
+        """
+        if self.harbour_spec is not None:
+            return self.harbour_spec.config.bounds
+        if self.family == "varied":
+            r = VARIED
+            return HarbourConfig(
+                n_bays_per_side=r.bays_per_side[1],
+                bay_width=r.bay_width[1],
+                bay_depth=r.bay_depth[1],
+                waterway_width=r.waterway_width[1],
+                pier_width=r.pier_width[1],
+                end_margin=r.end_margin[1],
+            ).bounds
+        return self.harbour.bounds
+
+    def scenario(self, seed: int) -> Scenario:
+        """Scenario ``seed`` of the configured family or harbour (the benchmark's, index 0)."""
+        return scenario_for(
+            self.family, seed, harbour=self.harbour_spec, config=self.harbour, vessel=self.vessel
+        )
 
     def plant(self, disturbance: str, seed: int) -> PlantConfig:
         """The plant of one episode: the benchmark's convention, gusts seeded by the scenario."""
         return PlantConfig(
             dt=self.dt,
-            max_time=self.max_time,
+            max_time=self.time_limit,
             thrust_time_constant=self.thrust_time_constant,
             disturbance=Disturbance.named(disturbance, seed=seed),
         )
@@ -155,9 +235,12 @@ class DockingEnv(gym.Env):
     Notes
     -----
     ``reset(seed=s)`` draws, from ``self.np_random``, the scenario seed (then
-    :func:`asv.harbour.make_scenario`) and the disturbance preset; the gusts are seeded with
-    the scenario seed, as in the benchmark. ``options={"scenario_seed": k}`` or
-    ``options={"scenario": scenario}`` and ``options={"disturbance": name}`` fix them.
+    :meth:`EnvConfig.scenario`: :func:`asv.families.family_scenario` of ``family``, or a draw
+    in ``harbour_spec``) and the disturbance preset; the gusts are seeded with the scenario
+    seed, as in the benchmark. ``options={"scenario_seed": k}`` or
+    ``options={"scenario": scenario}`` and ``options={"disturbance": name}`` fix them. The
+    vessel starts at the scenario's spawn, moving at its ``spawn_velocity`` (at rest in the
+    paper family).
 
     Reward (``reward="shaped"``), per step from state s to s'::
 
@@ -201,7 +284,7 @@ class DockingEnv(gym.Env):
         self.render_mode = render_mode
         self.tau_max = np.asarray(config.vessel.tau_max, dtype=float)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        x0, y0, x1, y1 = config.harbour.bounds
+        x0, y0, x1, y1 = config.bounds
         state_low = np.array([-np.inf, -np.inf, -np.pi, -np.inf, -np.inf, -np.inf])
         state_high = np.array([np.inf, np.inf, np.pi, np.inf, np.inf, np.inf])
         target_low, target_high = np.array([x0, y0, -np.pi]), np.array([x1, y1, np.pi])
@@ -240,17 +323,21 @@ class DockingEnv(gym.Env):
         cfg = self.config
         scenario = options.get("scenario")
         if scenario is None and "scenario_seed" in options:
-            scenario = make_scenario(int(options["scenario_seed"]), cfg.harbour, cfg.vessel)
-        for _ in range(20):
+            scenario = cfg.scenario(int(options["scenario_seed"]))
+        failure = None
+        for _ in range(SCENARIO_DRAWS):
             if scenario is not None:
                 break
             try:
                 seed_k = int(self.np_random.integers(0, 2**31 - 1))
-                scenario = make_scenario(seed_k, cfg.harbour, cfg.vessel)
-            except ScenarioError:  # no free spawn for this draw: draw again
-                continue
+                scenario = cfg.scenario(seed_k)
+            except ScenarioError as exc:  # no solvable scenario from this seed: draw again
+                failure = exc
         if scenario is None:
-            raise ScenarioError("20 scenario draws in a row had no free spawn pose")
+            raise ScenarioError(
+                f"{SCENARIO_DRAWS} {cfg.scenario_source} scenario draws in a row failed "
+                f"(the last: {failure})"
+            )
         if "disturbance" in options:
             self.disturbance = str(options["disturbance"])
         elif len(cfg.disturbances) > 1:
