@@ -2,14 +2,20 @@
 
 ::
 
-    asvdock dock --seed S --controller NAME [--model M] [--out DIR] [--json PATH]
+    asvdock dock --seed S --controller NAME [--family paper|varied | --harbour FILE]
+                 [--model M] [--max-time S] [--out DIR] [--json PATH]
 
 ``NAME`` is a registered controller (``mpc-learned``, ``mpc-handcrafted``, ``expert``, ...) or
 the path of a ``.toml``/``.yaml`` NMPC config (see :mod:`mpc.config`). ``--index I`` instead of
 ``--seed`` takes scenario ``I`` of a dataset split (``--split``, default ``test``; dataset seed
-``--dataset-seed``, default 0). The figure (``DIR/dock_<controller>_<seed>.png``) shows the
-trajectory over the harbour with the reward map at a few instants; the JSON summary has these
-keys (SI units; ``null`` where undefined):
+``--dataset-seed``, default 0). ``--family`` (default ``paper``) or ``--harbour FILE`` (a TOML
+harbour, :mod:`asv.harbour_file`) say where the scenario comes from, as in ``asvdock bench``:
+scenario ``scenario_for(family, seed, index, harbour)`` (:mod:`asv.families`), the vessel
+starting at its spawn pose and ``spawn_velocity``. ``--max-time`` defaults to the family's
+time limit (:func:`asv.families.episode_time_limit`: 150 s for the paper family, 300 s
+otherwise). The figure (``DIR/dock_<controller>_<seed>.png``, ``dock_<controller>_<family>_
+<seed>.png`` outside the paper family) shows the trajectory over the harbour with the reward
+map at a few instants; the JSON summary has these keys (SI units; ``null`` where undefined):
 
 ``outcome``, ``docked``, ``time_to_dock_s`` (null unless docked), ``duration_s``,
 ``final_pos_err_m``, ``final_heading_err_deg``, ``final_speed_mps``, ``energy`` (integral of
@@ -21,10 +27,13 @@ the whole ``act`` call: features, network, soft value, field fit, solve), ``solv
 alone; the ``act`` time for a controller that reports none), ``parts_ms_median`` (per part),
 ``min_clearance_m``, ``max_abs_tau`` (3,) and ``tau_limits_ok`` (of the COMMANDED force,
 before the plant saturates it: false when the controller asked for more than the thrusters
-give), ``slack_max_m``, ``controller``, ``seed``, ``goal_bay``, ``figure``, ``message``.
+give), ``slack_max_m``, ``controller``, ``seed`` (the scenario seed), ``family`` (the
+scenario's family, or the user's harbour's name), ``max_time_s``, ``goal_bay``, ``figure``,
+``message``.
 Energy, clearance, failures and timings are :mod:`benchmarks.metrics`' definitions, the same
 as in ``asvdock bench``'s rows; the disturbance is seeded by the scenario as there, so
-``dock --index I`` repeats the benchmark's episode on scenario ``I``.
+``dock --index I`` (with the same ``--family``/``--harbour``) repeats the benchmark's episode
+on scenario ``I``.
 """
 
 from __future__ import annotations
@@ -41,12 +50,12 @@ MAP_PANELS = 4  # reward maps drawn
 
 
 def register(subparsers: Any) -> None:
-    from asv.cli import seed_arg  # noqa: PLC0415 - asv.cli imports this module
-
     """Add the ``dock`` subcommand (argument declarations only; imports happen on run)."""
+    from asv.cli import add_family_options, seed_arg  # noqa: PLC0415 - asv.cli imports this
+
     dock = subparsers.add_parser("dock", help="run one closed-loop docking episode")
     which = dock.add_mutually_exclusive_group(required=True)
-    which.add_argument("--seed", type=seed_arg, help="scenario seed (asv.harbour.make_scenario)")
+    which.add_argument("--seed", type=seed_arg, help="scenario seed (asv.families.scenario_for)")
     which.add_argument("--index", type=seed_arg, help="scenario index in a dataset split")
     dock.add_argument("--split", default="test", choices=("train", "test"))
     dock.add_argument("--dataset-seed", type=seed_arg, default=0, help="dataset seed for --index")
@@ -56,7 +65,12 @@ def register(subparsers: Any) -> None:
     dock.add_argument("--model", help="reward model checkpoint (default: the shipped one)")
     dock.add_argument("--out", help="directory for the figure")
     dock.add_argument("--json", help="write the summary here")
-    dock.add_argument("--max-time", type=float, default=150.0, help="episode time limit, s")
+    add_family_options(dock, ("paper", "varied"))
+    dock.add_argument(
+        "--max-time",
+        type=float,
+        help="episode time limit, s (default: 150 for the paper family, 300 otherwise)",
+    )
     dock.add_argument(
         "--disturbance", default="calm", help="plant disturbance: calm, current or gusts"
     )
@@ -78,10 +92,15 @@ def _build(name: str, model: str | None, record: bool) -> Any:
 
 def run_dock(args: argparse.Namespace) -> int:
     """Run the episode, write the figure and the summary; 0 whatever the outcome."""
-    from asv.cli import check_json_option, check_output_dir, write_json  # noqa: PLC0415
+    from asv.cli import (  # noqa: PLC0415
+        check_json_option,
+        check_output_dir,
+        harbour_option,
+        write_json,
+    )
     from asv.dataset import scenario_seed  # noqa: PLC0415
     from asv.errors import ConfigurationError  # noqa: PLC0415
-    from asv.harbour import make_scenario  # noqa: PLC0415
+    from asv.families import episode_time_limit, scenario_for  # noqa: PLC0415
     from asv.sim import Disturbance, PlantConfig, run_episode  # noqa: PLC0415
 
     if args.out:
@@ -95,20 +114,31 @@ def run_dock(args: argparse.Namespace) -> int:
         seed = args.seed
     if seed < 0:
         raise ConfigurationError(f"--seed must be >= 0, got {seed}")
-    if not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise ConfigurationError(f"--max-time must be > 0 s, got {args.max_time}")
-    scenario = make_scenario(seed)
+    family = args.family or "paper"
+    spec = harbour_option(args)  # reads and checks the file before any work
+    max_time = episode_time_limit(family, spec) if args.max_time is None else args.max_time
+    if not (math.isfinite(max_time) and max_time > 0):
+        raise ConfigurationError(f"--max-time must be > 0 s, got {max_time}")
+    # The benchmark's scenario of item --index (its family alternation, its seed), or --seed's.
+    scenario = scenario_for(family, seed, args.index or 0, spec)
     # Seeded by the scenario, as in the benchmark: every controller meets the same gusts.
     disturbance = Disturbance.named(args.disturbance, seed=scenario.seed)
-    plant = PlantConfig(max_time=args.max_time, disturbance=disturbance)
+    plant = PlantConfig(max_time=max_time, disturbance=disturbance)
     controller = _build(args.controller, args.model, record=bool(args.out))
     episode = run_episode(scenario, controller, plant)
     label = getattr(controller, "name", args.controller)
     summary = episode_summary(scenario, episode, controller, plant)
-    summary.update({"controller": str(label), "seed": int(seed)})
+    summary.update(
+        {
+            "controller": str(label),
+            "seed": int(seed),
+            "family": scenario.family,
+            "max_time_s": float(max_time),
+        }
+    )
     if args.out:
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in Path(str(label)).stem)
-        fig = Path(args.out) / f"dock_{safe}_{seed}.png"
+        where = "" if scenario.family == "paper" else f"_{_safe(scenario.family)}"
+        fig = Path(args.out) / f"dock_{_safe(Path(str(label)).stem)}{where}_{seed}.png"
         plot_dock_episode(scenario, episode, controller, fig, title=_title(summary))
         summary["figure"] = str(fig)
     print(_title(summary))
@@ -116,8 +146,14 @@ def run_dock(args: argparse.Namespace) -> int:
     return 0
 
 
+def _safe(text: str) -> str:
+    """``text`` with every character but letters, digits and ``-_.`` replaced by ``_``."""
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in text)
+
+
 def _title(s: dict) -> str:
-    t = f"{s['controller']} seed {s['seed']}: {s['outcome']} after {s['duration_s']:.1f} s"
+    where = "" if s["family"] == "paper" else f"{s['family']} "
+    t = f"{s['controller']} {where}seed {s['seed']}: {s['outcome']} after {s['duration_s']:.1f} s"
     step = "n/a" if s["step_ms_median"] is None else f"{s['step_ms_median']:.1f} ms"
     return (
         f"{t}, final error {s['final_pos_err_m']:.3f} m / {s['final_heading_err_deg']:.1f} deg, "

@@ -46,6 +46,15 @@ CASES = [
     ("plot-format", "plot --seed 1 --out {tmp}/p.xyz", ".xyz"),
     ("dock-seed", "dock --seed -3 --controller expert", "--seed"),
     ("dock-toml-bytes", "dock --seed 1 --controller {junk_toml}", "junk.toml"),
+    ("dock-family", "dock --seed 1 --controller expert --family nope", "--family"),
+    ("dock-harbour-absent", "dock --seed 1 --controller expert --harbour {tmp}/no.toml", "no.toml"),
+    ("dock-harbour-bytes", "dock --seed 1 --controller expert --harbour {junk_toml}", "junk.toml"),
+    (
+        "dock-harbour-and-family",
+        "dock --seed 1 --controller expert --family varied --harbour {junk_toml}",
+        "give one of them",
+    ),
+    ("dock-max-time", "dock --seed 1 --controller expert --max-time 0", "--max-time"),
     ("missing-option", "train --data {data}", "--out"),
     # A flipped byte in a split file.
     ("train-corrupt", "train --data {bad} --out {tmp}/m.pt", "train.npz"),
