@@ -76,7 +76,7 @@ def code_fingerprint(model: str | None = None) -> str:
     """A short hash of the code and models that produce results.
 
     Covers every ``.py`` file of :data:`CODE_PACKAGES`, the files under ``irl/models`` (the
-    shipped reward models) and, when given, the ``model`` checkpoint file. Results of other code
+    shipped reward models), the variant files ``mpc/variants/*.toml`` and, when given, the ``model`` checkpoint file. Results of other code
     are never mixed with new ones (see :class:`EpisodeStore`).
     """
     digest = hashlib.sha256()
@@ -89,6 +89,8 @@ def code_fingerprint(model: str | None = None) -> str:
         files = sorted(root.rglob("*.py"))
         if name == "irl":
             files += sorted(f for f in (root / "models").glob("*") if f.is_file())
+        if name == "mpc":  # the controllers' terms, weights and solver settings
+            files += sorted((root / "variants").glob("*.toml"))
         for file in files:
             if "__pycache__" in file.parts:
                 continue

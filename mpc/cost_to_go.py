@@ -45,23 +45,49 @@ class GeodesicMap:
     resolution : float
         Lattice spacing, m (> 0).
     inflate : float
-        Least clearance of a free cell, m (> 0): about the vessel's half beam plus a margin, so
-        that a path between piers is one the vessel fits through.
+        Clearance the path keeps where it can, m (> 0). The ``cost_to_go`` term passes the
+        hull's circumscribed radius, so that the vessel can turn at any heading on the path.
+    min_clearance : float
+        Least clearance of a free cell, m (> 0, at most ``inflate``): about the half beam plus a
+        margin, the narrowest water the vessel fits through lengthwise.
+    tight_cost : float
+        Factor (>= 1) on the length of a move through a cell with less than ``inflate``
+        clearance. Such cells get the vessel out of a tight spot (between a pier and a moored
+        hull, where no cell with ``inflate`` is near), but the path takes no narrow gap to
+        save length: a gap of length L is worth it only when it saves ``tight_cost`` x L.
 
     Attributes
     ----------
     distance : ndarray (H, W)
-        Path length from each lattice point to the target, m; inf where not free or not
-        connected to the target.
+        Weighted path length from each lattice point to the target, m (plain path length where
+        the path keeps ``inflate``); inf where not free or not connected to the target.
     """
 
-    def __init__(self, scenario: Scenario, resolution: float = 0.1, inflate: float = 0.3) -> None:
-        for name, value in (("resolution", resolution), ("inflate", inflate)):
+    def __init__(
+        self,
+        scenario: Scenario,
+        resolution: float = 0.1,
+        inflate: float = 0.3,
+        min_clearance: float = 0.3,
+        tight_cost: float = 10.0,
+    ) -> None:
+        for name, value in (
+            ("resolution", resolution),
+            ("inflate", inflate),
+            ("min_clearance", min_clearance),
+        ):
             if not (math.isfinite(value) and value > 0):
                 raise ConfigurationError(f"GeodesicMap {name} must be > 0 m, got {value!r}")
+        if min_clearance > inflate:
+            raise ConfigurationError(
+                f"GeodesicMap min_clearance {min_clearance} m must not exceed inflate {inflate} m"
+            )
+        if not (math.isfinite(tight_cost) and tight_cost >= 1.0):
+            raise ConfigurationError(f"GeodesicMap tight_cost must be >= 1, got {tight_cost!r}")
         self.scenario = scenario
         self.resolution = float(resolution)
         self.inflate = float(inflate)
+        self.min_clearance = float(min_clearance)
         field = ClearanceField(scenario, self.resolution)
         self.x0, self.y0 = field.x0, field.y0
         self.clearance = field.values
@@ -69,9 +95,11 @@ class GeodesicMap:
         tx, ty = scenario.target[0], scenario.target[1]
         self.target = np.array([tx, ty], dtype=float)
         target_cell = self._cell(tx, ty)
-        free = self.clearance >= self.inflate
+        free = self.clearance >= self.min_clearance
         free[target_cell] = True  # the bay centre: always free in a real scenario
         self.free = free
+        tight = self.clearance < self.inflate
+        tight[target_cell] = False
         index = np.arange(n_rows * n_cols).reshape(n_rows, n_cols)
         rows, cols, lengths = [], [], []
         for di, dj, length in _MOVES:
@@ -82,7 +110,8 @@ class GeodesicMap:
                 ok &= free[a[0], b[1]] & free[b[0], a[1]]
             rows.append(index[a][ok])
             cols.append(index[b][ok])
-            lengths.append(np.full(int(ok.sum()), length * self.resolution))
+            factor = np.where((tight[a] | tight[b])[ok], tight_cost, 1.0)
+            lengths.append(factor * length * self.resolution)
         n = n_rows * n_cols
         graph = coo_matrix(
             (np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)

@@ -282,7 +282,14 @@ class CostToGo(CostTerm):
 
     Parameters: ``waypoint`` (2), computed in :meth:`values` from the measured position; the
     distance map is built once per scenario (lattice ``resolution``, cells with at least
-    ``inflate`` m clearance).
+    ``inflate`` m clearance where it can, cells down to ``min_clearance`` at ten times the
+    length: :class:`mpc.cost_to_go.GeodesicMap`). ``inflate`` None (the default) is the radius
+    of the circle that holds the scenario's hull: the route keeps to water where the vessel can
+    turn at any heading, the free space the expert plans in less its safety margin, and uses
+    narrower water only to get out of a tight spot. A route through any water with 0.3 m
+    clearance took gaps the expert never uses (between a pontoon and the quay in a varied
+    scenario, where the learned reward, taught by the expert, pulled the other way and the
+    vessel stalled for 270 s).
     """
 
     name: ClassVar[str] = "cost_to_go"
@@ -290,7 +297,8 @@ class CostToGo(CostTerm):
     lookahead: float = 1.5  # m of path
     terminal_factor: float = 2.0
     resolution: float = 0.1  # m
-    inflate: float = 0.3  # m
+    inflate: float | None = None  # m; None: the hull's circumscribed radius
+    min_clearance: float = 0.3  # m, the narrowest water the route may use to get out
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -298,7 +306,9 @@ class CostToGo(CostTerm):
         _finite("cost_to_go.lookahead", self.lookahead, 0.0, strict=True)
         _finite("cost_to_go.terminal_factor", self.terminal_factor)
         _finite("cost_to_go.resolution", self.resolution, 0.0, strict=True)
-        _finite("cost_to_go.inflate", self.inflate, 0.0, strict=True)
+        if self.inflate is not None:
+            _finite("cost_to_go.inflate", self.inflate, 0.0, strict=True)
+        _finite("cost_to_go.min_clearance", self.min_clearance, 0.0, strict=True)
 
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
         return (Param("waypoint", 2),)
@@ -315,11 +325,17 @@ class CostToGo(CostTerm):
 
     def geodesic_map(self, scenario: Any) -> Any:
         """The distance map of ``scenario`` (built on first use, one scenario kept)."""
+        from asv.planner import footprint_radius  # noqa: PLC0415
         from mpc.cost_to_go import GeodesicMap  # noqa: PLC0415 - scipy and the planner
 
         cached = _GEODESIC_CACHE.get(self)
         if cached is None or cached.scenario is not scenario:
-            cached = GeodesicMap(scenario, self.resolution, self.inflate)
+            inflate = self.inflate
+            if inflate is None:
+                inflate = footprint_radius(scenario.vessel_length, scenario.vessel_beam)
+            cached = GeodesicMap(
+                scenario, self.resolution, inflate, min(self.min_clearance, inflate)
+            )
             _GEODESIC_CACHE[self] = cached
         return cached
 

@@ -275,3 +275,22 @@ def test_status_of_every_outcome_is_known():
 
     assert set(OUTCOMES) <= set(docking.STATUS_OF_OUTCOME)
     assert set(docking.STATUS_OF_OUTCOME.values()) == {"docked", "collision", "timeout", "error"}
+
+
+def test_the_code_fingerprint_covers_the_variant_files(tmp_path, monkeypatch):
+    """An edited mpc/variants/*.toml (a weight, a solver setting) marks stored rows stale like
+    an edited .py file: the fingerprint of a copy of the mpc package changes with it."""
+    import sys
+    from pathlib import Path
+
+    import mpc
+    from benchmarks.store import code_fingerprint
+
+    copy = tmp_path / "mpc"
+    shutil.copytree(Path(mpc.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setitem(sys.modules, "mpc", type(sys)("mpc"))
+    sys.modules["mpc"].__file__ = str(copy / "__init__.py")
+    before = code_fingerprint()
+    variant = copy / "variants" / "mpc-learned.toml"
+    variant.write_text(variant.read_text().replace("weight = 2.0", "weight = 2.5", 1))
+    assert code_fingerprint() != before

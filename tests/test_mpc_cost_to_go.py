@@ -10,6 +10,7 @@ import pytest
 import shapely
 
 from asv.harbour import make_scenario
+from asv.planner import footprint_radius
 from asv.sim import Plant, PlantConfig
 from benchmarks.config import BenchConfig
 from benchmarks.docking import scenario_of
@@ -82,7 +83,9 @@ def test_the_term_gives_the_waypoint_of_the_measured_position(trap):
     term = CostToGo()
     state = np.array([*pose, 0.0, 0.0, 0.0])
     value = term.values(StepInputs(0.0, state, scenario))["waypoint"]
-    assert np.array_equal(value, GeodesicMap(scenario).waypoint(*pose[:2], term.lookahead))
+    hull = footprint_radius(scenario.vessel_length, scenario.vessel_beam)
+    gmap = GeodesicMap(scenario, inflate=hull, min_clearance=term.min_clearance)
+    assert np.array_equal(value, gmap.waypoint(*pose[:2], term.lookahead))
     assert value[1] < pose[1] - 0.5  # out of the bay first, not through the pier
     other = make_scenario(5)
     assert term.geodesic_map(other).scenario is other  # a new scenario, a new map
@@ -123,3 +126,29 @@ def test_the_vessel_leaves_the_bay_beside_the_goal_and_docks(trap):
     docked_old, state = _from_the_trap(replace(spec, terms=old_terms), scenario, pose, 20.0)
     assert not docked_old
     assert np.hypot(*(state[:2] - pose[:2])) < 0.3  # it sat still
+
+
+def test_the_route_keeps_the_hull_radius_like_the_exact_shortest_path():
+    """The term's route against a second implementation, the exact visibility-graph path
+    (asv.shortest_path) with the same clearance: no shorter (it takes no gap the hull cannot
+    turn in), and longer only by the lattice's metrication. Varied scenario 12 of the test
+    split is where a 0.3 m clearance let the route squeeze between a pontoon and the quay
+    (7.6 m to go instead of about 15 m) and mpc-learned stalled against the learned reward."""
+    from asv.families import family_scenario
+    from asv.shortest_path import FreeSpace
+
+    rng = np.random.default_rng(2)
+    for seed, points in ((2774424488, [(16.55, -4.38)]), (3, []), (11, [])):
+        scenario = family_scenario("varied", seed)
+        gmap = CostToGo().geodesic_map(scenario)
+        assert gmap.inflate == footprint_radius(scenario.vessel_length, scenario.vessel_beam)
+        space = FreeSpace(
+            [o.polygon for o in scenario.obstacles], scenario.config.bounds, gmap.inflate
+        )
+        target = tuple(scenario.target[:2])
+        for p in [*points, *map(tuple, _free_points(scenario, gmap, 8, rng))]:
+            if not space.contains(p):
+                continue
+            exact = space.path(p, target).length
+            d = gmap.distance_at(*p)
+            assert exact - gmap.resolution <= d <= METRICATION * exact + 0.5, (seed, p, d, exact)
