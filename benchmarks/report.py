@@ -32,6 +32,8 @@ CONTROLLER_KEYS = (
     "error_rate",
     "time_to_dock_s_median",
     "time_ratio_to_oracle_median",
+    "time_ratio_to_oracle_p90",
+    "time_ratio_to_oracle_max",
     "time_ratio_episodes",
     "path_length_m_median",
     "energy_median",
@@ -40,6 +42,7 @@ CONTROLLER_KEYS = (
     "min_clearance_m_median",
     "min_clearance_m_min",
     "longest_stall_s_max",
+    "timeout_pos_err_m_max",
     "solve_ms_median",
     "solve_ms_p95",
     "solve_ms_max",
@@ -171,6 +174,19 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
     step = _pooled(records, "step_ms")
     clearances = [r.min_clearance_m for r in records if r.min_clearance_m is not None]
     stalls = [r.longest_stall_s for r in records if r.longest_stall_s is not None]
+    # How far from the target a timed-out episode ended: a vessel stuck behind clutter, or
+    # one still creeping in the last metre.
+    timeout_errs = [
+        r.final_pos_err_m
+        for r in records
+        if r.status == "timeout" and r.final_pos_err_m is not None
+    ]
+    # p90 by linear interpolation (numpy's default), as docs/benchmark.md quotes it.
+    ratio_tail = (
+        (float(np.percentile(ratio_values, 90)), float(np.max(ratio_values)))
+        if ratio_values
+        else (None, None)
+    )
     out = {
         "episodes": len(records),
         "docked": len(docked),
@@ -180,6 +196,8 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
         "error_rate": _rate(records, "error"),
         "time_to_dock_s_median": med("time_to_dock_s"),
         "time_ratio_to_oracle_median": metrics.median_or_none(ratio_values),
+        "time_ratio_to_oracle_p90": ratio_tail[0],
+        "time_ratio_to_oracle_max": ratio_tail[1],
         "time_ratio_episodes": len(ratio_values),
         "path_length_m_median": med("path_length_m"),
         "energy_median": med("energy"),
@@ -188,6 +206,7 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
         "min_clearance_m_median": med("min_clearance_m"),
         "min_clearance_m_min": min(clearances) if clearances else None,
         "longest_stall_s_max": max(stalls) if stalls else None,
+        "timeout_pos_err_m_max": max(timeout_errs) if timeout_errs else None,
         "solve_ms_median": solve[0],
         "solve_ms_p95": solve[1],
         "solve_ms_max": solve[2],

@@ -76,8 +76,9 @@ def code_fingerprint(model: str | None = None) -> str:
     """A short hash of the code and models that produce results.
 
     Covers every ``.py`` file of :data:`CODE_PACKAGES`, the files under ``irl/models`` (the
-    shipped reward models), the variant files ``mpc/variants/*.toml`` and, when given, the ``model`` checkpoint file. Results of other code
-    are never mixed with new ones (see :class:`EpisodeStore`).
+    shipped reward models), the variant files ``mpc/variants/*.toml`` and, when given, the
+    ``model`` checkpoint file. Results of other code are never mixed with new ones (see
+    :class:`EpisodeStore`).
     """
     digest = hashlib.sha256()
     for name in CODE_PACKAGES:

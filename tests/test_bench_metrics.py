@@ -134,3 +134,23 @@ def test_time_ratio_and_summary_by_hand():
     assert summary["time_ratio_to_oracle_median"] == pytest.approx(3.0)
     assert summary["time_ratio_episodes"] == 1
     assert summary["solve_ms_median"] == pytest.approx(2.0)  # pooled act() times
+
+
+def test_the_ratio_tail_and_the_farthest_timeout_by_hand():
+    """p90 by linear interpolation over the docked episodes' ratios, their max, and the
+    largest final distance among timeouts (collisions and docked episodes do not count)."""
+    records = [_record(i, "oracle", 10.0) for i in range(6)]
+    records += [_record(i, "mpc", t) for i, t in enumerate((10.0, 20.0, 30.0, 40.0))]
+    records += [
+        _record(4, "mpc", None, status="timeout", final_pos_err_m=3.5),
+        _record(5, "mpc", None, status="timeout", final_pos_err_m=0.4),
+        _record(6, "mpc", None, status="collision", final_pos_err_m=9.0),
+    ]
+    ratios = time_ratios(records)
+    summary = controller_summary([r for r in records if r.controller == "mpc"], ratios)
+    # ratios 1, 2, 3, 4: the 90th percentile lies 0.7 of the way from 3 to 4
+    assert summary["time_ratio_to_oracle_p90"] == pytest.approx(3.7)
+    assert summary["time_ratio_to_oracle_max"] == pytest.approx(4.0)
+    assert summary["timeout_pos_err_m_max"] == pytest.approx(3.5)
+    docked_only = controller_summary([r for r in records[6:10]], ratios)
+    assert docked_only["timeout_pos_err_m_max"] is None
