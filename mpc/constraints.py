@@ -18,7 +18,8 @@
 
 Why discs, boxes and half-planes: every obstacle of the harbour is an axis-aligned rectangle
 (piers, walls) or a moored hull lying along a bay axis, whose bounding rectangle is a tight,
-conservative box. Outside the solver, at each control step, the reference trajectory (the
+conservative box, or clutter at an angle, whose minimum rotated rectangle is
+(:func:`obstacle_boxes`). Outside the solver, at each control step, the reference trajectory (the
 previous plan shifted by one control period) gives each disc a position at each stage; the
 half-plane through the box point nearest to it, normal to the box, contains the whole
 (convex) box on its far side, so keeping the disc ``radius + margin`` on the near side is
@@ -59,7 +60,7 @@ __all__ = [
 ]
 
 #: A box that takes an unused slot: far away, so its constraint is inactive.
-FAR_BOX = np.array([1.0e4, 1.0e4, 1.0, 1.0])
+FAR_BOX = np.array([1.0e4, 1.0e4, 1.0, 1.0, 0.0])
 
 
 # ------------------------------------------------------------------------------- geometry
@@ -94,16 +95,49 @@ def disc_centres_expr(x: Any, offsets: tuple[float, ...]) -> list[tuple[Any, Any
 
 
 def obstacle_boxes(scenario: Any) -> np.ndarray:
-    """Every obstacle of a scenario as an axis-aligned box ``[cx, cy, hx, hy]`` (M, 4), m.
+    """Every obstacle of a scenario as an oriented box ``[cx, cy, hx, hy, theta]`` (M, 5).
 
-    Piers and walls are rectangles, so their bounds are exact; a moored hull lies along its
-    bay's axis and its bounds are a slightly conservative box.
+    Centre and half extents in m, ``theta`` (rad) the direction of the box's first axis. Piers,
+    walls and moored hulls along a bay axis are axis-aligned rectangles (theta 0, exact
+    bounds); clutter lying at an angle (anchored boats, pontoons, a line of buoys) gets its
+    minimum rotated rectangle (shapely's ``oriented_envelope``), whichever of the two has the
+    smaller area. An axis-aligned box round a boat lying at 45 deg is twice its area and
+    closes passages between such boats that the vessel, and the expert, use.
     """
+    import shapely  # noqa: PLC0415
+
     rows = []
     for obstacle in scenario.obstacles:
         x0, y0, x1, y1 = obstacle.polygon.bounds
-        rows.append([(x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2])
-    return np.array(rows, dtype=float).reshape(-1, 4)
+        row = [(x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0]
+        envelope = shapely.oriented_envelope(obstacle.polygon)
+        if envelope.geom_type == "Polygon" and envelope.area < 0.98 * (x1 - x0) * (y1 - y0):
+            corners = np.asarray(envelope.exterior.coords)[:4]
+            a, b = corners[1] - corners[0], corners[2] - corners[1]
+            centre = corners.mean(axis=0)
+            theta = math.atan2(a[1], a[0])
+            row = [centre[0], centre[1], np.hypot(*a) / 2, np.hypot(*b) / 2, theta]
+        rows.append(row)
+    return np.array(rows, dtype=float).reshape(-1, 5)
+
+
+def _oriented(boxes: np.ndarray) -> np.ndarray:
+    """Boxes as (K, 5) rows; a (K, 4) array of axis-aligned boxes gets theta 0."""
+    boxes = np.asarray(boxes, float)
+    if boxes.size == 0:
+        return boxes.reshape(0, 5)
+    if boxes.shape[-1] == 4:
+        boxes = boxes.reshape(-1, 4)
+        return np.concatenate([boxes, np.zeros((len(boxes), 1))], axis=1)
+    return boxes.reshape(-1, 5)
+
+
+def _to_box_frame(boxes: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (..., 2) in each box's frame (..., K, 2), and the rotations (K, 2, 2) back."""
+    c, s = np.cos(boxes[:, 4]), np.sin(boxes[:, 4])
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # box -> world
+    rel = np.asarray(points, float)[..., None, :] - boxes[:, :2]
+    return np.einsum("kji,...kj->...ki", rot, rel), rot
 
 
 def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: float) -> np.ndarray:
@@ -111,13 +145,15 @@ def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: flo
 
     For a disc centre ``c`` and a box, ``q`` is the box point nearest to ``c`` and
     ``n = (c - q) / |c - q|`` (if ``c`` lies inside the box: the normal of the box face it is
-    nearest to, ``q`` on that face). Every point of the box satisfies ``n . z <= n . q``, so a
-    disc of radius ``rho`` whose centre satisfies ``n . z >= n . q + rho`` misses the box.
+    nearest to, ``q`` on that face), both found in the box's own frame. Every point of the box
+    satisfies ``n . z <= n . q``, so a disc of radius ``rho`` whose centre satisfies
+    ``n . z >= n . q + rho`` misses the box.
 
     Parameters
     ----------
-    boxes : (K, 4) array
-        ``[cx, cy, hx, hy]`` rows, m.
+    boxes : (K, 5) or (K, 4) array
+        ``[cx, cy, hx, hy, theta]`` rows (m, rad; :func:`obstacle_boxes`), or axis-aligned
+        ``[cx, cy, hx, hy]``.
     centres : (..., 2) array
         Reference disc centres, m.
     clearance : float
@@ -129,29 +165,28 @@ def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: flo
         ``[nx, ny, b]`` per box: the constraint is ``nx * cx + ny * cy >= b`` with
         ``b = n . q + clearance``.
     """
-    boxes = np.asarray(boxes, float).reshape(-1, 4)
-    c = np.asarray(centres, float)[..., None, :]  # (..., 1, 2)
-    lo = boxes[:, :2] - boxes[:, 2:]
-    hi = boxes[:, :2] + boxes[:, 2:]
-    q = np.clip(c, lo, hi)  # (..., K, 2)
-    d = c - q
+    boxes = _oriented(boxes)
+    local, rot = _to_box_frame(boxes, centres)  # (..., K, 2)
+    half = boxes[:, 2:4]
+    q = np.clip(local, -half, half)
+    d = local - q
     dist = np.linalg.norm(d, axis=-1, keepdims=True)
     n = np.divide(d, dist, out=np.zeros_like(d), where=dist > 1e-9)
     inside = dist[..., 0] <= 1e-9
     if np.any(inside):
         # Penetration depth to each of the four faces; push out through the nearest one.
-        rel = np.broadcast_to(c, q.shape) - boxes[:, :2]
-        depth = boxes[:, 2:] - np.abs(rel)  # (..., K, 2) >= 0 inside
+        depth = half - np.abs(local)  # (..., K, 2) >= 0 inside
         axis = np.argmin(depth, axis=-1)  # 0: x face, 1: y face
-        sign = np.where(np.take_along_axis(rel, axis[..., None], -1)[..., 0] >= 0, 1.0, -1.0)
+        sign = np.where(np.take_along_axis(local, axis[..., None], -1)[..., 0] >= 0, 1.0, -1.0)
         n_in = np.zeros_like(d)
         np.put_along_axis(n_in, axis[..., None], sign[..., None], -1)
-        face = boxes[:, :2] + n_in * boxes[:, 2:]
-        q_in = np.where(n_in != 0, face, np.broadcast_to(c, q.shape))
+        q_in = np.where(n_in != 0, n_in * half, local)
         n = np.where(inside[..., None], n_in, n)
         q = np.where(inside[..., None], q_in, q)
-    b = np.sum(n * q, axis=-1) + clearance
-    return np.concatenate([n, b[..., None]], axis=-1)
+    n_world = np.einsum("kij,...kj->...ki", rot, n)
+    q_world = np.einsum("kij,...kj->...ki", rot, q) + boxes[:, :2]
+    b = np.sum(n_world * q_world, axis=-1) + clearance
+    return np.concatenate([n_world, b[..., None]], axis=-1)
 
 
 def disc_centres_numpy(xs: np.ndarray, offsets: tuple[float, ...]) -> np.ndarray:
@@ -179,23 +214,24 @@ def nearest_boxes(boxes: np.ndarray, points: np.ndarray, n: int) -> np.ndarray:
 
     Parameters
     ----------
-    boxes : (M, 4) array
+    boxes : (M, 5) or (M, 4) array
+        As :func:`separating_halfplanes` takes them.
     points : (P, 2) array, m
     n : int
 
     Returns
     -------
-    (n, 4) array, ordered by distance; unused rows are :data:`FAR_BOX`.
+    (n, 5) array, ordered by distance; unused rows are :data:`FAR_BOX`.
     """
-    boxes = np.asarray(boxes, float).reshape(-1, 4)
+    boxes = _oriented(boxes)
     points = np.asarray(points, float).reshape(-1, 2)
     out = np.tile(FAR_BOX, (n, 1))
     if len(boxes) == 0 or n == 0:
         return out
-    # Exact distance from each point to each box; the smooth form is not needed here.
-    dx = np.maximum(np.abs(points[:, None, 0] - boxes[None, :, 0]) - boxes[None, :, 2], 0.0)
-    dy = np.maximum(np.abs(points[:, None, 1] - boxes[None, :, 1]) - boxes[None, :, 3], 0.0)
-    dist = np.hypot(dx, dy).min(axis=0)
+    # Exact distance from each point to each box (in the box's frame).
+    local, _ = _to_box_frame(boxes, points)  # (P, M, 2)
+    gap = np.maximum(np.abs(local) - boxes[:, 2:4], 0.0)
+    dist = np.hypot(gap[..., 0], gap[..., 1]).min(axis=0)
     order = np.argsort(dist, kind="stable")[:n]
     out[: len(order)] = boxes[order]
     return out

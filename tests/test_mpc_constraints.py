@@ -67,15 +67,64 @@ def test_disc_centres_symbolic_matches_numeric():
     )
 
 
+def _box_polygon(cx, cy, hx, hy, theta):
+    return shapely.affinity.rotate(
+        box(cx - hx, cy - hy, cx + hx, cy + hy), theta, origin=(cx, cy), use_radians=True
+    )
+
+
 def test_obstacle_boxes_cover_every_obstacle():
     scenario = make_scenario(11)
     boxes = obstacle_boxes(scenario)
-    assert boxes.shape == (len(scenario.obstacles), 4)
-    for ob, (cx, cy, hx, hy) in zip(scenario.obstacles, boxes, strict=True):
-        bx = box(cx - hx, cy - hy, cx + hx, cy + hy)
+    assert boxes.shape == (len(scenario.obstacles), 5)
+    assert np.all(boxes[:, 4] == 0.0)  # the paper's harbour is axis-aligned
+    for ob, row in zip(scenario.obstacles, boxes, strict=True):
+        bx = _box_polygon(*row)
         assert bx.buffer(1e-9).contains(ob.polygon)
         if ob.kind != "moored":  # piers and walls are exactly their boxes
             assert bx.symmetric_difference(ob.polygon).area < 1e-9
+
+
+def test_clutter_at_an_angle_gets_a_tight_rotated_box():
+    """Varied harbours: every box contains its obstacle, and no box is larger than the
+    obstacle's axis-aligned bounds; boats lying at an angle get boxes much smaller than those."""
+    from asv.families import CLUTTER_KINDS, family_scenario
+
+    rotated = 0
+    for seed in range(6):
+        scenario = family_scenario("varied", seed)
+        for ob, row in zip(scenario.obstacles, obstacle_boxes(scenario), strict=True):
+            bx = _box_polygon(*row)
+            assert bx.buffer(1e-6).contains(ob.polygon), (seed, ob.kind)
+            assert bx.area <= shapely.envelope(ob.polygon).area + 1e-9
+            if row[4] != 0.0:
+                assert ob.kind in CLUTTER_KINDS
+                assert bx.area < 0.98 * shapely.envelope(ob.polygon).area
+                rotated += 1
+    assert rotated > 0
+
+
+def test_separating_halfplanes_of_rotated_boxes_match_shapely_distance():
+    boxes = np.array([[0.0, 0.0, 1.0, 0.3, 0.6], [4.0, 1.0, 0.2, 1.5, -1.1]])
+    polys = [_box_polygon(*row) for row in boxes]
+    pts = RNG.uniform(-4, 8, size=(300, 2))
+    planes = separating_halfplanes(boxes, pts, clearance=0.3)
+    for p, row in zip(pts, planes, strict=True):
+        for poly, (nx, ny, b) in zip(polys, row, strict=True):
+            assert math.hypot(nx, ny) == pytest.approx(1.0)
+            corners = np.array(poly.exterior.coords)
+            assert np.all(corners @ np.array([nx, ny]) <= b - 0.3 + 1e-9)
+            if not poly.contains(Point(*p)):
+                assert nx * p[0] + ny * p[1] - (b - 0.3) == pytest.approx(
+                    Point(*p).distance(poly), abs=1e-9
+                )
+    # The distances that pick the nearest boxes are the exact ones too.
+    far = np.array([[4.0, 1.0 + 1.6 * math.cos(1.1), 0.1, 0.1, 0.0]])
+    out = nearest_boxes(np.vstack([boxes, far]), np.array([[2.0, -2.0]]), 3)
+    by_distance = sorted(
+        range(3), key=lambda i: Point(2.0, -2.0).distance(_box_polygon(*np.vstack([boxes, far])[i]))
+    )
+    np.testing.assert_array_equal(out, np.vstack([boxes, far])[by_distance])
 
 
 def test_separating_halfplanes_match_shapely_distance_outside():
@@ -108,9 +157,10 @@ def test_nearest_boxes_order_and_padding():
     boxes = np.array([[10.0, 0, 1, 1], [0.0, 3.0, 1, 1], [0.0, -20.0, 1, 1]])
     pts = np.array([[0.0, 0.0], [1.0, 0.0]])
     out = nearest_boxes(boxes, pts, 4)
-    np.testing.assert_array_equal(out[0], boxes[1])  # 2 m away
-    np.testing.assert_array_equal(out[1], boxes[0])  # 8 m
-    np.testing.assert_array_equal(out[2], boxes[2])  # 19 m
+    np.testing.assert_array_equal(out[0, :4], boxes[1])  # 2 m away
+    np.testing.assert_array_equal(out[1, :4], boxes[0])  # 8 m
+    np.testing.assert_array_equal(out[2, :4], boxes[2])  # 19 m
+    assert np.all(out[:3, 4] == 0.0)  # axis-aligned rows get theta 0
     np.testing.assert_array_equal(out[3], FAR_BOX)
 
 
