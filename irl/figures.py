@@ -260,11 +260,12 @@ def reward_figure(
             "magma",
             log=True,
         )
+        # The exact shortest path the window has to see round (one visibility graph per row).
+        path = clutter_bend(scenario)[0] if name == "bend" else None
         for ax in axes[r]:
             ax.plot(st[0], st[1], "c+", ms=10, mew=2)
-            if name == "bend":  # the exact shortest path the window has to see round
-                points = clutter_bend(scenario)[0]
-                ax.plot(points[:, 0], points[:, 1], "c--", lw=1)
+            if path is not None:
+                ax.plot(path[:, 0], path[:, 1], "c--", lw=1)
                 ax.set_xlim(xs[0] - 0.05, xs[-1] + 0.05)
                 ax.set_ylim(ys[0] - 0.05, ys[-1] + 0.05)
         peak = np.unravel_index(np.argmax(pred.svf), pred.svf.shape)

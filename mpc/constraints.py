@@ -40,6 +40,7 @@ from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
+import shapely
 
 from asv.errors import ConfigurationError
 from mpc.model import BuildContext, Param, StageSymbols, StepInputs
@@ -104,8 +105,6 @@ def obstacle_boxes(scenario: Any) -> np.ndarray:
     smaller area. An axis-aligned box round a boat lying at 45 deg is twice its area and
     closes passages between such boats that the vessel, and the expert, use.
     """
-    import shapely  # noqa: PLC0415
-
     rows = []
     for obstacle in scenario.obstacles:
         x0, y0, x1, y1 = obstacle.polygon.bounds
