@@ -132,6 +132,20 @@ def test_the_local_only_variant_is_mpc_learned_without_the_route():
     assert local.mpc == full.mpc and local.reward_model == full.reward_model
 
 
+def test_the_local_hand_crafted_variant_is_mpc_handcrafted_without_the_route():
+    # Its partner for "which cost finds the way" (docs/benchmark.md): no route, and the goal
+    # pull that the route had confined to the last 1.5 m acts everywhere again.
+    local, full = VARIANTS["mpc-handcrafted-local"], VARIANTS["mpc-handcrafted"]
+    assert local.mpc == full.mpc and local.reward_model == full.reward_model == "handcrafted"
+    rest = [t for t in full.terms if t.name not in ("cost_to_go", "goal_pose")]
+    assert [t for t in local.terms if t.name != "goal_pose"] == rest
+    (goal,) = [t for t in local.terms if t.name == "goal_pose"]
+    (full_goal,) = [t for t in full.terms if t.name == "goal_pose"]
+    assert dict(goal.options) == {"heading_weight": 0.5}
+    assert goal.weight == full_goal.weight
+    assert dict(full_goal.options)["active_within"] == 1.5
+
+
 def test_the_observer_section_round_trips_through_toml(tmp_path):
     base = VARIANTS["mpc-handcrafted"]
     custom = ObserverConfig(bias_time_constant=7.5, initial_bias_std=(2.0, 1.5, 0.25))
