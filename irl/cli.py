@@ -50,6 +50,13 @@ def register(sub) -> None:
         default=0.0,
         help="probability that a training sample's velocity and yaw rate are set to zero",
     )
+    tr.add_argument(
+        "--drop-env-p",
+        type=_probability,
+        default=None,
+        help="probability that a training sample's environment channels are blanked "
+        "(Zhang's augmentation; default: TrainConfig's)",
+    )
     tr.add_argument("--seed", type=seed_arg, default=0)
     tr.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     tr.add_argument("--json", help="write the training summary here")
@@ -125,6 +132,7 @@ def _train(args: argparse.Namespace) -> int:
         kinematic_frame=args.kinematic_frame,
         rotate_velocity_p=args.rotate_velocity_p,
         drop_kinematics_p=args.drop_kinematics_p,
+        drop_env_p=base.drop_env_p if args.drop_env_p is None else args.drop_env_p,
     )
     manifest = load_manifest(args.data)
     t0 = time.perf_counter()
@@ -181,6 +189,8 @@ def _train_command(args: argparse.Namespace) -> str:
         parts.append(f"--rotate-velocity-p {args.rotate_velocity_p:g}")
     if args.drop_kinematics_p:
         parts.append(f"--drop-kinematics-p {args.drop_kinematics_p:g}")
+    if args.drop_env_p is not None:
+        parts.append(f"--drop-env-p {args.drop_env_p:g}")
     return " ".join(parts)
 
 

@@ -40,6 +40,7 @@ CASES = [
     ("train-threads", "train --data {data} --out {tmp}/m.pt --threads 0", "--threads"),
     ("evaluate-threads", "evaluate --data {data} --threads 0", "--threads"),
     ("train-epochs", "train --data {data} --out {tmp}/m.pt --epochs 0", "--epochs"),
+    ("train-drop-env", "train --data {data} --out {tmp}/m.pt --drop-env-p 1.5", "--drop-env-p"),
     ("generate-workers", "generate --out {tmp}/ds --workers 0", "--workers"),
     ("figure-state", "reward-figure --state a,b,c --out {tmp}/f.png", "--state"),
     ("figure-state-nan", "reward-figure --state nan,0,0 --out {tmp}/f.png", "--state"),
@@ -240,3 +241,16 @@ def test_console_script_exit_status_and_single_line(places, tmp_path, argv, mess
     assert len(lines) == 1 and lines[0].startswith("asvdock: error: "), proc.stderr
     assert message in lines[0]
     assert not (tmp_path / "m.pt").exists() and not (tmp_path / "ds").exists()
+
+
+def test_the_recorded_training_command_names_every_changed_setting():
+    # The checkpoint stores this line as "how to reproduce me": a setting left out of it
+    # would reproduce a different model.
+    from asv.cli import build_parser
+    from irl.cli import _train_command
+
+    argv = "train --data d --out m.pt --variant two-stage --rotate-velocity-p 0.5 --drop-env-p 0"
+    line = _train_command(build_parser().parse_args(argv.split()))
+    assert line.endswith("--seed 0 --rotate-velocity-p 0.5 --drop-env-p 0")
+    default = _train_command(build_parser().parse_args("train --data d --out m.pt".split()))
+    assert "--drop-env-p" not in default and "--rotate-velocity-p" not in default
