@@ -213,7 +213,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     from irl.counterfactual import evaluate_counterfactual
     from irl.model import load_model
     from irl.samples import samples_from_demos
-    from irl.train import EvalConfig, TrainConfig, evaluate_model, split_by_demo, tune_handcrafted
+    from irl.train import (
+        SCORES,
+        EvalConfig,
+        TrainConfig,
+        sample_scores,
+        split_by_demo,
+        tune_handcrafted,
+    )
 
     torch.set_num_threads(args.threads)
     train_demos = load(args.data, "train")
@@ -236,10 +243,19 @@ def _evaluate(args: argparse.Namespace) -> int:
     handcrafted, tuning = tune_handcrafted(val, main.grid, main.horizon, main.discount)
     models["hand-crafted"] = handcrafted
     test = samples_from_demos(test_demos, main.grid, cfg.samples)
-    table = {}
+    table, scores = {}, {}
     for name, model in models.items():
-        table[name] = evaluate_model(model, test, EvalConfig(rollouts=args.rollouts))
+        scores[name] = sample_scores(model, test, EvalConfig(rollouts=args.rollouts))
+        table[name] = {s: float(scores[name][s].mean()) for s in SCORES}
+        table[name]["n_samples"] = len(test)
         table[name]["counterfactual"] = evaluate_counterfactual(model, test)
+    # Each other model against this one, paired on the same samples; the interval resamples
+    # whole test demonstrations (their samples are correlated).
+    main_name = next(iter(models))
+    for name in list(models)[1:]:
+        table[name]["difference_from_this_model"] = {
+            s: _difference(scores[name][s], scores[main_name][s], test.demo_index) for s in SCORES
+        }
     print(f"{'model':24s} {'NLL/step':>9s} {'Hausdorff m':>12s} {'mod. Hausdorff m':>17s}")
     for name, row in table.items():
         print(
@@ -247,6 +263,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"{row['modified_hausdorff_m']:17.3f}"
         )
     print(_counterfactual_table(table))
+    print(_difference_table(table))
     write_json(
         args.json,
         {
@@ -260,6 +277,37 @@ def _evaluate(args: argparse.Namespace) -> int:
         },
     )
     return 0
+
+
+def _difference(other, this, demo_index) -> dict[str, float | None]:
+    """Mean paired difference and its interval; no interval from a single demonstration."""
+    import numpy as np
+
+    from irl.metrics import paired_difference
+
+    if len(np.unique(demo_index)) < 2:
+        return {"mean": float(np.mean(other - this)), "low": None, "high": None}
+    mean, low, high = paired_difference(other, this, demo_index)
+    return {"mean": mean, "low": low, "high": high}
+
+
+def _difference_table(table: dict) -> str:
+    lines = [
+        "difference from this model (other minus this; 95 % bootstrap interval over the test "
+        "demonstrations):",
+        f"{'model':24s} {'NLL/step':>26s} {'mod. Hausdorff m':>26s}",
+    ]
+    for name, row in table.items():
+        diff = row.get("difference_from_this_model")
+        if diff is None:
+            continue
+        cells = [
+            f"{d['mean']:+.3f} "
+            + ("(no interval)" if d["low"] is None else f"({d['low']:+.3f} .. {d['high']:+.3f})")
+            for d in (diff["nll_per_step"], diff["modified_hausdorff_m"])
+        ]
+        lines.append(f"{name:24s} {cells[0]:>26s} {cells[1]:>26s}")
+    return "\n".join(lines)
 
 
 def _counterfactual_table(table: dict) -> str:

@@ -278,14 +278,17 @@ class EvalConfig:
 
 
 @torch.no_grad()
-def evaluate_model(
+def sample_scores(
     model: RewardModel, samples: SampleSet, config: EvalConfig | None = None
-) -> dict[str, float]:
-    """NLL per step, Hausdorff and modified Hausdorff distance (m) on ``samples``.
+) -> dict[str, np.ndarray]:
+    """NLL per step, Hausdorff and modified Hausdorff distance (m) of every sample.
 
     Distances compare each sampled rollout (same start cell and horizon as the demonstration)
-    with the demonstration chain, using cell centres; reported as means over rollouts, then
-    samples.
+    with the demonstration chain, using cell centres, averaged over the rollouts.
+
+    Returns
+    -------
+    dict of (N,) float64 arrays: ``nll_per_step``, ``hausdorff_m``, ``modified_hausdorff_m``.
     """
     config = config or EvalConfig()
     gen = torch.Generator().manual_seed(config.seed)
@@ -303,13 +306,22 @@ def evaluate_model(
         roll_pts = rollouts.to(torch.float64) * res  # (B, n, L+1, 2)
         hd_all.append(hausdorff(roll_pts, demo_pts).mean(-1).numpy())
         mhd_all.append(modified_hausdorff(roll_pts, demo_pts).mean(-1).numpy())
-    nll, hd, mhd = (np.concatenate(v) for v in (nll_all, hd_all, mhd_all))
     return {
-        "nll_per_step": float(nll.mean()),
-        "hausdorff_m": float(hd.mean()),
-        "modified_hausdorff_m": float(mhd.mean()),
-        "n_samples": len(samples),
+        name: np.concatenate(v).astype(np.float64)
+        for name, v in zip(SCORES, (nll_all, hd_all, mhd_all), strict=True)
     }
+
+
+#: The per-sample scores of :func:`sample_scores`, lower is better for each.
+SCORES = ("nll_per_step", "hausdorff_m", "modified_hausdorff_m")
+
+
+def evaluate_model(
+    model: RewardModel, samples: SampleSet, config: EvalConfig | None = None
+) -> dict[str, float]:
+    """Means over ``samples`` of :func:`sample_scores` (NLL per step, Hausdorff distances, m)."""
+    scores = sample_scores(model, samples, config)
+    return {name: float(scores[name].mean()) for name in SCORES} | {"n_samples": len(samples)}
 
 
 def tune_handcrafted(

@@ -15,7 +15,8 @@ import pytest
 import torch
 from scipy.spatial.distance import directed_hausdorff
 
-from irl.metrics import hausdorff, modified_hausdorff
+from asv.errors import ConfigurationError
+from irl.metrics import hausdorff, modified_hausdorff, paired_difference
 
 MHD_BUG = (
     "irl/metrics.py:47-55 (_mean_over_distinct): `tail` compares points[1:] with the last "
@@ -203,3 +204,55 @@ def test_symmetric():
     np.testing.assert_allclose(
         modified_hausdorff(ta, tb).numpy(), modified_hausdorff(tb, ta).numpy()
     )
+
+
+# ------------------------------------------------------------------ paired differences
+def test_a_constant_difference_has_an_interval_of_zero_width():
+    rng = np.random.default_rng(1)
+    b = rng.normal(size=60)
+    groups = np.repeat(np.arange(12), 5)
+    mean, low, high = paired_difference(b + 0.25, b, groups)
+    assert (mean, low, high) == pytest.approx((0.25, 0.25, 0.25))
+
+
+def test_the_interval_resamples_groups_not_samples():
+    # Differences constant within each of G groups of k samples, N(0, 1) between groups: the
+    # pooled mean's standard error is 1 / sqrt(G), not 1 / sqrt(G k) as for independent samples,
+    # so the 95 % interval is about +-1.96 / sqrt(G) wide around the mean.
+    rng = np.random.default_rng(2)
+    n_groups, k = 400, 5
+    group_diff = rng.normal(size=n_groups)
+    groups = np.repeat(np.arange(n_groups), k)
+    a, b = np.repeat(group_diff, k), np.zeros(n_groups * k)
+    mean, low, high = paired_difference(a, b, groups, n_boot=4000)
+    assert mean == pytest.approx(group_diff.mean())
+    half = 1.96 * group_diff.std() / np.sqrt(n_groups)
+    assert (high - low) / 2 == pytest.approx(half, rel=0.1)
+    assert low < mean < high
+
+
+def test_the_group_labels_may_be_any_values_in_any_order():
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=30), rng.normal(size=30)
+    labels = np.repeat([7, 3, 11], 10)
+    order = rng.permutation(30)
+    first = paired_difference(a, b, labels)
+    # A renaming of the groups changes neither the mean nor the groups that are resampled.
+    renamed = paired_difference(a, b, np.repeat([0, 1, 2], 10))
+    assert first[0] == pytest.approx(renamed[0])
+    shuffled = paired_difference(a[order], b[order], labels[order])
+    assert shuffled[0] == pytest.approx(first[0])
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "groups", "message"),
+    [
+        (np.zeros(4), np.zeros(3), np.arange(4), "three"),
+        (np.zeros(4), np.zeros(4), np.zeros(4), "two groups"),
+        (np.array([0.0, np.nan]), np.zeros(2), np.arange(2), "non-finite"),
+        (np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), "three"),
+    ],
+)
+def test_bad_input_to_paired_difference_is_a_clear_error(a, b, groups, message):
+    with pytest.raises(ConfigurationError, match=message):
+        paired_difference(a, b, groups)
