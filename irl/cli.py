@@ -292,6 +292,7 @@ def _difference(other, this, demo_index) -> dict[str, float | None]:
 
 
 def _difference_table(table: dict) -> str:
+    """The paired differences as text: NLL and modified Hausdorff, mean (low .. high)."""
     lines = [
         "difference from this model (other minus this; 95 % bootstrap interval over the test "
         "demonstrations):",
