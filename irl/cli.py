@@ -232,7 +232,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                 f"{args.data}: no {args.family} demonstrations in the test split"
             )
     main = load_model(args.model)
-    models = {"two-stage (this model)": main}
+    # Named after its architecture: a checkpoint of any variant can be the reference.
+    models = {f"{main.network.config.variant} (this model)": main}
     for name, path in baselines.items():
         models[name] = load_model(path, grid=main.grid)
     cfg = TrainConfig(seed=args.seed)

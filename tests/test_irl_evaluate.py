@@ -29,7 +29,7 @@ def test_evaluate_writes_the_table_and_each_models_difference_from_the_first(
     out = tmp_path / "eval.json"
     argv = ["evaluate", "--data", str(tiny), "--rollouts", "2", "--threads", "1"]
     argv += ["--baselines", f"paper-only={PAPER_ONLY}", "--json", str(out)]
-    assert main(argv) == 0
+    assert main(argv) == 0  # the shipped model, a two-stage network, is the reference
     printed = capsys.readouterr().out
     assert "difference from this model" in printed and "paper-only" in printed
     result = json.loads(out.read_text())
