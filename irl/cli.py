@@ -218,6 +218,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         EvalConfig,
         TrainConfig,
         sample_scores,
+        score_means,
         split_by_demo,
         tune_handcrafted,
     )
@@ -247,8 +248,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     table, scores = {}, {}
     for name, model in models.items():
         scores[name] = sample_scores(model, test, EvalConfig(rollouts=args.rollouts))
-        table[name] = {s: float(scores[name][s].mean()) for s in SCORES}
-        table[name]["n_samples"] = len(test)
+        table[name] = score_means(scores[name])
         table[name]["counterfactual"] = evaluate_counterfactual(model, test)
     # Each other model against this one, paired on the same samples; the interval resamples
     # whole test demonstrations (their samples are correlated).

@@ -277,6 +277,10 @@ class EvalConfig:
     seed: int = 0
 
 
+#: The per-sample scores of :func:`sample_scores`, lower is better for each.
+SCORES = ("nll_per_step", "hausdorff_m", "modified_hausdorff_m")
+
+
 @torch.no_grad()
 def sample_scores(
     model: RewardModel, samples: SampleSet, config: EvalConfig | None = None
@@ -312,16 +316,17 @@ def sample_scores(
     }
 
 
-#: The per-sample scores of :func:`sample_scores`, lower is better for each.
-SCORES = ("nll_per_step", "hausdorff_m", "modified_hausdorff_m")
-
-
 def evaluate_model(
     model: RewardModel, samples: SampleSet, config: EvalConfig | None = None
 ) -> dict[str, float]:
     """Means over ``samples`` of :func:`sample_scores` (NLL per step, Hausdorff distances, m)."""
-    scores = sample_scores(model, samples, config)
-    return {name: float(scores[name].mean()) for name in SCORES} | {"n_samples": len(samples)}
+    return score_means(sample_scores(model, samples, config))
+
+
+def score_means(scores: dict[str, np.ndarray]) -> dict[str, float]:
+    """The table row of per-sample ``scores``: each score's mean, and ``n_samples``."""
+    n = len(scores[SCORES[0]])
+    return {name: float(scores[name].mean()) for name in SCORES} | {"n_samples": n}
 
 
 def tune_handcrafted(
