@@ -42,60 +42,365 @@ user can write a new one in a TOML (or, with PyYAML installed, YAML) file:
 
 Unknown tables, keys, term names or term options, and weights that are negative, not finite
 or not numbers, raise :class:`~asv.errors.ConfigurationError` naming the file and the entry.
+
+A variant file is untrusted input: every size and magnitude has a limit (the ``MAX_*`` and
+``MIN_*`` constants below), compiler flags and solver options are allow-listed
+(:data:`JIT_FLAGS`, :data:`SOLVER_OPTIONS`), and all of it is checked by the dataclasses
+themselves, so files, dicts and Python code meet the same checks (docs/mpc.md, "Limits and
+allowed options"). :func:`apply_overrides` changes a spec by ``dotted.key=VALUE``
+assignments; :func:`spec_warnings` says when a valid spec will not dock.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
-from collections.abc import Mapping
+import re
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from asv.errors import ConfigurationError
+from asv.untrusted import MAX_DEPTH, MAX_STRING_CHARS, check_shape, parse_toml, read_text
 
 __all__ = [
+    "JIT_FLAGS",
+    "SOLVER_OPTIONS",
     "ConstraintConfig",
     "ControllerSpec",
     "MpcConfig",
     "ObserverConfig",
     "SolverConfig",
     "TermSpec",
+    "apply_overrides",
+    "check_jit_flags",
     "load_spec",
     "spec_from_dict",
     "spec_to_dict",
     "spec_to_toml",
+    "spec_warnings",
 ]
 
 SOLVERS = ("ipopt", "fatrop", "sqpmethod", "rti")
 QP_SOLVERS = ("hpipm",)
 
+# ---------------------------------------------------------------------------------- limits
+# A variant file is untrusted input (a download, a colleague's file). Every size, count and
+# magnitude it can ask for is bounded here and checked in the dataclasses' __post_init__,
+# before anything is allocated or built: horizon = 100000 would build an NLP with millions of
+# variables, n_boxes = 100000 a constraint row per box and disc and stage. The bounds are
+# generous, several times the shipped variants' values (docs/mpc.md, "Limits and allowed
+# options").
 
-def _number(where: str, value: Any, minimum: float | None = None, strict: bool = False) -> float:
+#: Control intervals N (shipped: 20).
+MAX_HORIZON = 200
+#: Shortest prediction step and control period, s (shipped: 0.2 s and 0.1 s).
+MIN_DT = 1e-3
+#: Longest prediction step, s.
+MAX_DT = 5.0
+#: Longest prediction horizon ``horizon * dt``, s (shipped: 4 s).
+MAX_PREDICTION_TIME = 60.0
+#: RK4 sub-steps per prediction step, and the observer's per control period (shipped: 1, 2).
+MAX_SUBSTEPS = 20
+#: B-spline coefficients per side of the reward and value fields (shipped: 12 and 20).
+MAX_FIELD_SIDE = 80
+#: Moves to go of the soft value map (the shipped reward models use at most 60).
+MAX_VALUE_HORIZON = 1000
+#: Control steps between two field refreshes (shipped: 3).
+MAX_MAP_EVERY = 100
+#: Failed solves in a row that the fallback bridges (shipped: 50).
+MAX_CONSECUTIVE_FAILURES = 10_000
+#: Iterations per solve (shipped: 50). Iterations cost time, not memory, and a test lets IPOPT
+#: run until it is interrupted; ``ipopt.max_cpu_time`` bounds the time of a solve.
+MAX_SOLVER_ITER = 1_000_000
+#: Nearest obstacle boxes passed to the solver per step (shipped: 6 and 3).
+MAX_BOXES = 32
+#: Discs covering the hull (shipped: 3).
+MAX_DISCS = 16
+#: Largest magnitude of a weight, gain, penalty, tolerance, limit, noise level or term option:
+#: a finite but huge value (1e308) overflows once squared in the objective or the filter.
+MAX_MAGNITUDE = 1e6
+#: Largest collision-slack penalty (shipped ``slack_l2``: 1e4).
+MAX_SLACK_PENALTY = 1e9
+#: Smallest non-zero magnitude of a term option, of ``spread_floor`` and of the observer's
+#: noise levels and time constants: its square must stay a normal double (terms divide by
+#: ``delta^2`` or ``distance^2``, the filter inverts variances).
+MIN_MAGNITUDE = 1e-9
+#: Finest lattice of the ``cost_to_go`` route, m (shipped: 0.1 m; cells grow as 1/resolution^2).
+MIN_ROUTE_RESOLUTION = 0.05
+#: Cost terms of one controller (shipped: at most 9).
+MAX_TERMS = 32
+#: Longest description (characters); ``reward_model`` (a path) and option strings may have
+#: :data:`asv.untrusted.MAX_STRING_CHARS`.
+MAX_DESCRIPTION_CHARS = 1000
+#: Longest variant name (characters): it becomes part of figure and result file names.
+MAX_NAME_CHARS = 100
+#: Compiler flags for ``solver.jit``, at most :data:`MAX_JIT_FLAGS` of them. Nothing else
+#: reaches the compiler's command line: ``-wrapper /bin/sh,-c,...`` would run a command, ``-o``
+#: or ``@file`` would write or read files.
+JIT_FLAGS = ("-O0", "-O1", "-O2", "-O3", "-Os", "-march=native", "-mtune=native")
+MAX_JIT_FLAGS = 8
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters: an error line stays short."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _number(
+    where: str,
+    value: Any,
+    minimum: float | None = None,
+    strict: bool = False,
+    maximum: float | None = None,
+    strict_max: bool = False,
+) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigurationError(f"{where} must be a number, got {value!r}")
-    value = float(value)
+        raise ConfigurationError(f"{where} must be a number, got {_show(value)}")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond the double range (TOML and Python allow them)
+        raise ConfigurationError(f"{where} must be finite, got {_show(value)}") from None
     if not math.isfinite(value):
         raise ConfigurationError(f"{where} must be finite, got {value!r}")
     if minimum is not None and (value < minimum or (strict and value == minimum)):
         raise ConfigurationError(
             f"{where} must be {'>' if strict else '>='} {minimum}, got {value}"
         )
+    if maximum is not None and (value > maximum or (strict_max and value == maximum)):
+        raise ConfigurationError(
+            f"{where} must be {'<' if strict_max else 'at most'} {maximum}, got {value}"
+        )
     return value
 
 
-def _integer(where: str, value: Any, minimum: int) -> int:
+def _integer(where: str, value: Any, minimum: int, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigurationError(f"{where} must be an integer >= {minimum}, got {value!r}")
+        bounds = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise ConfigurationError(f"{where} must be an integer {bounds}, got {_show(value)}")
+    if maximum is not None and value > maximum:
+        raise ConfigurationError(f"{where} must be at most {maximum}, got {_show(value)}")
     return int(value)
 
 
-def _numbers(where: str, value: Any, n: int, minimum: float | None = 0.0, strict=True) -> tuple:
+def _numbers(
+    where: str,
+    value: Any,
+    n: int,
+    minimum: float | None = 0.0,
+    strict=True,
+    maximum: float = MAX_MAGNITUDE,
+) -> tuple:
     if not isinstance(value, list | tuple) or len(value) != n:
-        raise ConfigurationError(f"{where} must be a list of {n} numbers, got {value!r}")
-    return tuple(_number(f"{where}[{i}]", v, minimum, strict) for i, v in enumerate(value))
+        raise ConfigurationError(f"{where} must be a list of {n} numbers, got {_show(value)}")
+    return tuple(_number(f"{where}[{i}]", v, minimum, strict, maximum) for i, v in enumerate(value))
+
+
+def _text(where: str, value: Any, limit: int = MAX_STRING_CHARS, empty: bool = False) -> str:
+    """A one-line string of at most ``limit`` characters (it ends up in tables and messages)."""
+    if not isinstance(value, str) or (not value and not empty):
+        raise ConfigurationError(f"{where} must be a non-empty string, got {_show(value)}")
+    if len(value) > limit:
+        raise ConfigurationError(f"{where} has {len(value)} characters (at most {limit})")
+    if not value.isprintable():
+        raise ConfigurationError(f"{where} must be one line of printable text, got {_show(value)}")
+    return value
+
+
+# ------------------------------------------------------------------------- solver options
+
+
+@dataclass(frozen=True)
+class _Option:
+    """What one solver option may be: a type and a range, or a set of choices."""
+
+    kind: type
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    choices: tuple[str, ...] = ()
+
+    def check(self, where: str, value: Any) -> Any:
+        if self.choices:
+            if not isinstance(value, str) or value not in self.choices:
+                raise ConfigurationError(
+                    f"{where} must be one of {list(self.choices)}, got {_show(value)}"
+                )
+            return value
+        if self.kind is bool:
+            if not isinstance(value, bool):
+                raise ConfigurationError(f"{where} must be true or false, got {_show(value)}")
+            return value
+        if self.kind is int:
+            return _integer(where, value, int(self.low), int(self.high))
+        return _number(where, value, self.low, self.open_low, self.high, self.open_high)
+
+    def describe(self) -> str:
+        """The allowed values in words, for docs/mpc.md and messages."""
+        if self.choices:
+            return " | ".join(f'"{c}"' for c in self.choices)
+        if self.kind is bool:
+            return "true | false"
+        if self.kind is int:
+            return f"integer {int(self.low)}..{int(self.high)}"
+        lo, hi = "(" if self.open_low else "[", ")" if self.open_high else "]"
+        return f"number in {lo}{self.low:g}, {self.high:g}{hi}"
+
+
+_POSITIVE = _Option(float, 0.0, MAX_MAGNITUDE, open_low=True)
+_FRACTION = _Option(float, 0.0, 1.0, open_low=True)
+_ITERATIONS = _Option(int, 0, MAX_SOLVER_ITER)
+_YES_NO = _Option(str, choices=("yes", "no"))
+_FLAG = _Option(bool)
+_HESSIAN = _Option(str, choices=("exact", "limited-memory"))
+
+#: CasADi's own options of every ``nlpsol`` plugin.
+_COMMON_OPTIONS = {"print_time": _FLAG}
+#: IPOPT options (``ipopt.`` prefix). No option names a file or a library (``output_file``,
+#: ``option_file_name``, ``hsllib``): a variant may not write, read or load anything, and the
+#: only linear solver is the one shipped with CasADi.
+_IPOPT_OPTIONS = {
+    "ipopt." + key: rule
+    for key, rule in {
+        "max_iter": _ITERATIONS,
+        "max_cpu_time": _POSITIVE,
+        "max_wall_time": _POSITIVE,
+        "tol": _POSITIVE,
+        "acceptable_tol": _POSITIVE,
+        "acceptable_iter": _ITERATIONS,
+        "acceptable_constr_viol_tol": _POSITIVE,
+        "acceptable_dual_inf_tol": _POSITIVE,
+        "acceptable_compl_inf_tol": _POSITIVE,
+        "acceptable_obj_change_tol": _Option(float, 0.0, MAX_MAGNITUDE),
+        "constr_viol_tol": _POSITIVE,
+        "dual_inf_tol": _POSITIVE,
+        "compl_inf_tol": _POSITIVE,
+        "print_level": _Option(int, 0, 12),
+        "sb": _YES_NO,
+        "mu_strategy": _Option(str, choices=("monotone", "adaptive")),
+        "mu_oracle": _Option(str, choices=("quality-function", "probing", "loqo")),
+        "mu_init": _POSITIVE,
+        "mu_min": _POSITIVE,
+        "mu_linear_decrease_factor": _Option(float, 0.0, 1.0, open_low=True, open_high=True),
+        "mu_superlinear_decrease_power": _Option(float, 1.0, 2.0, True, True),
+        "barrier_tol_factor": _POSITIVE,
+        "linear_solver": _Option(str, choices=("mumps",)),
+        "hessian_approximation": _HESSIAN,
+        "limited_memory_max_history": _Option(int, 0, 100),
+        "nlp_scaling_method": _Option(str, choices=("gradient-based", "none")),
+        "max_soc": _Option(int, 0, 100),
+        "bound_push": _FRACTION,
+        "bound_frac": _Option(float, 0.0, 0.5, open_low=True),
+        "warm_start_init_point": _YES_NO,
+        "warm_start_bound_push": _FRACTION,
+        "warm_start_bound_frac": _Option(float, 0.0, 0.5, open_low=True),
+        "warm_start_slack_bound_push": _FRACTION,
+        "warm_start_slack_bound_frac": _Option(float, 0.0, 0.5, open_low=True),
+        "warm_start_mult_bound_push": _FRACTION,
+    }.items()
+}
+_FATROP_OPTIONS = {
+    "fatrop." + key: rule
+    for key, rule in {
+        "max_iter": _ITERATIONS,
+        "tol": _POSITIVE,
+        "acceptable_iter": _ITERATIONS,
+        "print_level": _Option(int, 0, 12),
+        "mu_init": _POSITIVE,
+        "bound_push": _FRACTION,
+    }.items()
+}
+#: sqpmethod's options (no prefix). ``qpsol`` is not among them: it names a plugin to load.
+_SQP_OPTIONS = {
+    "max_iter": _ITERATIONS,
+    "max_iter_ls": _Option(int, 0, 100),
+    "tol_du": _POSITIVE,
+    "tol_pr": _POSITIVE,
+    "min_step_size": _POSITIVE,
+    "hessian_approximation": _HESSIAN,
+    "lbfgs_memory": _Option(int, 1, 100),
+    "print_header": _FLAG,
+    "print_iteration": _FLAG,
+    "print_status": _FLAG,
+}
+#: The ``solver.options`` a variant may set, by ``solver.name``, each typed and bounded
+#: (``"rti"``: its IPOPT, which makes the first solve of an episode and the fallback).
+SOLVER_OPTIONS: dict[str, dict[str, _Option]] = {
+    "ipopt": {**_COMMON_OPTIONS, **_IPOPT_OPTIONS},
+    "rti": {**_COMMON_OPTIONS, **_IPOPT_OPTIONS},
+    "fatrop": {**_COMMON_OPTIONS, **_FATROP_OPTIONS},
+    "sqpmethod": {**_COMMON_OPTIONS, **_SQP_OPTIONS},
+}
+
+
+def check_jit_flags(flags: Any) -> tuple[str, ...]:
+    """``flags`` as a tuple, if each is one of :data:`JIT_FLAGS` (at most :data:`MAX_JIT_FLAGS`).
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the first flag that is not allowed.
+    """
+    if isinstance(flags, str) or not isinstance(flags, list | tuple):
+        raise ConfigurationError(f"solver.jit_flags must be a list of strings, got {_show(flags)}")
+    if len(flags) > MAX_JIT_FLAGS:
+        raise ConfigurationError(
+            f"solver.jit_flags has {len(flags)} flags (at most {MAX_JIT_FLAGS})"
+        )
+    for flag in flags:
+        if not isinstance(flag, str) or flag not in JIT_FLAGS:
+            raise ConfigurationError(
+                f"solver.jit_flags: {_show(flag)} is not an allowed compiler flag "
+                f"(allowed: {', '.join(JIT_FLAGS)})"
+            )
+    return tuple(flags)
+
+
+def _flatten_options(options: Any) -> list[tuple[Any, Any]]:
+    """Option pairs from a table or pairs; a nested table is a prefix (``[solver.options.ipopt]``
+    ``tol = 1e-6``, or the dotted TOML key ``ipopt.tol = 1e-6``, is ``"ipopt.tol"``)."""
+    if isinstance(options, Mapping):
+        pairs = list(options.items())
+    elif isinstance(options, list | tuple) and all(
+        isinstance(p, list | tuple) and len(p) == 2 for p in options
+    ):
+        pairs = [tuple(p) for p in options]
+    else:
+        raise ConfigurationError(
+            f"solver.options must be a table of option names, got {_show(options)}"
+        )
+    out = []
+    for key, value in pairs:
+        if isinstance(value, Mapping):
+            out += [(f"{key}.{k}", v) for k, v in _flatten_options(value)]
+        else:
+            out.append((key, value))
+    return out
+
+
+def check_solver_options(solver: str, options: Any) -> tuple[tuple[str, Any], ...]:
+    """Validated ``solver.options`` for the solver ``solver`` (see :data:`SOLVER_OPTIONS`).
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the first option that is not allowed or has a bad value.
+    """
+    allowed = SOLVER_OPTIONS[solver]
+    out: dict[str, Any] = {}
+    for key, value in _flatten_options(options):
+        if not isinstance(key, str) or key not in allowed:
+            raise ConfigurationError(
+                f"solver.options: {_show(key)} is not an allowed option for solver "
+                f"{solver!r} (allowed: {', '.join(sorted(allowed))})"
+            )
+        if key in out:
+            raise ConfigurationError(f"solver.options: {key!r} is given twice")
+        out[key] = allowed[key].check(f"solver.options {key!r}", value)
+    return tuple(out.items())
 
 
 @dataclass(frozen=True)
@@ -134,9 +439,13 @@ class SolverConfig:
         ``~/.cache/asv-docking/nmpc``): minutes for the first build of a problem structure,
         instant afterwards (see docs/mpc.md).
     jit_flags : tuple of str
-        Compiler flags for ``jit``.
+        Compiler flags for ``jit``, each one of :data:`JIT_FLAGS` (optimisation levels and
+        ``-march``/``-mtune=native``; nothing that runs a program or names a file).
     options : tuple of (key, value)
-        Extra plugin options passed verbatim, e.g. ``(("ipopt.linear_solver", "mumps"),)``.
+        Extra plugin options, e.g. ``(("ipopt.mu_strategy", "monotone"),)``: only those in
+        :data:`SOLVER_OPTIONS` for this ``name``, with values of their type and range (no
+        option names a file or a library). A table (``[solver.options]``) is read as pairs,
+        nested tables as dotted names.
     qp_solver : str or None
         ``"rti"`` only: the QP solver of the real-time iteration (``"hpipm"``, the default).
     hessian_floor : float or None
@@ -166,35 +475,30 @@ class SolverConfig:
     def __post_init__(self) -> None:
         if self.qp_solver is not None and self.qp_solver not in QP_SOLVERS:
             raise ConfigurationError(
-                f"solver.qp_solver {self.qp_solver!r} unknown; known: {QP_SOLVERS}"
+                f"solver.qp_solver {_show(self.qp_solver)} unknown; known: {QP_SOLVERS}"
             )
-        if self.hessian_floor is not None:
-            _number("solver.hessian_floor", self.hessian_floor, 0.0, strict=True)
-        if self.name not in SOLVERS:
-            raise ConfigurationError(f"solver.name {self.name!r} unknown; known: {SOLVERS}")
-        _integer("solver.max_iter", self.max_iter, 0)
+        if not isinstance(self.name, str) or self.name not in SOLVERS:
+            raise ConfigurationError(f"solver.name {_show(self.name)} unknown; known: {SOLVERS}")
+        _integer("solver.max_iter", self.max_iter, 0, MAX_SOLVER_ITER)
         if self.warm_max_iter is not None:
-            _integer("solver.warm_max_iter", self.warm_max_iter, 1)
-        _number("solver.tol", self.tol, 0.0, strict=True)
-        _number("solver.mu_init", self.mu_init, 0.0, strict=True)
-        _number("solver.feasibility_tol", self.feasibility_tol, 0.0, strict=True)
-        if self.hessian not in ("exact", "limited-memory"):
+            _integer("solver.warm_max_iter", self.warm_max_iter, 1, MAX_SOLVER_ITER)
+        for key in ("tol", "mu_init", "feasibility_tol"):
+            _number(f"solver.{key}", getattr(self, key), 0.0, True, MAX_MAGNITUDE)
+        if self.hessian_floor is not None:
+            _number("solver.hessian_floor", self.hessian_floor, 0.0, True, MAX_MAGNITUDE)
+        for key in ("warm_start", "accept_max_iter", "jit"):
+            if not isinstance(getattr(self, key), bool):
+                raise ConfigurationError(
+                    f"solver.{key} must be true or false, got {_show(getattr(self, key))}"
+                )
+        if not isinstance(self.hessian, str) or self.hessian not in ("exact", "limited-memory"):
             raise ConfigurationError(
-                f"solver.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}"
+                f"solver.hessian must be 'exact' or 'limited-memory', got {_show(self.hessian)}"
             )
-        if isinstance(self.jit_flags, str) or not all(isinstance(f, str) for f in self.jit_flags):
-            raise ConfigurationError(
-                f"solver.jit_flags must be a list of strings, got {self.jit_flags!r}"
-            )
-        object.__setattr__(self, "jit_flags", tuple(self.jit_flags))
-        opts = self.options.items() if isinstance(self.options, Mapping) else self.options
-        try:
-            opts = tuple((str(k), v) for k, v in opts)
-        except (TypeError, ValueError) as exc:
-            raise ConfigurationError(
-                f"solver.options must be a table of option names, got {self.options!r}"
-            ) from exc
-        object.__setattr__(self, "options", opts)
+        # Allow-lists, not pass-through: a flag reaches the compiler's command line and an
+        # option the solver (ipopt.output_file would empty any file the user can write).
+        object.__setattr__(self, "jit_flags", check_jit_flags(self.jit_flags))
+        object.__setattr__(self, "options", check_solver_options(self.name, self.options))
 
 
 @dataclass(frozen=True)
@@ -235,15 +539,16 @@ class ConstraintConfig:
     tau_rate_max: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        if self.collision not in ("soft", "hard", "off"):
+        if not isinstance(self.collision, str) or self.collision not in ("soft", "hard", "off"):
             raise ConfigurationError(
-                f"constraints.collision must be 'soft', 'hard' or 'off', got {self.collision!r}"
+                "constraints.collision must be 'soft', 'hard' or 'off', got "
+                f"{_show(self.collision)}"
             )
-        _number("constraints.margin", self.margin, 0.0)
-        _integer("constraints.n_boxes", self.n_boxes, 1)
-        _integer("constraints.n_discs", self.n_discs, 1)
-        _number("constraints.slack_l1", self.slack_l1, 0.0)
-        _number("constraints.slack_l2", self.slack_l2, 0.0)
+        _number("constraints.margin", self.margin, 0.0, maximum=MAX_MAGNITUDE)
+        _integer("constraints.n_boxes", self.n_boxes, 1, MAX_BOXES)
+        _integer("constraints.n_discs", self.n_discs, 1, MAX_DISCS)
+        _number("constraints.slack_l1", self.slack_l1, 0.0, maximum=MAX_SLACK_PENALTY)
+        _number("constraints.slack_l2", self.slack_l2, 0.0, maximum=MAX_SLACK_PENALTY)
         # An empty list (TOML has no null) switches an optional limit off.
         for key in ("speed_limits", "tau_rate_max"):
             if getattr(self, key) in ((), []):
@@ -313,15 +618,18 @@ class ObserverConfig:
         object.__setattr__(
             self,
             "initial_bias_std",
-            _numbers("observer.initial_bias_std", self.initial_bias_std, 3, 0.0, strict=True),
+            _numbers("observer.initial_bias_std", self.initial_bias_std, 3, MIN_MAGNITUDE, False),
         )
         for f in dataclasses.fields(self):
             if f.name in ("enabled", "initial_bias_std", "substeps"):
                 continue
-            object.__setattr__(
-                self, f.name, _number(f"observer.{f.name}", getattr(self, f.name), 0.0, True)
-            )
-        _integer("observer.substeps", self.substeps, 1)
+            value = _number(f"observer.{f.name}", getattr(self, f.name), 0.0, True, MAX_MAGNITUDE)
+            if value < MIN_MAGNITUDE:  # its square (a variance) must stay a normal double
+                raise ConfigurationError(
+                    f"observer.{f.name} must be at least {MIN_MAGNITUDE}, got {value}"
+                )
+            object.__setattr__(self, f.name, value)
+        _integer("observer.substeps", self.substeps, 1, MAX_SUBSTEPS)
 
 
 @dataclass(frozen=True)
@@ -378,30 +686,39 @@ class MpcConfig:
     observer: ObserverConfig = field(default_factory=ObserverConfig)
 
     def __post_init__(self) -> None:
-        _integer("mpc.horizon", self.horizon, 1)
-        _number("mpc.dt", self.dt, 0.0, strict=True)
-        _integer("mpc.substeps", self.substeps, 1)
-        _number("mpc.control_period", self.control_period, 0.0, strict=True)
+        _integer("mpc.horizon", self.horizon, 1, MAX_HORIZON)
+        _number("mpc.dt", self.dt, MIN_DT, maximum=MAX_DT)
+        _integer("mpc.substeps", self.substeps, 1, MAX_SUBSTEPS)
+        _number("mpc.control_period", self.control_period, MIN_DT, maximum=MAX_DT)
         if self.control_period > self.dt + 1e-12:
             raise ConfigurationError(
                 f"mpc.control_period ({self.control_period} s) must not exceed mpc.dt ({self.dt} s)"
             )
+        if self.horizon * self.dt > MAX_PREDICTION_TIME:
+            raise ConfigurationError(
+                f"mpc.horizon * mpc.dt ({self.horizon} x {self.dt} s) must be at most "
+                f"{MAX_PREDICTION_TIME} s"
+            )
         for key in ("reward_field", "value_field"):
             value = getattr(self, key)
             if not isinstance(value, list | tuple) or len(value) != 2:
-                raise ConfigurationError(f"mpc.{key} must be [n_x, n_y], got {value!r}")
-            object.__setattr__(
-                self, key, tuple(_integer(f"mpc.{key}[{i}]", v, 4) for i, v in enumerate(value))
+                raise ConfigurationError(f"mpc.{key} must be [n_x, n_y], got {_show(value)}")
+            sides = tuple(
+                _integer(f"mpc.{key}[{i}]", v, 4, MAX_FIELD_SIDE) for i, v in enumerate(value)
             )
+            object.__setattr__(self, key, sides)
         if self.value_horizon is not None:
-            _integer("mpc.value_horizon", self.value_horizon, 1)
-        _number("mpc.spread_floor", self.spread_floor, 0.0, strict=True)
+            _integer("mpc.value_horizon", self.value_horizon, 1, MAX_VALUE_HORIZON)
+        _number("mpc.spread_floor", self.spread_floor, MIN_MAGNITUDE, maximum=MAX_MAGNITUDE)
         object.__setattr__(
             self, "braking_gain", _numbers("mpc.braking_gain", self.braking_gain, 3, 0.0, False)
         )
-        _integer("mpc.max_consecutive_failures", self.max_consecutive_failures, 0)
+        _integer(
+            "mpc.max_consecutive_failures", self.max_consecutive_failures, 0,
+            MAX_CONSECUTIVE_FAILURES,
+        )  # fmt: skip
         if self.map_every is not None:
-            _integer("mpc.map_every", self.map_every, 1)
+            _integer("mpc.map_every", self.map_every, 1, MAX_MAP_EVERY)
         if not isinstance(self.solver, SolverConfig):
             raise ConfigurationError(f"mpc.solver must be a SolverConfig, got {self.solver!r}")
         if not isinstance(self.constraints, ConstraintConfig):
@@ -425,6 +742,50 @@ class MpcConfig:
                 "solver 'fatrop' needs constraints.collision 'hard' or 'off' (the soft "
                 "collision slack breaks fatrop's stage structure)"
             )
+
+
+def _check_term_options(name: str, options: tuple[tuple[str, Any], ...]) -> None:
+    """Type and magnitude of each option of term ``name``, from its class's field types.
+
+    The terms check their own ranges (:mod:`mpc.costs`); this adds what a file must not get
+    past them: booleans that are booleans, lists of the default's length, and numbers that are
+    0 or between :data:`MIN_MAGNITUDE` and :data:`MAX_MAGNITUDE` in magnitude (a huge or
+    tiny finite value overflows once squared). ``cost_to_go.resolution`` is a lattice size:
+    at least :data:`MIN_ROUTE_RESOLUTION`. Unknown names and options are left to
+    :func:`mpc.costs.build_term`, which lists the known ones.
+    """
+    from mpc.costs import TERMS  # noqa: PLC0415
+
+    if name not in TERMS:
+        return
+    fields = {f.name: f for f in dataclasses.fields(TERMS[name])}
+    for key, value in options:
+        f = fields.get(key)
+        if f is None:
+            continue
+        where, kind = f"{name}.{key}", str(f.type)
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ConfigurationError(f"{where} must be true or false, got {_show(value)}")
+        elif kind.startswith("tuple"):
+            _numbers(where, value, len(f.default), None, False)
+            for i, v in enumerate(value):
+                _magnitude(f"{where}[{i}]", v)
+        elif "float" in kind and not (value is None and "None" in kind):
+            _magnitude(where, _number(where, value, maximum=MAX_MAGNITUDE))
+    resolution = dict(options).get("resolution") if name == "cost_to_go" else None
+    if resolution is not None and resolution < MIN_ROUTE_RESOLUTION:
+        raise ConfigurationError(
+            f"cost_to_go.resolution must be at least {MIN_ROUTE_RESOLUTION} m, got {resolution}"
+        )
+
+
+def _magnitude(where: str, value: float) -> None:
+    if value != 0 and not MIN_MAGNITUDE <= abs(value) <= MAX_MAGNITUDE:
+        raise ConfigurationError(
+            f"{where} must be 0 or between {MIN_MAGNITUDE} and {MAX_MAGNITUDE} in magnitude, "
+            f"got {value}"
+        )
 
 
 @dataclass(frozen=True)
@@ -452,12 +813,28 @@ class TermSpec:
         from mpc.costs import build_term  # noqa: PLC0415 - costs imports casadi; keep config light
 
         if not isinstance(self.name, str):
-            raise ConfigurationError(f"term name must be a string, got {self.name!r}")
-        where = f"term {self.label or self.name!r}"
-        _number(f"{where} weight", self.weight, 0.0)
+            raise ConfigurationError(f"term name must be a string, got {_show(self.name)}")
+        if self.label is not None and (
+            not isinstance(self.label, str)
+            or len(self.label) > MAX_STRING_CHARS
+            or not re.fullmatch(r"[A-Za-z0-9_-]+", self.label)
+        ):
+            # A label is how an override addresses the term: terms.<label>.weight.
+            raise ConfigurationError(
+                f"term label must be a word of letters, digits, '_' and '-', got "
+                f"{_show(self.label)}"
+            )
+        where = f"term {self.key!r}"
+        _number(f"{where} weight", self.weight, 0.0, maximum=MAX_MAGNITUDE)
         object.__setattr__(self, "weight", float(self.weight))
         opts = self.options.items() if isinstance(self.options, Mapping) else self.options
+        if not isinstance(opts, Iterable) or isinstance(opts, str):
+            raise ConfigurationError(f"{where} options must be a table, got {_show(self.options)}")
+        opts = tuple(opts)
+        if not all(isinstance(p, list | tuple) and len(p) == 2 for p in opts):
+            raise ConfigurationError(f"{where} options must be a table, got {_show(self.options)}")
         opts = tuple((str(k), tuple(v) if isinstance(v, list) else v) for k, v in opts)
+        _check_term_options(self.name, opts)
         object.__setattr__(self, "options", opts)
         build_term(self.name, dict(opts))  # validates name and options now, with a clear error
 
@@ -495,9 +872,19 @@ class ControllerSpec:
     description: str = ""
 
     def __post_init__(self) -> None:
+        _text("name", self.name, MAX_NAME_CHARS)
+        _text("description", self.description, MAX_DESCRIPTION_CHARS, empty=True)
         terms = tuple(self.terms)
         if not terms:
             raise ConfigurationError(f"controller {self.name!r} needs at least one cost term")
+        if len(terms) > MAX_TERMS:
+            raise ConfigurationError(
+                f"controller {self.name!r} has {len(terms)} cost terms (at most {MAX_TERMS})"
+            )
+        if not all(isinstance(t, TermSpec) for t in terms):
+            raise ConfigurationError(f"controller {self.name!r}: terms must be TermSpecs")
+        if not isinstance(self.mpc, MpcConfig):
+            raise ConfigurationError(f"controller {self.name!r}: mpc must be an MpcConfig")
         keys = [t.key for t in terms]
         dupes = sorted({k for k in keys if keys.count(k) > 1})
         if dupes:
@@ -506,8 +893,7 @@ class ControllerSpec:
                 "(give a 'label' to use a term twice)"
             )
         object.__setattr__(self, "terms", terms)
-        if not isinstance(self.reward_model, str) or not self.reward_model:
-            raise ConfigurationError(f"reward_model must be a string, got {self.reward_model!r}")
+        _text("reward_model", self.reward_model)
 
     def weights(self) -> dict[str, float]:
         return {t.key: t.weight for t in self.terms}
@@ -529,11 +915,13 @@ _TOP_KEYS = {
 
 def _section(data: Mapping[str, Any], cls: type, where: str, exclude=()) -> dict[str, Any]:
     if not isinstance(data, Mapping):
-        raise ConfigurationError(f"{where} must be a table, got {data!r}")
+        raise ConfigurationError(f"{where} must be a table, got {_show(data)}")
     known = {f.name for f in dataclasses.fields(cls)} - set(exclude)
-    unknown = sorted(set(data) - known)
+    unknown = sorted(set(data) - known, key=str)
     if unknown:
-        raise ConfigurationError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+        raise ConfigurationError(
+            f"{where}: unknown key(s) {_show(unknown)}; known: {sorted(known)}"
+        )
     out = {}
     for key, value in data.items():
         out[key] = tuple(value) if isinstance(value, list) and key != "options" else value
@@ -552,9 +940,9 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Controlle
     try:
         if not isinstance(data, Mapping):
             raise ConfigurationError(f"the top level must be a table, got {type(data).__name__}")
-        unknown = sorted(set(data) - _TOP_KEYS)
+        unknown = sorted(set(data) - _TOP_KEYS, key=str)
         if unknown:
-            raise ConfigurationError(f"unknown key(s) {unknown}; known: {sorted(_TOP_KEYS)}")
+            raise ConfigurationError(f"unknown key(s) {_show(unknown)}; known: {sorted(_TOP_KEYS)}")
         solver = SolverConfig(**_section(data.get("solver", {}), SolverConfig, "[solver]"))
         constraints = ConstraintConfig(
             **_section(data.get("constraints", {}), ConstraintConfig, "[constraints]")
@@ -569,24 +957,28 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Controlle
         raw_terms = data.get("terms")
         if not isinstance(raw_terms, list) or not raw_terms:
             raise ConfigurationError("needs at least one [[terms]] entry (name and weight)")
+        if len(raw_terms) > MAX_TERMS:
+            raise ConfigurationError(f"{len(raw_terms)} [[terms]] entries (at most {MAX_TERMS})")
         terms = []
         for i, entry in enumerate(raw_terms):
             if not isinstance(entry, Mapping):
-                raise ConfigurationError(f"terms[{i}] must be a table, got {entry!r}")
+                raise ConfigurationError(f"terms[{i}] must be a table, got {_show(entry)}")
             entry = dict(entry)
             if "name" not in entry or "weight" not in entry:
-                raise ConfigurationError(f"terms[{i}] needs 'name' and 'weight', got {entry}")
+                raise ConfigurationError(
+                    f"terms[{i}] needs 'name' and 'weight', got {_show(entry)}"
+                )
             name, weight, label = entry.pop("name"), entry.pop("weight"), entry.pop("label", None)
             try:
                 terms.append(TermSpec(name, weight, tuple(entry.items()), label))
             except (TypeError, ConfigurationError) as exc:
-                raise ConfigurationError(f"terms[{i}] ({name!r}): {exc}") from exc
+                raise ConfigurationError(f"terms[{i}] ({_show(name)}): {exc}") from exc
         return ControllerSpec(
-            name=str(data.get("name", Path(source).stem)),
+            name=data.get("name", Path(source).stem),
             terms=tuple(terms),
             mpc=mpc,
             reward_model=data.get("reward_model", "default"),
-            description=str(data.get("description", "")),
+            description=data.get("description", ""),
         )
     except ConfigurationError as exc:
         raise ConfigurationError(f"{source}: {exc}") from exc
@@ -594,37 +986,69 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Controlle
         raise ConfigurationError(f"{source}: {exc}") from exc
 
 
-def load_spec(path: str | Path) -> ControllerSpec:
-    """Read a controller spec from a ``.toml`` file (or ``.yaml``/``.yml`` with PyYAML)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigurationError(f"{path}: no such controller config file")
-    suffix = path.suffix.lower()
+def _yaml_problem(yaml: Any, text: str) -> str:
+    """What makes YAML text unsafe to load, from its event stream (which is not recursive).
+
+    An alias repeats a node without copying it: ten nested aliases of ten make a structure of
+    10^10 nodes from a few hundred bytes, and a config has no use for them. Nesting deeper
+    than :data:`~asv.untrusted.MAX_DEPTH` is refused here, before the loader (which recurses
+    once per level, slowly) sees it.
+    """
+    depth = 0
+    for event in yaml.parse(text, yaml.SafeLoader):
+        if isinstance(event, yaml.AliasEvent):
+            return "YAML aliases (*name) are not allowed here"
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_DEPTH:
+                return f"nested deeper than {MAX_DEPTH} levels"
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+    return ""
+
+
+def _parse_yaml(text: str, where: str) -> Any:
     try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as exc:
+        import yaml  # noqa: PLC0415 - optional dependency
+    except ModuleNotFoundError:
         raise ConfigurationError(
-            f"{path}: not a text file (byte {exc.start} is not UTF-8); controller configs are "
-            "TOML or YAML text"
-        ) from exc
-    except OSError as exc:
-        raise ConfigurationError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+            f"{where}: reading YAML needs PyYAML (pip install pyyaml); or use TOML"
+        ) from None
+    try:
+        problem = _yaml_problem(yaml, text)
+        data = None if problem else yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        message = " ".join(str(exc).split())  # PyYAML's messages span several lines
+        raise ConfigurationError(f"{where}: not valid YAML ({message})") from None
+    except RecursionError:  # the composer recurses once per level of nesting
+        raise ConfigurationError(f"{where}: nested deeper than {MAX_DEPTH} levels") from None
+    except ValueError as exc:  # a timestamp such as 2001-13-45
+        raise ConfigurationError(f"{where}: not valid YAML ({exc})") from None
+    if problem:
+        raise ConfigurationError(f"{where}: {problem}")
+    check_shape(data, where)
+    return data
+
+
+def load_spec(path: str | Path) -> ControllerSpec:
+    """Read a controller spec from a ``.toml`` file (or ``.yaml``/``.yml`` with PyYAML).
+
+    The file is untrusted input: it is read within :data:`asv.untrusted.MAX_FILE_BYTES`, its
+    nesting and strings are bounded, and every value is checked by the dataclasses (their
+    limits and allow-lists) before anything is built.
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the file and the problem.
+    """
+    path = Path(path)
+    text = read_text(path, "controller config file")
+    suffix = path.suffix.lower()
     if suffix == ".toml":
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigurationError(f"{path}: not valid TOML ({exc})") from exc
+        data = parse_toml(text, str(path))
     elif suffix in (".yaml", ".yml"):
-        try:
-            import yaml  # noqa: PLC0415 - optional dependency
-        except ModuleNotFoundError as exc:
-            raise ConfigurationError(
-                f"{path}: reading YAML needs PyYAML (pip install pyyaml); or use TOML"
-            ) from exc
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ConfigurationError(f"{path}: not valid YAML ({exc})") from exc
+        data = _parse_yaml(text, str(path))
     else:
         raise ConfigurationError(f"{path}: controller configs are .toml or .yaml files")
     return spec_from_dict(data, str(path))
@@ -672,6 +1096,24 @@ def spec_to_dict(spec: ControllerSpec) -> dict[str, Any]:
     }
 
 
+def _toml_string(text: str) -> str:
+    """A TOML basic string: quote, backslash and control characters escaped."""
+    out = []
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_key(key: str) -> str:
+    """A bare key if it is one, else quoted (``"ipopt.tol"`` is one key, not a dotted one)."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _toml_string(key)
+
+
 def spec_to_toml(spec: ControllerSpec) -> str:
     """The spec as a TOML file that :func:`load_spec` reads back (the shipped variants in
     ``mpc/variants/`` are written with it)."""
@@ -682,12 +1124,12 @@ def spec_to_toml(spec: ControllerSpec) -> str:
         if isinstance(v, int | float):
             return repr(float(v)) if isinstance(v, float) else str(v)
         if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            return _toml_string(v)
         if isinstance(v, list | tuple):
             return "[" + ", ".join(value(x) for x in v) + "]"
         if isinstance(v, Mapping):
-            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
-        raise ConfigurationError(f"cannot write {v!r} to TOML")
+            return "{ " + ", ".join(f"{_toml_key(k)} = {value(x)}" for k, x in v.items()) + " }"
+        raise ConfigurationError(f"cannot write {_show(v)} to TOML")
 
     data = spec_to_dict(spec)
     lines = [f"# NMPC controller {spec.name!r} (see docs/mpc.md; mpc.config.load_spec reads it)"]
@@ -699,3 +1141,162 @@ def spec_to_toml(spec: ControllerSpec) -> str:
     for term in data["terms"]:
         lines += ["", "[[terms]]"] + [f"{k} = {value(v)}" for k, v in term.items()]
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------ overrides
+
+_TABLES = {
+    "mpc": MpcConfig,
+    "solver": SolverConfig,
+    "constraints": ConstraintConfig,
+    "observer": ObserverConfig,
+}
+_NESTED = ("solver", "constraints", "observer")
+
+
+def _parse_assignment(assignment: Any) -> tuple[list[str], Any]:
+    """``dotted.key=VALUE`` as the key's parts and VALUE parsed as a TOML value."""
+    where = f"override {_show(assignment)}"
+    if not isinstance(assignment, str) or "=" not in assignment:
+        raise ConfigurationError(f"{where}: expected dotted.key=VALUE")
+    key, raw = (part.strip() for part in assignment.split("=", 1))
+    parts = key.split(".")
+    if not all(parts):
+        raise ConfigurationError(f"{where}: {key!r} is not a dotted key")
+    if "\n" in raw or "\r" in raw:
+        raise ConfigurationError(f"{where}: the value must be one line")
+    try:
+        parsed = parse_toml(f"value = {raw}", where)
+    except ConfigurationError:
+        parsed = {}
+    if set(parsed) != {"value"}:  # not a value, or "1\nother = 2" smuggling a second key
+        raise ConfigurationError(
+            f"{where}: {raw!r} is not a TOML value (numbers 1.5, booleans true, strings in "
+            'quotes "mumps", lists [1, 2])'
+        )
+    return parts, parsed["value"]
+
+
+def _assign(data: dict[str, Any], parts: list[str], value: Any, where: str) -> None:
+    """Set ``parts`` in ``data`` (the layout of :func:`spec_to_dict`) to ``value``."""
+    head = parts[0]
+    if head in ("name", "description", "reward_model") and len(parts) == 1:
+        data[head] = value
+    elif head in _TABLES and len(parts) >= 2:
+        table = data[head]
+        if head == "solver" and parts[1] == "options" and len(parts) >= 3:
+            # An option's name has dots of its own: solver.options.ipopt.tol is "ipopt.tol".
+            table.setdefault("options", {})[".".join(parts[2:])] = value
+            return
+        known = {f.name for f in dataclasses.fields(_TABLES[head])} - set(
+            _NESTED if head == "mpc" else ()
+        )
+        if len(parts) != 2 or parts[1] not in known:
+            raise ConfigurationError(
+                f"{where}: [{head}] has no key {'.'.join(parts[1:])!r}; known: {sorted(known)}"
+            )
+        if isinstance(table.get(parts[1]), dict):
+            raise ConfigurationError(f"{where}: {head}.{parts[1]} is a table; set its keys")
+        table[parts[1]] = value
+    elif head == "terms" and len(parts) == 3:
+        labels = {t.get("label", t["name"]): t for t in data["terms"]}
+        term = labels.get(parts[1])
+        if term is None:
+            raise ConfigurationError(
+                f"{where}: no term {parts[1]!r}; the terms are {sorted(labels)}"
+            )
+        if parts[2] in ("name", "label"):
+            raise ConfigurationError(
+                f"{where}: a term's name and label cannot be overridden (write a variant file)"
+            )
+        term[parts[2]] = value
+    else:
+        raise ConfigurationError(
+            f"{where}: unknown key {'.'.join(parts)!r}; expected name, description, "
+            "reward_model, mpc.<key>, solver.<key>, solver.options.<option>, "
+            "constraints.<key>, observer.<key> or terms.<label>.<weight or option>"
+        )
+
+
+def apply_overrides(spec: ControllerSpec, assignments: Iterable[str]) -> ControllerSpec:
+    """``spec`` with ``dotted.key=VALUE`` assignments applied (the CLI's ``--set``).
+
+    Keys follow :func:`spec_to_dict`: ``mpc.horizon``, ``solver.max_iter``,
+    ``solver.options.ipopt.mu_strategy`` (the rest of the key is the option's name),
+    ``constraints.n_boxes``, ``observer.enabled``, ``name``, ``reward_model``, and a term by
+    its label (its name unless it has one): ``terms.heading_alignment.weight``,
+    ``terms.goal_pose.active_within``. VALUE is a TOML value: ``0``, ``1.5``, ``true``,
+    ``"mumps"``, ``[1, 2]``. The result is validated as a file would be (limits, allow-lists).
+
+    Examples
+    --------
+    >>> from mpc.controller import VARIANTS
+    >>> spec = apply_overrides(VARIANTS["mpc-learned"], ["terms.heading_alignment.weight=0"])
+    >>> spec.weights()["heading_alignment"]
+    0.0
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the assignment: no ``=``, a value that is not TOML, a key that is not
+        in the spec, or a result that does not validate (then the assignment after which the
+        spec stopped being valid, and why).
+    """
+    data = spec_to_dict(spec)
+    assignments = list(assignments)
+    # Validate after each assignment: the result must be valid only at the end (solver.name
+    # "rti" then constraints.collision "hard" is fine), and when it is not, the culprit is the
+    # assignment after which it stayed invalid.
+    culprit = None
+    for assignment in assignments:
+        parts, value = _parse_assignment(assignment)
+        _assign(data, parts, value, f"override {_show(assignment)}")
+        try:
+            spec_from_dict(data, spec.name)
+            culprit = None
+        except ConfigurationError:
+            culprit = assignment if culprit is None else culprit
+    if culprit is None:
+        return spec_from_dict(data, spec.name)
+    return spec_from_dict(data, f"{spec.name} with override {_show(culprit)}")
+
+
+#: Terms that pull the vessel toward the docking target: the goal pose, the route's distance
+#: to go, and the learned maps (taught by demonstrations that end in the bay; the soft value
+#: carries the goal beyond the horizon). Heading alignment turns the bow, velocity, effort,
+#: smoothness and clearance only damp or repel.
+PULLING_TERMS = ("goal_pose", "cost_to_go", "learned_reward", "soft_value")
+
+
+def spec_warnings(spec: ControllerSpec) -> list[str]:
+    """Warnings about a spec that is valid but will not dock (empty list: none).
+
+    The rule: a term *pulls* toward the target if its name is in :data:`PULLING_TERMS` and
+    its weight is > 0. Warned about: every term has weight 0 (the NMPC optimises nothing);
+    no term pulls (the vessel is never asked to move); every pulling term has
+    ``active_within`` (nothing pulls farther away than the largest of them); the only pulling
+    terms are learned maps and ``reward_model`` is ``"random"`` (an untrained network).
+    """
+    if all(t.weight == 0 for t in spec.terms):
+        return [f"{spec.name}: every cost term has weight 0: the NMPC optimises nothing"]
+    pulling = [t for t in spec.terms if t.name in PULLING_TERMS and t.weight > 0]
+    if not pulling:
+        return [
+            f"{spec.name}: no term pulls toward the target (none of {', '.join(PULLING_TERMS)} "
+            "has a weight > 0): the vessel is never asked to reach the bay"
+        ]
+    warnings = []
+    reach = [dict(t.options).get("active_within") for t in pulling]
+    if all(r is not None for r in reach):
+        warnings.append(
+            f"{spec.name}: every term that pulls toward the target has active_within: "
+            f"nothing pulls from farther than {max(reach):g} m"
+        )
+    if spec.reward_model == "random" and all(
+        t.name in ("learned_reward", "soft_value") for t in pulling
+    ):
+        warnings.append(
+            f"{spec.name}: only the learned maps pull toward the target and reward_model is "
+            '"random" (an untrained network)'
+        )
+    return warnings

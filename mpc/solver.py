@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from asv.errors import ConfigurationError
-from mpc.config import SolverConfig
+from mpc.config import SolverConfig, check_jit_flags
 from mpc.model import NlpProblem
 
 __all__ = [
@@ -81,6 +81,7 @@ def compiled_functions(solver: ca.Function, flags: tuple[str, ...]) -> dict[str,
     problem structure load the cached library at once. Weights and maps are parameters, so
     they never change the code.
     """
+    flags = check_jit_flags(flags)  # they reach the compiler's command line: allow-listed
     cc = os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise ConfigurationError(f"solver.jit needs a C compiler; {cc!r} was not found (set CC)")
@@ -108,7 +109,8 @@ def solver_options(cfg: SolverConfig, equality: list[bool]) -> tuple[str, dict]:
     """The ``nlpsol`` plugin name and its options for ``cfg``.
 
     ``equality`` says which constraint rows are equalities (fatrop's structure detection
-    needs it). ``cfg.options`` are applied last, verbatim.
+    needs it). ``cfg.options`` are applied last (allow-listed and typed by
+    :class:`~mpc.config.SolverConfig`, see :data:`mpc.config.SOLVER_OPTIONS`).
     """
     common: dict[str, Any] = {"print_time": False, "error_on_fail": False}
     if cfg.name == "ipopt":
@@ -140,10 +142,10 @@ def solver_options(cfg: SolverConfig, equality: list[bool]) -> tuple[str, dict]:
             "fatrop.print_level": 0,
             "fatrop.max_iter": cfg.max_iter,
             "fatrop.tol": cfg.tol,
+            # Warm start is the initial guess and mu_init alone: CasADi 3.8's fatrop refuses
+            # "warm_start_init_point" at the first solve ("option not supported").
             "fatrop.mu_init": cfg.mu_init if cfg.warm_start else 1e-1,
         }
-        if cfg.warm_start:
-            opts["fatrop.warm_start_init_point"] = True
     else:  # sqpmethod
         opts = {
             **common,
