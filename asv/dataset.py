@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from asv.atomic import atomic_write, check_output_dir
+from asv.atomic import atomic_write, check_output_dir, remove_stale_temporaries, temp_prefix
 from asv.errors import ConfigurationError, DatasetError
 from asv.expert import RrtStarPdExpert
 from asv.families import DATASET_FAMILIES, HarbourSpec, scenario_for
@@ -261,6 +261,8 @@ def generate(
     if workers < 1:
         raise DatasetError(f"workers must be >= 1, got {workers}")
     out = check_dataset_dir(out_dir)
+    # Half-assembled datasets of runs that were killed (their pid is in the name).
+    remove_stale_temporaries(out.parent, out.name)
     start = time.perf_counter()
     jobs = [(config, "train", i) for i in range(config.n_train)]
     jobs += [(config, "test", i) for i in range(config.n_test)]
@@ -285,7 +287,7 @@ def generate(
     manifest_splits = {}
     check_dataset_dir(out)  # again: the directory may have changed during the long run
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=temp_prefix(out.name), suffix=".tmp"))
     try:
         for split, n in (("train", config.n_train), ("test", config.n_test)):
             part = results[:n] if split == "train" else results[config.n_train :]
@@ -372,7 +374,7 @@ def _move_into_place(tmp: Path, out: Path) -> None:
     os.umask(umask)
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private
     if out.is_dir() and any(out.iterdir()):
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=temp_prefix(out.name), suffix=".old"))
         os.replace(out, old)  # onto the empty directory just made
         os.replace(tmp, out)
         shutil.rmtree(old, ignore_errors=True)

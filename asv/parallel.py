@@ -13,16 +13,22 @@ workers dies it fails every job in flight with ``BrokenProcessPool`` (no exit st
 tell which job killed it), and it has no way to stop running workers on Ctrl-C.
 
 ``KeyboardInterrupt`` stops everything: raised in the parent (Ctrl-C) or inside a job in a
-worker, it terminates every worker and propagates; no result arrives after it.
+worker, it terminates every worker and propagates; no result arrives after it. Workers start
+with SIGINT blocked, so a Ctrl-C at the terminal (which signals the whole process group)
+reaches the parent alone: it stops the workers itself, and no worker prints a traceback of an
+interrupted import or job.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import signal
+import threading
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from multiprocessing import resource_tracker
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -76,11 +82,30 @@ def _serve(conn: Connection) -> None:
         return
 
 
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """Block SIGINT in this thread for the block: a process started in it inherits the mask
+    (through fork and exec; Python leaves a blocked signal blocked), and a SIGINT that comes
+    meanwhile is delivered here when the block ends."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals go to the main thread anyway
+        return
+    # The first 'spawn' start also starts multiprocessing's resource tracker, which unblocks
+    # SIGINT behind it (SIG_UNBLOCK, not the previous mask): have it running before.
+    resource_tracker.ensure_running()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 class _Worker:
     def __init__(self, ctx) -> None:
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(target=_serve, args=(child,), daemon=True)
-        self.process.start()
+        with _sigint_blocked():  # Ctrl-C is the parent's to handle (see the module docstring)
+            self.process.start()
         child.close()
         self.job: tuple[int, Any] | None = None  # (index, job) it is running
 

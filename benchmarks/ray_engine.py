@@ -5,6 +5,13 @@ address the engine starts a local Ray runtime with ``workers`` CPUs for the run 
 afterwards; with one (``auto``, ``HOST:6379``) it joins that cluster, whose nodes must have
 asv-docking installed, and uses every CPU the cluster offers (``workers`` is ignored).
 
+The local runtime listens on the loopback interface only (GCS, raylet, workers, runtime-env
+agent; no dashboard, no metrics port): Ray's servers bind to the node's address, and the
+engine makes that ``127.0.0.1`` (Ray otherwise resolves even an explicit ``127.0.0.1`` to the
+machine's network address, where Ray's unauthenticated services would be open to the
+network). A runtime that comes up elsewhere is shut down and refused. A cluster's
+``--address`` is the user's own set-up, and left as it is.
+
 Each task takes one CPU. A task whose worker dies (a node lost, SIGKILL, a segfault) is retried
 once by Ray (``max_retries=1``, the same episode again) and then reported as
 :class:`asv.parallel.WorkerDied`; an exception inside an episode is already a row
@@ -15,9 +22,11 @@ is seen at once and a cluster that lost every CPU is reported instead of waited 
 from __future__ import annotations
 
 import importlib.util
+import ipaddress
 import logging
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 from asv.errors import ConfigurationError
@@ -25,6 +34,37 @@ from asv.parallel import WorkerDied
 
 POLL_S = 1.0  # s between checks of the driver while tasks run
 OBJECT_STORE_BYTES = 200 * 1024**2  # a local runtime's object store: rows are small
+LOOPBACK = "127.0.0.1"  # the one address a local runtime listens on
+
+
+@contextmanager
+def _loopback_node() -> Iterator[None]:
+    """Let ``ray.init(_node_ip_address="127.0.0.1")`` keep that address for the block.
+
+    Ray replaces a localhost node address with the machine's network address unless its
+    cluster mode is off (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read once into
+    ``ray._private.ray_constants.ENABLE_RAY_CLUSTER`` when Ray is imported): it is turned off
+    for the start of the local runtime only, so that joining a cluster later in the same
+    process still finds this machine's address.
+    """
+    try:
+        from ray._private import ray_constants
+    except ImportError:  # another Ray layout: __enter__ checks the address it got
+        yield
+        return
+    previous = getattr(ray_constants, "ENABLE_RAY_CLUSTER", True)
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = previous
+
+
+def _is_loopback(address: str) -> bool:
+    try:
+        return ipaddress.ip_address(address).is_loopback
+    except ValueError:
+        return False
 
 
 class RayEngine:
@@ -50,13 +90,17 @@ class RayEngine:
                 # Workers search the driver's sys.path, so provider modules the driver can
                 # import (a user's own, the tests') are found in the workers too.
                 job = ray.job_config.JobConfig(code_search_path=[p for p in sys.path if p])
-                ray.init(
-                    num_cpus=self.workers,
-                    object_store_memory=OBJECT_STORE_BYTES,
-                    log_to_driver=False,
-                    job_config=job,
-                    **common,
-                )
+                with _loopback_node():
+                    ray.init(
+                        num_cpus=self.workers,
+                        object_store_memory=OBJECT_STORE_BYTES,
+                        log_to_driver=False,
+                        job_config=job,
+                        _node_ip_address=LOOPBACK,
+                        **common,
+                    )
+                self._started = True
+                self._check_loopback(ray)
             else:
                 ray.init(address=self.address, **common)
         except ConnectionError as exc:
@@ -65,6 +109,17 @@ class RayEngine:
         if self.address is not None:
             self.workers = int(ray.cluster_resources().get("CPU", 0))
         return self
+
+    def _check_loopback(self, ray: Any) -> None:
+        """Shut the local runtime down and refuse it unless it came up on loopback."""
+        node_ip = ray.util.get_node_ip_address()
+        if not _is_loopback(node_ip):
+            self.__exit__()
+            raise ConfigurationError(
+                f"--engine ray: the local Ray runtime came up on {node_ip}, not on loopback, "
+                "where its unauthenticated services would be open to the network; use "
+                "--engine local, or --address with a cluster you have secured"
+            )
 
     def __exit__(self, *exc: object) -> None:
         if self._started:

@@ -4,17 +4,32 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import time
 
 from asv.cli import (
     check_figure_file,
     check_json_option,
     check_output_file,
+    cpus_arg,
+    int_range,
     positive_int,
     seed_arg,
     write_json,
 )
 from asv.errors import ConfigurationError
+
+# Limits of this module's numbers (besides asv.cli's), listed in the README's "Bad input".
+MAX_ROLLOUTS = 1000
+"""Largest ``evaluate --rollouts``: the rollouts of a batch are one (batch, rollouts, steps, 2)
+tensor, some 40 MB at this limit."""
+MAX_STATE_POSITION_M = 10_000.0
+"""Largest ``|x|``, ``|y|`` of ``reward-figure --state``, m: 10 km, wider than any harbour."""
+MAX_STATE_HEADING_RAD = 1000.0
+"""Largest ``|psi|`` of ``--state``, rad (it is wrapped to (-pi, pi])."""
+MAX_STATE_SPEED = 10.0
+"""Largest ``|u|``, ``|v|`` (m/s) and ``|r|`` (rad/s) of ``--state``: ten times the vessel's
+top speed."""
 
 
 def register(sub) -> None:
@@ -58,7 +73,7 @@ def register(sub) -> None:
         "(Zhang's augmentation; default: TrainConfig's)",
     )
     tr.add_argument("--seed", type=seed_arg, default=0)
-    tr.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
+    tr.add_argument("--threads", type=cpus_arg("--threads"), default=2, help="torch CPU threads")
     tr.add_argument("--json", help="write the training summary here")
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(func=_train)
@@ -78,9 +93,14 @@ def register(sub) -> None:
         help="score only the test demonstrations of this harbour family (a mixed dataset's "
         "half; default: all)",
     )
-    ev.add_argument("--rollouts", type=positive_int, default=20, help="policy rollouts per sample")
+    ev.add_argument(
+        "--rollouts",
+        type=int_range(1, MAX_ROLLOUTS),
+        default=20,
+        help=f"policy rollouts per sample (at most {MAX_ROLLOUTS})",
+    )
     ev.add_argument("--seed", type=seed_arg, default=0, help="seed of the validation split")
-    ev.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
+    ev.add_argument("--threads", type=cpus_arg("--threads"), default=2, help="torch CPU threads")
     ev.add_argument("--json", help="write the table here")
     ev.set_defaults(func=_evaluate)
 
@@ -105,7 +125,14 @@ def register(sub) -> None:
         "inside the bay, before the shortest path's first bend round clutter, or all of the "
         "family's (paper: front, between, inside; varied: bend, front, inside)",
     )
-    fig.add_argument("--state", default=None, help="x,y,psi[,u,v,r] instead of a case")
+    fig.add_argument(
+        "--state",
+        type=_state_arg,
+        default=None,
+        help="x,y,psi[,u,v,r] instead of a case (m, rad, m/s, rad/s; |x|, |y| <= "
+        f"{MAX_STATE_POSITION_M:g} m, |psi| <= {MAX_STATE_HEADING_RAD:g} rad, |u|, |v|, |r| <= "
+        f"{MAX_STATE_SPEED:g})",
+    )
     fig.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     fig.add_argument("--out", required=True, help="figure file (.png, .pdf, .svg ...)")
     fig.add_argument("--json", help="write a summary here")
@@ -161,6 +188,24 @@ def _train(args: argparse.Namespace) -> int:
         args.json, {k: v for k, v in info.items() if k != "history"} | {"history": info["history"]}
     )
     return 0
+
+
+def _state_arg(text: str) -> str:
+    """argparse type of ``--state``: 3 or 6 finite numbers within the limits above (the text
+    itself is handed on to :func:`irl.figures.parse_state`)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (3, 6) or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(
+            f"wants 3 or 6 finite numbers x,y,psi[,u,v,r] (m, rad, m/s, rad/s), got {text[:60]!r}"
+        )
+    limits = (MAX_STATE_POSITION_M,) * 2 + (MAX_STATE_HEADING_RAD,) + (MAX_STATE_SPEED,) * 3
+    for name, value, limit in zip("x y psi u v r".split(), values, limits, strict=False):
+        if abs(value) > limit:
+            raise argparse.ArgumentTypeError(f"{name} = {value:g}: |{name}| must be <= {limit:g}")
+    return text
 
 
 def _probability(text: str) -> float:

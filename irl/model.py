@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import pickle
 import re
 from dataclasses import dataclass
@@ -41,6 +42,28 @@ from irl.network import NetworkConfig, build_network
 CHECKPOINT_FORMAT = "asv-docking-reward-model"
 CHECKPOINT_VERSION = 1
 DEFAULT_MODEL = "default.pt"
+
+# Limits of what a checkpoint may declare, checked before anything is built from it: a small
+# file (the weights of a small network) can declare a network, grid or horizon that would take
+# gigabytes or hours to build or run. Listed in the README's "Bad input" paragraph.
+MAX_CHECKPOINT_BYTES = 512 * 1024**2
+"""Largest checkpoint file, bytes (the shipped ones are about 110 kB)."""
+MAX_LAYER_WIDTH = 1024
+"""Largest channel count of a layer, and of the input channel counts (the shipped: 32)."""
+MAX_LAYERS = 32
+"""Most layers per stage of the network (the shipped: 4 and 2)."""
+MAX_DILATION = 64
+"""Largest dilation of a convolution (the shipped: 5)."""
+MAX_PARAMETERS = 20_000_000
+"""Most weights the declared network may have (80 MB of float32; the shipped: 26 097)."""
+MAX_GRID_SIZE = 256
+"""Most cells per side of the feature grid (the shipped: 40)."""
+MAX_GRID_SUBSAMPLES = 16
+"""Most rasterising points per cell side (the shipped: 2)."""
+MAX_HISTORY_S = 600.0
+"""Longest past trajectory drawn in the features, s (the shipped: 5)."""
+MAX_HORIZON = 1000
+"""Most MDP moves of soft value iteration (the shipped: 60)."""
 
 
 @dataclass(frozen=True)
@@ -222,6 +245,11 @@ def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> 
     path = Path(path) if path is not None else default_model_path()
     if not path.is_file():
         raise ConfigurationError(f"{path}: no such model checkpoint")
+    if path.stat().st_size > MAX_CHECKPOINT_BYTES:
+        raise ConfigurationError(
+            f"{path}: {path.stat().st_size} bytes, larger than a reward model checkpoint can be "
+            f"({MAX_CHECKPOINT_BYTES} bytes)"
+        )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a bad file
@@ -249,7 +277,60 @@ def load_model(path: str | Path | None = None, grid: GridSpec | None = None) -> 
         ) from exc
 
 
+def _bounded(path: Path, what: str, value: object, low: float, high: float, kind=int) -> None:
+    """Raise unless ``value`` is a ``kind`` (int: not a bool; float: a finite int or float) in
+    ``[low, high]``."""
+    if kind is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        ok = ok and math.isfinite(value)
+    if not ok or not low <= value <= high:
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+        raise ConfigurationError(
+            f"{path}: declares {what} = {shown}; a checkpoint may declare {low:g} to {high:g}"
+        )
+
+
+def _check_declared_sizes(payload: dict, path: Path) -> None:
+    """Check every size the checkpoint declares against the limits above, before building."""
+    net, grid = payload["network"], payload["grid"]
+    if not isinstance(net, dict) or not isinstance(grid, dict):
+        raise ConfigurationError(f"{path}: malformed checkpoint (network and grid must be tables)")
+    layers = {}
+    for key, limit in (
+        ("stage1_widths", MAX_LAYER_WIDTH),
+        ("stage1_dilations", MAX_DILATION),
+        ("stage2_widths", MAX_LAYER_WIDTH),
+    ):
+        value = net.get(key, ())
+        if not isinstance(value, list | tuple):
+            raise ConfigurationError(f"{path}: network {key} must be a list of integers")
+        _bounded(path, f"the number of network {key}", len(value), 0, MAX_LAYERS)
+        for item in value:
+            _bounded(path, f"network {key} entry", item, 1, limit)
+        layers[key] = list(value)
+    n_in = 0
+    for key in ("n_env_channels", "n_kin_channels"):
+        value = net.get(key, 0)
+        _bounded(path, f"network {key}", value, 0, MAX_LAYER_WIDTH)
+        n_in += value
+    # An upper bound for every variant: 3x3 convolutions from all the input channels through
+    # stage 1, then 1x1 ones from stage 1's output and the kinematics through stage 2 to one.
+    stage1 = [n_in, *layers["stage1_widths"]]
+    stage2 = [(stage1[-1] + net.get("n_kin_channels", 0)), *layers["stage2_widths"], 1]
+    weights = sum(9 * a * b + b for a, b in zip(stage1, stage1[1:], strict=False))
+    weights += sum(a * b + b for a, b in zip(stage2, stage2[1:], strict=False))
+    _bounded(path, "network weights (an upper bound)", weights, 0, MAX_PARAMETERS)
+    _bounded(path, "grid size", grid.get("size"), 1, MAX_GRID_SIZE)
+    _bounded(path, "grid subsamples", grid.get("subsamples", 1), 1, MAX_GRID_SUBSAMPLES)
+    _bounded(path, "grid history_s", grid.get("history_s", 0.0), 0, MAX_HISTORY_S, float)
+    _bounded(path, "horizon", payload["horizon"], 1, MAX_HORIZON)
+    _bounded(path, "discount", payload["discount"], 0, 1, float)
+
+
 def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRewardModel:
+    _check_declared_sizes(payload, path)
     if tuple(payload["channels"]) != CHANNEL_NAMES:
         raise ConfigurationError(
             f"{path}: trained on feature channels {payload['channels']}, this code makes "

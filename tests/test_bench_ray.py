@@ -6,7 +6,11 @@ started and stopped here (by the engine's own start-up code), serves every test 
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import json
+import os
+import threading
+from pathlib import Path
 
 import pytest
 
@@ -94,3 +98,102 @@ def test_ctrl_c_inside_a_task_stops_the_run(local_ray, tmp_path, monkeypatch):
     again = run_episodes(config, tmp_path, workers=2, progress=False)
     assert again.ran == 6 - len(rows) and again.resumed == len(rows)
     assert {r.key: r for r in again.records}[(2, APPROACH)].n_steps == 80
+
+
+# ---------------------------------------------------------- the local runtime's sockets
+
+
+def _descendants(root: int) -> set[int]:
+    """``root`` and every process below it (parents read from /proc/PID/stat)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:  # gone meanwhile
+                continue
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            children.setdefault(ppid, []).append(int(entry.name))
+    found, todo = set(), [root]
+    while todo:
+        pid = todo.pop()
+        found.add(pid)
+        todo += children.get(pid, [])
+    return found
+
+
+def _socket_inodes(pid: int) -> set[int]:
+    inodes = set()
+    try:
+        fds = list(Path(f"/proc/{pid}/fd").iterdir())
+    except OSError:
+        return inodes
+    for fd in fds:
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(int(target[8:-1]))
+    return inodes
+
+
+def _address(hex_address: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address:
+    """An address of /proc/net/tcp{,6}: 32-bit words in host (little-endian) byte order."""
+    raw = bytes.fromhex(hex_address)
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
+    return ipaddress.ip_address(words)
+
+
+def listening_sockets(pids: set[int]) -> list[tuple[str, int]]:
+    """(address, port) of every TCP socket in LISTEN held by one of ``pids``."""
+    inodes = set().union(*(_socket_inodes(pid) for pid in pids))
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        if not Path(table).exists():
+            continue
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            local, state, inode = fields[1], fields[3], int(fields[9])
+            if state == "0A" and inode in inodes:  # 0A: TCP_LISTEN
+                host, port = local.split(":")
+                found.append((str(_address(host)), int(port, 16)))
+    return found
+
+
+def _on_loopback(address: str) -> bool:
+    ip = ipaddress.ip_address(address)
+    mapped = getattr(ip, "ipv4_mapped", None)  # ::ffff:127.0.0.1
+    return (mapped or ip).is_loopback
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads /proc")
+def test_the_local_runtime_listens_on_loopback_only(local_ray, tmp_path):
+    """While a benchmark runs on the local runtime, every listening socket of this process and
+    of every process below it (GCS, raylet, Ray workers, agents) is on loopback."""
+    seen: dict[tuple[str, int], int] = {}  # socket -> how many looks found it
+    looks = []
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.wait(0.2):
+            pids = _descendants(os.getpid())
+            looks.append(len(pids))
+            for socket in listening_sockets(pids):
+                seen[socket] = seen.get(socket, 0) + 1
+
+    sampler = threading.Thread(target=sample)
+    sampler.start()
+    try:
+        result = run_episodes(
+            _config(APPROACH, scenarios=2), tmp_path, workers=2, progress=False, engine="ray"
+        )
+    finally:
+        stop.set()
+        sampler.join()
+    assert result.ran == 4
+    # The test saw Ray's processes and their servers: GCS, raylet, the workers.
+    assert looks and max(looks) > 3 and len(seen) >= 3, (looks, seen)
+    outside = sorted(s for s in seen if not _on_loopback(s[0]))
+    assert not outside, f"listening outside loopback: {outside}"
+    assert ray.util.get_node_ip_address() == "127.0.0.1"

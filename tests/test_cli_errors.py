@@ -90,6 +90,42 @@ CASES = [
     ("dock-out-file", "dock --seed 1 --controller expert --out {file}", "is a file"),
     ("dock-json-dir", "dock --seed 1 --controller expert --json {dir}", "is a directory"),
     ("dock-out-readonly", "dock --seed 1 --controller expert --out {ro}/figs", "cannot write"),
+    # Sizes with a limit (asv.cli's MAX_*, benchmarks.cli.MAX_SCENARIOS, irl.cli's), refused
+    # by the parser before anything is allocated: a list of 1e8 jobs is gigabytes.
+    ("generate-n-train-huge", "generate --out {tmp}/ds --n-train 100000001", "--n-train"),
+    ("generate-n-test-float", "generate --out {tmp}/ds --n-test 1e8", "--n-test"),
+    ("generate-n-test-negative", "generate --out {tmp}/ds --n-test -1", "--n-test"),
+    ("bench-scenarios-huge", "bench --scenarios 100000000 --out {tmp}/b", "--scenarios"),
+    ("bench-scenarios-zero", "bench --scenarios 0 --out {tmp}/b", "--scenarios"),
+    ("evaluate-rollouts-huge", "evaluate --data {data} --rollouts 1000000", "--rollouts"),
+    ("train-epochs-huge", "train --data {data} --out {tmp}/m.pt --epochs 10000000", "--epochs"),
+    ("dock-seed-huge", "dock --seed 4294967296 --controller expert", "--seed"),
+    ("dock-index-huge", "dock --index 99999999999 --controller expert", "--index"),
+    ("generate-seed-digits", "generate --out {tmp}/ds --seed " + "9" * 5000, "--seed"),
+    ("generate-workers-float", "generate --out {tmp}/ds --workers 1e3", "--workers"),
+    ("bench-workers-zero", "bench --workers 0 --out {tmp}/b", "--workers"),
+    # Finite numbers that overflow downstream (1e308 s / 0.1 s steps), and non-finite ones.
+    ("generate-max-time-huge", "generate --out {tmp}/ds --max-time 1e308", "--max-time"),
+    ("generate-max-time-inf", "generate --out {tmp}/ds --max-time inf", "--max-time"),
+    ("bench-max-time-huge", "bench --max-time 1e308 --out {tmp}/b", "--max-time"),
+    ("bench-max-time-nan", "bench --max-time nan --out {tmp}/b", "--max-time"),
+    ("dock-max-time-huge", "dock --seed 1 --controller expert --max-time 3601", "--max-time"),
+    ("generate-dart-noise", "generate --out {tmp}/ds --dart-noise 1e308", "--dart-noise"),
+    ("figure-state-huge", "reward-figure --state 1e308,0,0 --out {tmp}/f.png", "|x| must be"),
+    ("figure-state-speed", "reward-figure --state 0,0,0,50,0,0 --out {tmp}/f.png", "|u| must"),
+    ("figure-state-psi", "reward-figure --state 0,0,1e9 --out {tmp}/f.png", "|psi| must"),
+    # A small checkpoint that declares a huge network, grid or horizon (irl.model's MAX_*).
+    ("evaluate-wide-model", "evaluate --data {data} --model {wide_pt}", "stage1_widths"),
+    ("figure-huge-grid", "reward-figure --model {grid_pt} --out {tmp}/f.png", "grid size"),
+    ("figure-long-horizon", "reward-figure --model {horizon_pt} --out {tmp}/f.png", "horizon"),
+    ("figure-many-weights", "reward-figure --model {weights_pt} --out {tmp}/f.png", "weights"),
+    # --model is read even when no row or controller uses it.
+    (
+        "bench-unused-junk-model",
+        "bench --controllers expert --no-oracle --model {junk_pt} --out {tmp}/b",
+        "junk.pt",
+    ),
+    ("dock-unused-junk-model", "dock --seed 1 --controller expert --model {junk_pt}", "junk.pt"),
 ]
 
 
@@ -123,8 +159,32 @@ def _readonly_dir(base: Path) -> Path | None:
     return None
 
 
+@pytest.fixture(scope="module")
+def evil_checkpoints(tmp_path_factory) -> dict[str, str]:
+    """The shipped checkpoint (110 kB, loads with weights_only) with one declared size
+    changed: each would take gigabytes or hours to build or run."""
+    import torch
+
+    from irl.model import default_model_path
+
+    root = tmp_path_factory.mktemp("evil")
+    changes = {
+        "wide_pt": ("network", "stage1_widths", [100_000, 32, 32, 16]),
+        "grid_pt": ("grid", "size", 100_000),
+        "horizon_pt": (None, "horizon", 10**9),
+        "weights_pt": ("network", "stage2_widths", [1024] * 30),
+    }
+    out = {}
+    for name, (table, key, value) in changes.items():
+        payload = torch.load(default_model_path(), map_location="cpu", weights_only=True)
+        (payload[table] if table else payload)[key] = value
+        torch.save(payload, root / f"{name}.pt")
+        out[name] = str(root / f"{name}.pt")
+    return out
+
+
 @pytest.fixture()
-def places(tmp_path, small_dataset) -> dict[str, str]:
+def places(tmp_path, small_dataset, evil_checkpoints) -> dict[str, str]:
     data = tmp_path / "data"
     shutil.copytree(small_dataset, data)
     bad = tmp_path / "bad"
@@ -147,6 +207,7 @@ def places(tmp_path, small_dataset) -> dict[str, str]:
         "dir": str(tmp_path / "adir"),
         "file": str(tmp_path / "afile"),
         "ro": None if ro is None else str(ro),
+        **evil_checkpoints,
     }
     (tmp_path / "ro").chmod(0o755)
 
@@ -254,3 +315,190 @@ def test_the_recorded_training_command_names_every_changed_setting():
     assert line.endswith("--seed 0 --rotate-velocity-p 0.5 --drop-env-p 0")
     default = _train_command(build_parser().parse_args("train --data d --out m.pt".split()))
     assert "--drop-env-p" not in default and "--rotate-velocity-p" not in default
+
+
+# ------------------------------------------------------- workers and threads: a clamp
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        "train --data d --out m.pt --threads 10000",
+        "evaluate --data d --threads 10000",
+        "generate --out ds --workers 10000",
+        "bench --workers 10000",
+    ],
+)
+def test_workers_and_threads_above_the_cpus_are_lowered_to_them_with_a_note(argv, capsys):
+    from asv.cli import available_cpus, build_parser
+
+    args = build_parser().parse_args(argv.split())
+    option = argv.split()[-2]
+    assert getattr(args, option.lstrip("-")) == available_cpus()
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"asvdock: note: {option} 10000: ")
+    # Within the CPUs: unchanged, no note.
+    args = build_parser().parse_args([*argv.split()[:-1], "1"])
+    assert getattr(args, option.lstrip("-")) == 1 and capsys.readouterr().err == ""
+
+
+# ------------------------------------------------------------------------ disk full
+
+
+@pytest.fixture(scope="module")
+def one_record():
+    """A recorded demonstration (the small planner), for a generate that skips the expert."""
+    from asv.dataset import _record_one
+
+    return _record_one((SMALL, "train", 0))
+
+
+@pytest.fixture()
+def quick_generate(monkeypatch, one_record):
+    """``asvdock generate`` without flying the expert: every job returns ``one_record``."""
+    import asv.dataset
+
+    monkeypatch.setattr(asv.dataset, "_record_one", lambda job: one_record)
+
+
+def full_disk_for(monkeypatch, name: str) -> None:
+    """Make every ``fsync`` of a file whose name contains ``name`` fail as a full disk does
+    (the atomic writes and the benchmark's rows all fsync before they count as written)."""
+    import errno
+
+    real = os.fsync
+
+    def fsync(fd):
+        if name in os.readlink(f"/proc/self/fd/{fd}"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+
+
+def tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+def assert_disk_full_line(capsys, path_piece: str) -> None:
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("asvdock: error: no space left on device writing ")
+    assert path_piece in lines[0], lines[0]
+
+
+needs_proc = pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc")
+
+
+@needs_proc
+def test_a_full_disk_while_generating_is_one_line_and_the_old_dataset_stays(
+    places, tmp_path, capsys, monkeypatch, quick_generate
+):
+    before = tree(Path(places["data"]))
+    full_disk_for(monkeypatch, "train.npz")
+    argv = ["generate", "--out", places["data"], "--n-train", "1", "--n-test", "1"]
+    assert main([*argv, "--no-progress"]) == 2
+    assert_disk_full_line(capsys, "train.npz")
+    assert tree(Path(places["data"])) == before  # the earlier dataset, byte for byte
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".data.")]  # no temporaries
+
+
+@needs_proc
+def test_a_full_disk_on_the_json_summary_is_one_line_and_the_dataset_is_complete(
+    tmp_path, capsys, monkeypatch, quick_generate
+):
+    full_disk_for(monkeypatch, "m.json")
+    argv = ["generate", "--out", str(tmp_path / "ds"), "--n-train", "1", "--n-test", "0"]
+    assert main([*argv, "--json", str(tmp_path / "m.json"), "--no-progress"]) == 2
+    assert_disk_full_line(capsys, str(tmp_path / "m.json"))
+    from asv.dataset import load
+
+    assert len(load(tmp_path / "ds", "train")) == 1  # written before the summary: intact
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+
+
+@needs_proc
+@pytest.mark.slow
+def test_a_full_disk_in_bench_is_one_line_and_the_rows_stay(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "b"
+    argv = "bench --scenarios 1 --controllers expert --no-oracle --workers 1 --max-time 90"
+    argv = [*argv.split(), "--no-figures", "--no-gif", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    rows = (out / "episodes.jsonl").read_bytes()
+    capsys.readouterr()
+    # The --json summary, written last: the resumed rows and the report stay as they were.
+    summary = tmp_path / "summary-out.json"
+    full_disk_for(monkeypatch, "summary-out.json")
+    assert main([*argv, "--json", str(summary)]) == 2
+    assert_disk_full_line(capsys, str(summary))
+    assert (out / "episodes.jsonl").read_bytes() == rows and not summary.exists()
+    # The results file itself (its header, written afresh with --fresh).
+    monkeypatch.undo()
+    full_disk_for(monkeypatch, "/episodes.jsonl")
+    assert main([*argv, "--fresh"]) == 2
+    assert_disk_full_line(capsys, str(out / "episodes.jsonl"))
+
+
+# ---------------------------------------------------- temporaries of killed runs
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_a_killed_runs_temporaries_are_removed_a_live_runs_are_kept(
+    tmp_path, capsys, quick_generate
+):
+    dead, live = _dead_pid(), os.getppid()  # pytest's parent outlives the test
+    stale_dir = tmp_path / f".ds.{dead}.abcd1234.tmp"
+    (stale_dir / "train.npz").parent.mkdir()
+    (stale_dir / "train.npz").write_bytes(b"half a dataset")
+    stale_old = tmp_path / f".ds.{dead}.efgh5678.old"
+    stale_old.mkdir()
+    stale_file = tmp_path / f".m.json.{dead}.ijkl9012.tmp"
+    stale_file.write_bytes(b"{")
+    running = tmp_path / f".ds.{live}.mnop3456.tmp"
+    running.mkdir()
+    other = tmp_path / f".other.{dead}.qrst7890.tmp"  # another name's: not this run's to judge
+    other.mkdir()
+    argv = ["generate", "--out", str(tmp_path / "ds"), "--n-train", "1", "--n-test", "0"]
+    assert main([*argv, "--json", str(tmp_path / "m.json"), "--no-progress"]) == 0
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == sorted(["ds", "m.json", running.name, other.name])
+
+
+# ------------------------------------------------------ a results file's header
+
+
+@pytest.mark.parametrize(
+    ("header", "message"),
+    [
+        ({"settings": ["a", "list"], "code": "0123abcd"}, "settings is a list"),
+        ({"settings": {}, "code": "../../elsewhere"}, "not a fingerprint"),
+        ({"settings": {}, "code": ["x"]}, "not a fingerprint"),
+    ],
+)
+def test_a_results_header_of_wrong_types_is_one_line_and_left_alone(
+    tmp_path, capsys, header, message
+):
+    import json
+
+    from benchmarks.records import SCHEMA_VERSION
+    from benchmarks.store import MAGIC
+
+    out = tmp_path / "b"
+    out.mkdir()
+    line = {"type": "header", "magic": MAGIC, "schema_version": SCHEMA_VERSION, **header}
+    (out / "episodes.jsonl").write_text(json.dumps(line) + "\n")
+    before = (out / "episodes.jsonl").read_bytes()
+    argv = "bench --scenarios 1 --controllers expert --no-oracle --workers 1 --max-time 90"
+    argv = [*argv.split(), "--no-figures", "--no-gif", "--no-progress", "--out", str(out)]
+    assert main(argv) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("asvdock: error: ") and message in lines[0]
+    assert (out / "episodes.jsonl").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +23,7 @@ from asv.envs import (
 )
 from asv.errors import ConfigurationError
 from asv.expert import RrtStarPdExpert
-from asv.harbour import make_scenario
+from asv.harbour import HarbourConfig, make_scenario
 from asv.sim import Disturbance, PlantConfig, check_controller, run_episode
 from asv.vessel import CYBERSHIP_II
 
@@ -304,3 +305,98 @@ def test_async_vector_env_runs_like_sync():
         results.append(trace)
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------ what the env refuses
+MARINA = Path(__file__).resolve().parents[1] / "examples" / "harbours" / "marina.toml"
+
+
+@pytest.mark.parametrize("field", ["harbour", "harbour_spec"])
+def test_a_harbour_file_path_is_read_as_the_users_harbour(field):
+    from asv.harbour_file import load_harbour
+
+    spec = load_harbour(MARINA)
+    for given in (str(MARINA), MARINA):
+        env = DockingEnv(max_time=2.0, **{field: given})
+        assert env.config.harbour_spec == spec and env.config.harbour == HarbourConfig()
+        env.reset(seed=0)
+        assert env.scenario.family == spec.name
+    with pytest.raises(ConfigurationError, match="give one of them"):
+        DockingEnv(harbour=str(MARINA), harbour_spec=str(MARINA))
+    with pytest.raises(ConfigurationError, match="no such file"):
+        DockingEnv(**{field: "file.toml"})
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"harbour": 3}, "harbour must be an asv.harbour.HarbourConfig or the path"),
+        ({"max_time": 1e308}, "max_time must be"),
+        ({"max_time": 3600.5}, "max_time must be"),
+        ({"max_time": float("nan")}, "max_time must be"),
+        ({"max_time": "10"}, "max_time must be"),
+        ({"dt": 1e-300}, "dt must be"),
+        ({"dt": True}, "dt must be"),
+        ({"family": ["paper"]}, "unknown harbour family"),
+    ],
+)
+def test_bad_options_are_one_clear_configuration_error(overrides, match):
+    with pytest.raises(ConfigurationError, match=match) as info:
+        DockingEnv(**overrides)
+    assert "\n" not in str(info.value)
+
+
+def test_the_longest_allowed_episode_is_accepted():
+    from asv.cli import MAX_EPISODE_TIME_S
+
+    env = DockingEnv(max_time=MAX_EPISODE_TIME_S)
+    env.reset(seed=0)
+    assert env.plant.n_steps == round(MAX_EPISODE_TIME_S / env.config.dt)
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"scenario": "x"}, "'scenario' must be an asv.harbour.Scenario"),
+        ({"scenario": 3}, "'scenario' must be an asv.harbour.Scenario"),
+        ({"scenario_seed": "7"}, "'scenario_seed' must be an integer"),
+        ({"scenario_seed": 1.5}, "'scenario_seed' must be an integer"),
+        ({"scenario_seed": True}, "'scenario_seed' must be an integer"),
+        ({"scenario_seed": -1}, "'scenario_seed' must be from 0"),
+        ({"scenario_seed": 2**40}, "'scenario_seed' must be from 0"),
+        ({"disturbance": 1}, "'disturbance' must be a preset name"),
+        ({"disturbance": "storm"}, "unknown disturbance"),
+    ],
+)
+def test_bad_reset_options_say_what_is_accepted(options, match):
+    env = DockingEnv(max_time=2.0)
+    with pytest.raises(ConfigurationError, match=match):
+        env.reset(seed=0, options=options)
+    # A scenario and a seed of the right types are accepted.
+    env.reset(options={"scenario": make_scenario(4), "scenario_seed": np.int64(4)})
+    assert env.scenario.seed == 4
+
+
+@pytest.mark.parametrize(
+    ("action", "match"),
+    [
+        (np.array([0.5 + 0.5j, 0.0, 0.0]), "real numbers"),
+        (np.array([0.5 + 0j, 0.0, 0.0]), "real numbers"),  # even with no imaginary part
+        (["a", "b", "c"], "real numbers"),
+        (np.array([0.1, 0.2, 0.3], dtype=object), "real numbers"),
+        ([0.1, 0.2], "3 numbers"),
+        ([[0.1, 0.2, 0.3]] * 2, "3 numbers"),
+        ([np.nan, 0.0, 0.0], "finite"),
+        ([0.0, np.inf, 0.0], "finite"),
+    ],
+)
+def test_non_real_or_non_finite_actions_are_refused_not_truncated(action, match):
+    env = DockingEnv(max_time=2.0)
+    env.reset(seed=0)
+    before = env.plant.state.copy()
+    with pytest.raises(ConfigurationError, match=match):
+        env.step(action)
+    np.testing.assert_array_equal(env.plant.state, before)  # nothing was applied
+    # Real actions of any real dtype (ints, float32, a nested list) are fine.
+    for ok in ([1, 0, 0], np.array([0.5, 0, 0], np.float32), [[0.1], [0.2], [0.3]]):
+        env.step(ok)

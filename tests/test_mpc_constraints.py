@@ -184,3 +184,61 @@ def test_rate_limits_and_collision_validate():
         RateLimits((1.0, 0.0, 1.0))
     with pytest.raises(ConfigurationError):
         CollisionAvoidance(mode="maybe")
+
+
+# ------------------------------------------- the collision rows, judged on the planned hulls
+
+
+#: Scenario 3 of the test split: the target (8.7, -5.5) lies in the bay east of the pier at
+#: x = 6.8-7.2 (y from -7 to -4). The vessel starts 0.6 m west of that pier, heading east at
+#: 0.1 m/s: the straight way to the target runs through the pier.
+THROUGH_THE_PIER = np.array([5.6, -5.5, 0.0, 0.1, 0.0, 0.0])
+
+
+def _goal_only_controller(collision: str):
+    """An NMPC that is pulled to the target and nothing else (no clearance cost, no observer):
+    only the collision rows can keep its plan off the pier."""
+    from mpc.config import ConstraintConfig, ControllerSpec, MpcConfig, ObserverConfig, TermSpec
+    from mpc.controller import NmpcController
+
+    terms = (TermSpec("goal_pose", 10.0, (("heading_weight", 0.0),)), TermSpec("effort", 0.05))
+    mpc = MpcConfig(
+        constraints=ConstraintConfig(collision=collision), observer=ObserverConfig(enabled=False)
+    )
+    return NmpcController(ControllerSpec("goal-only", terms, mpc=mpc))
+
+
+def _planned_hulls(collision: str):
+    """The shapely hull of every planned pose x_1..x_N of one solve (x_0 is measured), and
+    the scenario."""
+    from asv.dataset import scenario_seed
+
+    scenario = make_scenario(scenario_seed(0, "test", 3))
+    ctl = _goal_only_controller(collision)
+    ctl.reset(scenario)
+    ctl.act(0.0, THROUGH_THE_PIER)
+    assert ctl.step_diagnostics()["status"] == 0.0, "the solve converged"
+    return [hull_polygon(L, B, tuple(x[:3])) for x in ctl.last_plan[1:]], scenario
+
+
+def test_with_collision_rows_every_planned_hull_keeps_the_margin_from_obstacles():
+    from mpc.config import ConstraintConfig
+
+    hulls, scenario = _planned_hulls("hard")
+    assert not hull_polygon(L, B, tuple(THROUGH_THE_PIER[:3])).intersects(scenario.obstacle_union)
+    gaps = [shapely.distance(h, scenario.obstacle_union) for h in hulls]
+    # The discs cover the hull and keep `margin` from every box, so the hull does too.
+    assert min(gaps) >= ConstraintConfig().margin - 1e-6
+    # ... and the plan still heads for the target (it is not standing still far away).
+    assert hulls[-1].centroid.x > THROUGH_THE_PIER[0] + 0.05
+
+
+@pytest.mark.parametrize("how", ["collision off", "rows removed"])
+def test_without_collision_rows_the_plan_runs_into_the_pier(how, monkeypatch):
+    """The same solve without the rows: by configuration, or with the term's rows taken out
+    of the NLP (what a broken constraint builder would do)."""
+    if how == "rows removed":
+        monkeypatch.setattr(CollisionAvoidance, "stage", lambda self, s, slack: None)
+    hulls, scenario = _planned_hulls("off" if how == "collision off" else "hard")
+    overlap = [h.intersection(scenario.obstacle_union).area for h in hulls]
+    assert max(overlap) > 0.01 * L * B  # a planned hull is inside the pier, not touching it

@@ -25,6 +25,7 @@ starts at the scenario's spawn pose and ``spawn_velocity``, as in the benchmark.
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -42,6 +43,11 @@ from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 REWARDS = ("shaped", "learned")
 OBS_SIZE = 9  # state (6) + target pose (3)
 SCENARIO_DRAWS = 20  # scenario seeds tried by reset before it gives up
+MIN_DT_S = 1e-3
+"""Shortest control period, s: with :data:`asv.cli.MAX_EPISODE_TIME_S` (the longest
+``max_time``) at most 3.6 million steps an episode (the plant sizes its arrays by them)."""
+MAX_DT_S = 10.0  # longest control period, s
+MAX_SCENARIO_SEED = 2**32 - 1  # options={"scenario_seed": k}: numpy's 32-bit seed range
 
 
 @dataclass(frozen=True)
@@ -68,8 +74,12 @@ class EnvConfig:
     ``family`` (a name in :data:`asv.families.FAMILIES`) or ``harbour_spec`` (a user's harbour,
     which then must come without a family other than ``paper``) say where the scenarios come
     from; ``harbour`` is the paper family's layout and is refused beside the others, which
-    draw their own. ``max_time`` None: :func:`asv.families.episode_time_limit` (150 s for the
-    paper family, 300 s otherwise), see :attr:`time_limit`.
+    draw their own. A path (``str`` or ``os.PathLike``) as ``harbour`` or ``harbour_spec`` is
+    a TOML harbour file (``asvdock --harbour FILE``), read with
+    :func:`asv.harbour_file.load_harbour` into ``harbour_spec``. ``dt`` is at least
+    :data:`MIN_DT_S`, ``max_time`` at most :data:`asv.cli.MAX_EPISODE_TIME_S` (1 h);
+    ``max_time`` None: :func:`asv.families.episode_time_limit` (150 s for the paper family,
+    300 s otherwise), see :attr:`time_limit`.
     """
 
     harbour: HarbourConfig = field(default_factory=HarbourConfig)
@@ -86,10 +96,17 @@ class EnvConfig:
     harbour_spec: HarbourSpec | None = None  # a user's harbour instead of a family
 
     def __post_init__(self) -> None:
-        if self.family not in FAMILIES:
+        self._read_harbour_files()
+        if not isinstance(self.harbour, HarbourConfig):
             raise ConfigurationError(
-                f"unknown harbour family {self.family!r}; known: {', '.join(FAMILIES)}"
+                f"harbour must be an asv.harbour.HarbourConfig or the path of a TOML harbour "
+                f"file, got {type(self.harbour).__name__} {self.harbour!r:.60}"
             )
+        if not isinstance(self.family, str) or self.family not in FAMILIES:
+            raise ConfigurationError(
+                f"unknown harbour family {self.family!r:.60}; known: {', '.join(FAMILIES)}"
+            )
+        self._check_times()
         if self.harbour_spec is not None:
             if not isinstance(self.harbour_spec, HarbourSpec):
                 raise ConfigurationError(
@@ -113,6 +130,39 @@ class EnvConfig:
         for name in self.disturbances:
             Disturbance.named(name)  # raises on an unknown name
         PlantConfig(dt=self.dt, max_time=self.time_limit)  # validates dt and max_time
+
+    def _read_harbour_files(self) -> None:
+        """A path (str or os.PathLike) as ``harbour`` or ``harbour_spec``: the TOML harbour
+        file it names, read with :func:`asv.harbour_file.load_harbour` (as ``--harbour FILE``)."""
+        given = [
+            name
+            for name in ("harbour", "harbour_spec")
+            if isinstance(getattr(self, name), str | os.PathLike)
+        ]
+        if not given:
+            return
+        if len(given) == 2 or (given == ["harbour_spec"] and self.harbour != HarbourConfig()):
+            raise ConfigurationError("harbour and harbour_spec: give one of them")
+        from asv.harbour_file import load_harbour  # noqa: PLC0415
+
+        spec = load_harbour(getattr(self, given[0]))
+        object.__setattr__(self, "harbour_spec", spec)
+        object.__setattr__(self, "harbour", HarbourConfig())
+
+    def _check_times(self) -> None:
+        """``dt`` and ``max_time`` within their limits, before the plant sizes its arrays."""
+        from asv.cli import MAX_EPISODE_TIME_S  # noqa: PLC0415 - the CLI's limits, the same
+
+        checks = [("dt", self.dt, MIN_DT_S, MAX_DT_S)]
+        if self.max_time is not None:  # at least one step of this env's dt
+            checks.append(("max_time", self.max_time, self.dt, MAX_EPISODE_TIME_S))
+        for name, value, low, high in checks:
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value > 0 and low <= value <= high):
+                raise ConfigurationError(
+                    f"{name} must be a number of seconds > 0, from {low:g} to {high:g}, got "
+                    f"{value!r:.60}"
+                )
 
     @property
     def drawn_harbour(self) -> bool:
@@ -166,6 +216,36 @@ class EnvConfig:
             thrust_time_constant=self.thrust_time_constant,
             disturbance=Disturbance.named(disturbance, seed=seed),
         )
+
+
+def _scenario_seed(value: object) -> int:
+    """``options["scenario_seed"]``: an integer in ``[0, MAX_SCENARIO_SEED]``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ConfigurationError(
+            f"reset option 'scenario_seed' must be an integer, got {type(value).__name__} "
+            f"{value!r:.60}"
+        )
+    if not 0 <= value <= MAX_SCENARIO_SEED:
+        raise ConfigurationError(
+            f"reset option 'scenario_seed' must be from 0 to {MAX_SCENARIO_SEED}, got {value}"
+        )
+    return int(value)
+
+
+def _action(action: object) -> np.ndarray:
+    """The action as 3 real, finite float64 numbers; anything else raises (a complex action
+    would lose its imaginary part, a string or object array would be parsed or fail later)."""
+    raw = np.asarray(action)
+    if raw.dtype.kind not in "biuf":
+        raise ConfigurationError(
+            f"action must be 3 real numbers (normalised force), got dtype {raw.dtype}"
+        )
+    if raw.size != 3:
+        raise ConfigurationError(f"action must have 3 numbers, got shape {raw.shape}")
+    a = raw.astype(float).reshape(3)
+    if not np.all(np.isfinite(a)):
+        raise ConfigurationError(f"action must be finite, got {a}")
+    return a
 
 
 def flat_observation(state: np.ndarray, target: tuple[float, float, float]) -> np.ndarray:
@@ -322,8 +402,21 @@ class DockingEnv(gym.Env):
             raise ConfigurationError(f"unknown reset option(s) {unknown}")
         cfg = self.config
         scenario = options.get("scenario")
+        if scenario is not None and not isinstance(scenario, Scenario):
+            raise ConfigurationError(
+                f"reset option 'scenario' must be an asv.harbour.Scenario, got "
+                f"{type(scenario).__name__} {scenario!r:.60}; for a scenario by its seed give "
+                "options={'scenario_seed': k}"
+            )
         if scenario is None and "scenario_seed" in options:
-            scenario = cfg.scenario(int(options["scenario_seed"]))
+            scenario = cfg.scenario(_scenario_seed(options["scenario_seed"]))
+        if "disturbance" in options:
+            if not isinstance(options["disturbance"], str):
+                raise ConfigurationError(
+                    f"reset option 'disturbance' must be a preset name (str), got "
+                    f"{options['disturbance']!r:.60}"
+                )
+            Disturbance.named(options["disturbance"])  # raises on an unknown name
         failure = None
         for _ in range(SCENARIO_DRAWS):
             if scenario is not None:
@@ -360,9 +453,7 @@ class DockingEnv(gym.Env):
             raise ConfigurationError("step() before reset()")
         if self.outcome:
             raise ConfigurationError(f"step() after the episode ended ({self.outcome}); reset()")
-        a = np.asarray(action, dtype=float).reshape(3)
-        if not np.all(np.isfinite(a)):
-            raise ConfigurationError(f"action must be finite, got {a}")
+        a = _action(action)
         a = np.clip(a, -1.0, 1.0)
         plant, sc, w = self.plant, self.scenario, self.config.weights
         before = self.plant.state.copy()

@@ -1,0 +1,194 @@
+"""Ctrl-C: status 130 and the one line ``asvdock: interrupted``, wherever and however often it
+comes (asv.cli's handler), and worker processes that leave Ctrl-C to their parent.
+
+The acceptance test signals a real ``asvdock bench`` at 20 moments drawn from a fixed seed,
+spread over its imports, the building of its controllers and its episodes, the way a
+terminal does (SIGINT to the whole process group).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from asv.cli import main
+from asv.parallel import ProcessPool
+
+pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+
+LINE = "asvdock: interrupted\n"
+
+
+def _console_script() -> list[str]:
+    script = Path(sys.executable).parent / "asvdock"
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "asv.cli"]
+
+
+# ---------------------------------------------------------------- the acceptance test
+
+TRIES = 20
+#: s after the start at which SIGINT comes: past Python's own start-up (the first ~50 ms
+#: belong to Python's default handler, see asv.cli._CtrlC), through the imports (~2.5 s on
+#: the 2-core test machine), the controllers' construction (~1 s) and into the episodes.
+DELAYS = (0.15, 4.5)
+#: Long enough that every signal lands while it runs (no warning either: 90 s is over the
+#: expert's median time to dock).
+BENCH = (
+    "bench --scenarios 1 --controllers mpc-handcrafted --no-oracle --workers 2 --max-time 90 "
+    "--no-figures --no-gif --no-progress --fresh"
+).split()
+
+
+@pytest.mark.slow
+def test_ctrl_c_at_20_random_moments_of_bench_gives_130_and_one_line(tmp_path):
+    rng = random.Random(18)
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    outcomes = []
+    low, high = DELAYS
+    for i in range(TRIES):  # one moment in each twentieth of the span (stratified draws)
+        delay = low + (i + rng.random()) * (high - low) / TRIES
+        proc = subprocess.Popen(
+            [*_console_script(), *BENCH, "--out", str(tmp_path / f"run{i}")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            cwd=tmp_path,
+            start_new_session=True,  # its own process group, signalled like a terminal does
+        )
+        time.sleep(delay)
+        running = proc.poll() is None
+        if running:
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            out, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            out, err = proc.communicate()
+            err += "\n<still running 60 s after Ctrl-C>"
+        outcomes.append((round(delay, 2), running, proc.returncode, out, err))
+    bad = [o for o in outcomes if not (o[1] and o[2] == 130 and o[3] == "" and o[4] == LINE)]
+    assert not bad, "\n".join(
+        f"delay {d} s: running {r}, rc {c}, out {o!r}, err {e!r}" for d, r, c, o, e in bad
+    )
+
+
+# ------------------------------------------------------------------- the handler's parts
+
+
+def _send_sigint_soon(delay: float = 0.2) -> None:
+    main_id = threading.main_thread().ident
+    threading.Timer(delay, signal.pthread_kill, (main_id, signal.SIGINT)).start()
+
+
+def test_an_interrupt_that_a_library_swallows_is_raised_again(tmp_path, capfd, monkeypatch):
+    """As CasADi does while a controller is built: the KeyboardInterrupt is caught and the
+    work goes on; the watchdog raises it again within about half a second."""
+    import asv.dataset
+
+    swallowed = []
+
+    def swallows_once(*args, **kwargs):
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            try:
+                time.sleep(0.01)
+            except KeyboardInterrupt:
+                if swallowed:
+                    raise
+                swallowed.append(time.monotonic())
+        return {}
+
+    monkeypatch.setattr(asv.dataset, "generate", swallows_once)
+    previous = signal.getsignal(signal.SIGINT)
+    _send_sigint_soon()
+    start = time.monotonic()
+    assert main(["generate", "--out", str(tmp_path / "ds")]) == 130
+    took = time.monotonic() - start
+    assert swallowed and time.monotonic() - swallowed[0] < 2.0 and took < 5.0
+    captured = capfd.readouterr()
+    assert captured.err == LINE and captured.out == ""
+    assert signal.getsignal(signal.SIGINT) is previous  # main(argv) leaves no handler behind
+
+
+def test_what_is_printed_after_ctrl_c_does_not_reach_stderr(tmp_path, capfd, monkeypatch):
+    """A library's warning on its way out (CasADi prints one from C++ on fd 2) and the
+    command's own error are silenced: the one line is all."""
+    import asv.dataset
+    from asv.errors import ConfigurationError
+
+    def noisy(*args, **kwargs):
+        try:
+            time.sleep(10)
+        except KeyboardInterrupt:
+            os.write(2, b'CasADi - WARNING("KeyboardInterruptException")\n')
+            print("a traceback-like line", file=sys.stderr)
+            raise ConfigurationError("cleanup failed") from None
+
+    monkeypatch.setattr(asv.dataset, "generate", noisy)
+    _send_sigint_soon()
+    assert main(["generate", "--out", str(tmp_path / "ds")]) == 130
+    assert capfd.readouterr().err == LINE
+
+
+STUCK = textwrap.dedent(
+    """
+    import sys, time
+    import asv.dataset
+
+    def stuck(*args, **kwargs):
+        print("ready", flush=True)
+        while True:  # swallows every interrupt: only a second Ctrl-C ends it
+            try:
+                time.sleep(10)
+            except KeyboardInterrupt:
+                pass
+
+    asv.dataset.generate = stuck
+    from asv.cli import main
+    sys.exit(main(["generate", "--out", sys.argv[1]]))
+    """
+)
+
+
+def test_a_second_ctrl_c_ends_the_process_with_130_and_one_line(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STUCK, str(tmp_path / "ds")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout.readline() == "ready\n"
+    proc.send_signal(signal.SIGINT)
+    time.sleep(1.0)  # the watchdog raises it twice meanwhile; both are swallowed
+    assert proc.poll() is None
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and err == LINE and out == ""
+    assert time.monotonic() - sent < 5.0
+
+
+def sigint_blocked(_job) -> bool:
+    """In a worker: whether SIGINT is blocked (the SigBlk mask of /proc/self/status)."""
+    with open("/proc/self/status") as f:
+        mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigBlk:"))
+    return bool(mask & (1 << (signal.SIGINT - 1)))
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc")
+def test_workers_start_with_sigint_blocked_and_the_parent_does_not():
+    got = {}
+    with ProcessPool(2) as pool:
+        pool.run(sigint_blocked, [0, 1], got.__setitem__)
+    assert got == {0: True, 1: True}
+    assert not sigint_blocked(None)
