@@ -56,3 +56,12 @@ def build(name: str, **options) -> object:
     if name not in _REGISTRY:
         raise ConfigurationError(f"unknown controller {name!r}; known: {', '.join(names())}")
     return _REGISTRY[name](**options)
+
+
+def factory(name: str) -> Callable[..., object]:
+    """The registered factory of ``name`` (what defines its controller: see
+    :mod:`benchmarks.definitions`); unknown names raise with the list of known ones."""
+    _load_providers()
+    if name not in _REGISTRY:
+        raise ConfigurationError(f"unknown controller {name!r}; known: {', '.join(names())}")
+    return _REGISTRY[name]

@@ -278,6 +278,9 @@ class RrtStarPdExpert:
 
 @register("expert")
 def _build_expert(**options) -> RrtStarPdExpert:
-    """The registry's ``expert``: RRT*+PD with default settings (options go to the class)."""
+    """The paper's expert: OMPL RRT* (10,000 iterations) tracked by a PD controller.
+
+    The registry's ``expert``, with default settings (options go to :class:`RrtStarPdExpert`).
+    """
     options.pop("model", None)  # the expert needs no reward model
     return RrtStarPdExpert(**options)

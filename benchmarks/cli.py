@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 DEFAULT_SCENARIOS = 10  # fits `make bench` in under 10 minutes on 2 cores; the full split is 50
 DEFAULT_WORKERS = 2
+MAX_SCENARIOS = 10_000
+"""Largest ``--scenarios`` (per condition with a suite): 200 times the test split, days of CPU
+time per controller; the jobs' list is built before any episode runs."""
 
 
 def _controllers(text: str) -> tuple[str, ...]:
@@ -36,21 +40,29 @@ def register(subparsers) -> None:
             "OUT/episodes.jsonl, so a rerun with the same settings resumes."
         ),
     )
+    from asv.cli import cpus_arg, int_range, max_time_arg
+
     p.add_argument(
         "--scenarios",
-        type=int,
+        type=int_range(1, MAX_SCENARIOS),
         help=f"first N scenarios of the split (default: {DEFAULT_SCENARIOS}; with --suite "
         f"{SUITE_SCENARIOS} per condition, --quick {QUICK_SCENARIOS})",
     )
+    # int, not seed_arg: BenchConfig refuses a negative seed in its own words, and any size of
+    # integer is a valid dataset seed (numpy's SeedSequence takes it).
     p.add_argument("--seed", type=int, default=0, help="dataset seed the scenarios come from")
     p.add_argument("--split", default="test", choices=("train", "test"))
     p.add_argument(
         "--controllers",
         type=_controllers,
         default=",".join(DEFAULT_CONTROLLERS),
-        help="comma-separated controller names besides the expert (default: %(default)s); "
-        "'expert' and 'oracle' are accepted and change nothing",
+        help="comma-separated controller names or NMPC variant files (.toml, run under the "
+        "file's name) besides the expert (default: %(default)s); 'expert' and 'oracle' are "
+        "accepted and change nothing",
     )
+    from mpc.variants_cli import add_set_option
+
+    add_set_option(p)
     p.add_argument(
         "--disturbance", choices=DISTURBANCES, help="plant preset (default: calm; not with --suite)"
     )
@@ -78,7 +90,7 @@ def register(subparsers) -> None:
     add_family_options(p, ("paper", "varied"))
     p.add_argument(
         "--workers",
-        type=int,
+        type=cpus_arg("--workers"),
         default=DEFAULT_WORKERS,
         help="episodes run in parallel: worker processes, or Ray CPUs of a local Ray runtime "
         "(default: %(default)s; never more than there are episodes to run)",
@@ -100,7 +112,7 @@ def register(subparsers) -> None:
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle row")
     p.add_argument(
         "--max-time",
-        type=float,
+        type=max_time_arg,
         help="episode time limit, s (default: 150 for the paper family, 300 otherwise)",
     )
     p.add_argument(
@@ -119,25 +131,34 @@ def register(subparsers) -> None:
 
 def _bench(args: argparse.Namespace) -> int:
     from asv.atomic import check_output_file
-    from asv.cli import harbour_option, write_json
+    from asv.cli import check_model_option, harbour_option, write_json
     from asv.families import episode_time_limit
-    from benchmarks.docking import EXPERT, ORACLE, BenchConfig, run_benchmark
-    from benchmarks.report import markdown_table
+    from benchmarks.docking import BenchConfig, run_benchmark
+    from benchmarks.report import max_time_warning, terminal_table
+    from benchmarks.rows import resolve_rows
+    from mpc.config import spec_warnings
 
     suite = args.suite is not None or args.conditions is not None
     _check_suite_options(args, suite)
     harbour = harbour_option(args)
+    check_model_option(args.model)  # now, even when no row reads it (expert, oracle...)
     scenarios = args.scenarios
     if scenarios is None:
         from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS
 
         scenarios = (QUICK_SCENARIOS if args.quick else SUITE_SCENARIOS) if suite else None
         scenarios = DEFAULT_SCENARIOS if scenarios is None else scenarios
+    controllers, specs = resolve_rows(args.controllers, args.overrides)
+    for spec in specs:
+        for warning in spec_warnings(spec):
+            print(f"asvdock: warning: {warning}", file=sys.stderr)
     config = BenchConfig(
         scenarios=scenarios,
         seed=args.seed,
         split=args.split,
-        controllers=tuple(c for c in args.controllers if c not in (EXPERT, ORACLE)),
+        controllers=controllers,
+        specs=specs,
+        overrides=tuple(args.overrides),
         oracle=args.oracle if suite else not args.no_oracle,
         disturbance=args.disturbance or "calm",
         model=args.model,
@@ -152,6 +173,9 @@ def _bench(args: argparse.Namespace) -> int:
         check_output_file(args.json, "--json")
     if suite:
         return _suite(args, config)
+    early = max_time_warning(config.family, harbour, config.max_time)
+    if early:
+        print(f"asvdock: warning: {early}", file=sys.stderr)
     summary = run_benchmark(
         config,
         args.out or "out/bench",
@@ -166,13 +190,23 @@ def _bench(args: argparse.Namespace) -> int:
     run = summary["run"]
     if run["moved_stale_results_to"]:
         print(f"results of other code moved to {run['moved_stale_results_to']}; ran afresh")
-    print(markdown_table(summary))
+    for warning in summary.get("warnings", [])[1 if early else 0 :]:  # early one said already
+        print(f"asvdock: warning: {warning}", file=sys.stderr)
+    print(terminal_table(summary))
     print(
-        f"{run['episodes_run']} episodes run, {run['episodes_resumed']} resumed, in "
-        f"{run['episodes_wall_time_s']:.0f} s; report {summary['files']['report_md']}"
+        f"{run['episodes_run']} episodes run{_stale_note(run)}, {run['episodes_resumed']} "
+        f"resumed, in {run['episodes_wall_time_s']:.0f} s; report {summary['files']['report_md']}"
     )
     write_json(args.json, summary)
     return 0
+
+
+def _stale_note(run: dict) -> str:
+    """`` (K of them again: ...)`` when stored rows were rerun because their definition changed."""
+    stale = run.get("episodes_rerun_stale", 0)
+    if not stale:
+        return ""
+    return f" ({stale} of them again: their variant, model, harbour or conditions changed)"
 
 
 def _check_suite_options(args: argparse.Namespace, suite: bool) -> None:

@@ -3,10 +3,9 @@ episode, rebuilt from the configuration alone (so a worker needs nothing else)."
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from asv.conditions import PRESETS, Condition
 from asv.errors import ConfigurationError
@@ -39,6 +38,13 @@ class BenchConfig:
     # HarbourSpec from --harbour FILE), which then wins over the family.
     family: str = "paper"
     harbour: HarbourSpec | None = None
+    # NMPC rows given as specs (mpc.config.ControllerSpec: a variant file, or a variant with
+    # --set overrides), each run under its own name; a name in ``controllers`` that has a spec
+    # here is built from it instead of from the registry.
+    specs: tuple[Any, ...] = ()
+    # The --set assignments the specs were made with: recorded in the summary's row settings
+    # (their effect is in the specs, and so in the rows' definitions).
+    overrides: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from asv.dataset import SPLIT_IDS
@@ -73,6 +79,13 @@ class BenchConfig:
                 raise ConfigurationError(f"{name} must be positive, got {value}")
         if self.sample_dt < self.dt:
             raise ConfigurationError(f"sample_dt {self.sample_dt} must be >= dt {self.dt}")
+        names = [getattr(spec, "name", None) for spec in self.specs]
+        stray = [n for n in names if n not in self.controllers]
+        if stray or len(set(names)) != len(names):
+            raise ConfigurationError(
+                f"controller specs {names} must be distinct and among the controllers "
+                f"{list(self.controllers)}"
+            )
         bad = [c for c in self.controllers if c in (EXPERT, ORACLE) or not c]
         if bad or len(set(self.controllers)) != len(self.controllers):
             raise ConfigurationError(
@@ -91,30 +104,24 @@ class BenchConfig:
         return self.condition if self.condition is not None else PRESETS[self.disturbance]
 
     def result_settings(self) -> dict:
-        """The settings an episode's result depends on (checked before resuming).
+        """The command-line settings every row depends on (checked before resuming: another
+        value is refused, since it asks for another benchmark).
 
-        A set ``condition`` adds its fields (key ``condition``); without one the key is absent,
-        so results of ``--disturbance`` runs written before conditions existed still resume.
+        What a user edits in a file (a variant, the model, the harbour, the conditions) is not
+        here but in each row's definition (:func:`benchmarks.definitions.row_definitions`), so
+        that an edit reruns exactly the rows it affects. ``family`` is absent for the paper
+        family, so earlier paper results still resume.
         """
         settings = {
             "seed": self.seed,
             "split": self.split,
             "disturbance": self.disturbance,
-            "model": self.model,
             "max_time": self.max_time,
             "dt": self.dt,
             "sample_dt": self.sample_dt,
-            "oracle_config": json.loads(json.dumps(dataclasses.asdict(self.oracle_config))),
         }
-        if self.condition is not None:
-            settings["condition"] = json.loads(json.dumps(dataclasses.asdict(self.condition)))
-        # Like ``condition``: absent for the paper family, so earlier results still resume.
         if self.family != "paper":
             settings["family"] = self.family
-        if self.harbour is not None:
-            from asv.harbour_file import spec_to_dict
-
-            settings["harbour"] = json.loads(json.dumps(spec_to_dict(self.harbour)))
         return settings
 
 

@@ -28,6 +28,7 @@ episodes in flight are not recorded, so a resume runs them again.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib
 import math
 import sys
@@ -42,8 +43,10 @@ import numpy as np
 from asv.atomic import check_output_dir
 from asv.errors import AsvError, ConfigurationError
 from asv.parallel import WorkerDied
+from asv.threads import limit_torch_threads
 from benchmarks import metrics, report
 from benchmarks.config import BenchConfig, plant_of, scenario_of
+from benchmarks.definitions import row_definitions, row_settings, spec_of
 from benchmarks.engines import make_engine
 from benchmarks.records import (  # noqa: F401 (re-exported: existing users import them here)
     ARRAY_FIELDS,
@@ -93,11 +96,21 @@ def controller_options(
     return {"model": config.model}
 
 
-def _build_controller(job: EpisodeJob, plant):
-    from asv import controllers
+def build_row(config: BenchConfig, name: str, options: dict):
+    """Row ``name``'s controller: from its spec in ``config.specs`` (a variant file or a
+    variant with ``--set`` overrides) when it has one, else by name from the registry."""
+    if any(spec.name == name for spec in config.specs):
+        from mpc.controller import make_controller  # noqa: PLC0415 - casadi-heavy
 
+        return make_controller(spec_of(config, name), **options)  # the oracle has no spec
+    from asv import controllers  # noqa: PLC0415
+
+    return controllers.build(name, **options)
+
+
+def _build_controller(job: EpisodeJob, plant):
     options = controller_options(job.config, job.controller, plant.disturbance.current)
-    return controllers.build(job.controller, **options)
+    return build_row(job.config, job.controller, options)
 
 
 def _single_threaded_torch() -> None:
@@ -107,9 +120,7 @@ def _single_threaded_torch() -> None:
     reductions), and W workers on W cores do not oversubscribe them. Only when the controller
     imported torch: the expert does not need it.
     """
-    torch = sys.modules.get("torch")
-    if torch is not None and torch.get_num_threads() != 1:
-        torch.set_num_threads(1)
+    limit_torch_threads(1)
 
 
 def run_job(job: EpisodeJob) -> EpisodeRecord:
@@ -141,6 +152,38 @@ def run_job(job: EpisodeJob) -> EpisodeRecord:
         )
 
 
+def episode_samples(scenario, episode, every: float) -> np.ndarray:
+    """What report.html reads out along an episode, at each of its ``trace`` samples.
+
+    Parameters
+    ----------
+    scenario : asv.harbour.Scenario
+    episode : asv.sim.Episode
+    every : float
+        Sample spacing, s (the trace's: the same :func:`benchmarks.metrics.subsample`).
+
+    Returns
+    -------
+    (M, 5) array
+        Columns :data:`benchmarks.records.SAMPLE_COLUMNS`: speed through the water
+        ``|(u, v)|`` m/s; ``|X|, |Y|, |N|`` of the applied force over the step that starts at
+        the sample (the last step's at the final pose), each over the vessel's limit
+        (``tau_max``: 1 is saturated); the footprint's clearance to the obstacles, m. Rounded
+        to 4 decimals: rows stay small.
+    """
+    from asv.vessel import CYBERSHIP_II  # the plant's force limits (asv.sim.run_episode's)
+
+    _, picked = metrics.subsample(episode.t, np.arange(len(episode.t)), every)
+    nu = np.asarray(episode.nu, dtype=float)[picked]
+    tau = np.asarray(episode.tau, dtype=float).reshape(-1, 3)
+    force = np.zeros((len(picked), 3))
+    if len(tau):
+        force = np.abs(tau[np.minimum(picked, len(tau) - 1)]) / np.asarray(CYBERSHIP_II.tau_max)
+    clearance = [scenario.clearance(pose) for pose in np.asarray(episode.eta)[picked]]
+    columns = [np.hypot(nu[:, 0], nu[:, 1]), force, np.asarray(clearance, dtype=float)]
+    return np.round(np.column_stack(columns).reshape(len(picked), 5), 4)
+
+
 def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> EpisodeRecord:
     config = job.config
     outcome, message = episode.outcome, episode.message
@@ -158,8 +201,8 @@ def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> Ep
             }
     t_sub, eta_sub = metrics.subsample(episode.t, episode.eta, config.sample_dt)
     trace = np.column_stack([t_sub, eta_sub])
-    if job.controller == EXPERT:
-        frechet = dtw = 0.0
+    if job.controller == EXPERT:  # the reference itself; none when it never docked
+        frechet = dtw = 0.0 if outcome == "docked" else None
     elif job.expert_trace is not None and len(job.expert_trace) and len(trace):
         frechet = metrics.frechet_distance(trace[:, 1:3], job.expert_trace[:, 1:3])
         dtw = metrics.dtw_distance(trace[:, 1:3], job.expert_trace[:, 1:3])
@@ -208,6 +251,7 @@ def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> Ep
         path=None if episode.path is None else np.asarray(episode.path, dtype=float),
         step_ms=step_ms,
         solve_ms=solve_ms,
+        samples=episode_samples(scenario, episode, config.sample_dt),
     )
 
 
@@ -219,6 +263,7 @@ class RunResult:
     records: tuple[EpisodeRecord, ...]  # in (scenario, row order) order
     resumed: int  # episodes taken from an earlier run
     ran: int  # episodes run now
+    rerun_stale: int  # of those, episodes stored before whose definition had changed
     wall_time_s: float
     code: str  # code_fingerprint of the code that produced the records
     moved_stale_to: str | None = None  # where results of older code were moved, if any
@@ -242,7 +287,7 @@ def check_controllers(config: BenchConfig) -> None:
     from asv import controllers
 
     load_providers(config.providers)
-    known = controllers.names()
+    known = [*controllers.names(), *(spec.name for spec in config.specs)]
     unknown = [c for c in config.rows if c not in known]
     if unknown:
         raise ConfigurationError(
@@ -256,7 +301,7 @@ def check_controllers(config: BenchConfig) -> None:
         ) from exc
     for name in config.rows:
         try:
-            controllers.build(name, **controller_options(config, name))
+            build_row(config, name, controller_options(config, name))
         except AsvError as exc:
             raise ConfigurationError(f"cannot build controller {name!r}: {exc}") from exc
 
@@ -273,8 +318,11 @@ def _run_locked(
     from tqdm import tqdm
 
     start = time.perf_counter()
-    code = code_fingerprint(config.model)
-    store = EpisodeStore(out_dir / "episodes.jsonl", config.result_settings(), code, fresh)
+    code = code_fingerprint()
+    definitions = row_definitions(config)
+    store = EpisodeStore(
+        out_dir / "episodes.jsonl", config.result_settings(), code, fresh, definitions
+    )
     wanted = [(i, c) for i in range(config.scenarios) for c in config.rows]
     pending = [key for key in wanted if key not in store.records]
     resumed = len(wanted) - len(pending)
@@ -289,7 +337,8 @@ def _run_locked(
 
     def run(jobs: list[EpisodeJob]) -> None:
         def done(index: int, result) -> None:
-            store.append(_row(jobs[index], result))
+            row = _row(jobs[index], result)
+            store.append(dataclasses.replace(row, definition=definitions[row.controller]))
             bar.update()
 
         if jobs:
@@ -308,7 +357,10 @@ def _run_locked(
                         config,
                         i,
                         c,
-                        expert_trace=None if expert is None else expert.trace,
+                        # A cut-off expert path is no reference: no similarity metrics.
+                        expert_trace=None
+                        if expert is None or expert.status != "docked"
+                        else expert.trace,
                     )
                 )
             run(others)
@@ -318,6 +370,7 @@ def _run_locked(
         records=tuple(store.records[key] for key in wanted),
         resumed=resumed,
         ran=len(pending),
+        rerun_stale=len(store.stale & set(pending)),
         wall_time_s=time.perf_counter() - start,
         code=code,
         moved_stale_to=None if store.moved_stale_to is None else str(store.moved_stale_to),
@@ -398,5 +451,6 @@ def run_benchmark(
         result = _run_locked(config, out, runner, progress, fresh)
         summary = report.summarise(result.records, config)
         summary["run"] = report.run_info(result, result.moved_stale_to)
+        summary["row_settings"] = row_settings(config)
         report.write_outputs(out, summary, result.records, config, figures=figures, gif=gif)
     return summary

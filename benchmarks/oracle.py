@@ -656,7 +656,9 @@ class OracleController:
 
 @register("oracle")
 def _build_oracle(**options) -> OracleController:
-    """The registry's ``oracle``: options go to :class:`OracleController`.
+    """Minimum-time optimal control with full knowledge of the harbour: the physical limit.
+
+    The registry's ``oracle``: options go to :class:`OracleController`.
 
     With no options it works alone (calm water). The benchmark passes ``config`` (an
     :class:`OracleConfig`) and ``current`` (the plant's, m/s). ``model`` is accepted and

@@ -50,7 +50,11 @@ TIMING_FIELDS = (
 )
 
 #: Array fields kept in episodes.jsonl but not in the CSV or the summary's rows.
-ARRAY_FIELDS = ("trace", "path", "step_ms", "solve_ms")
+ARRAY_FIELDS = ("trace", "path", "step_ms", "solve_ms", "samples")
+
+#: Columns of :attr:`EpisodeRecord.samples`, one row per ``trace`` sample (report.html's
+#: readout; :func:`benchmarks.docking.episode_samples`).
+SAMPLE_COLUMNS = ("speed_mps", "force_x", "force_y", "force_n", "clearance_m")
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,6 +83,9 @@ class EpisodeRecord:
     ocp_time_s: float | None = None  # oracle only: duration of the OCP solution, s
     ocp_iterations: int | None = None  # oracle only: IPOPT iterations
     ocp_status: str | None = None  # oracle only: IPOPT return status
+    # What defined the episode (benchmarks.definitions.row_definitions): a row is resumed
+    # only while its definition is unchanged. "" in rows written before definitions existed.
+    definition: str = ""
     # Wall-clock fields (TIMING_FIELDS): compute per step in ms, reset (planning, solver
     # build, OCP solve) in s. solve_ms is the controller's reported 'solve_ms' diagnostic when
     # it has one, else the act() time (step_ms).
@@ -96,6 +103,9 @@ class EpisodeRecord:
     path: np.ndarray | None = None  # (P, 2) the controller's planned path, m
     step_ms: np.ndarray | None = None  # (N,) act() wall time per step, ms
     solve_ms: np.ndarray | None = None  # (N,) reported 'solve_ms' per step; None when absent
+    # (M, 5) at each trace sample, SAMPLE_COLUMNS: speed m/s, |force| / limit per axis (X, Y,
+    # N), clearance m; None in rows written before it existed.
+    samples: np.ndarray | None = None
 
     @property
     def key(self) -> tuple[int, str]:

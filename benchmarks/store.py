@@ -14,6 +14,7 @@ import importlib
 import json
 import os
 import platform
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -78,7 +79,9 @@ def code_fingerprint(model: str | None = None) -> str:
     Covers every ``.py`` file of :data:`CODE_PACKAGES`, the files under ``irl/models`` (the
     shipped reward models), the variant files ``mpc/variants/*.toml`` and, when given, the
     ``model`` checkpoint file. Results of other code are never mixed with new ones (see
-    :class:`EpisodeStore`).
+    :class:`EpisodeStore`). The benchmark passes no ``model``: a user's checkpoint is part of
+    the definition of the rows that read it (:mod:`benchmarks.definitions`), so a new one
+    reruns those rows only.
     """
     digest = hashlib.sha256()
     for name in CODE_PACKAGES:
@@ -111,12 +114,26 @@ class EpisodeStore:
     and so on when that name is taken) and the run starts afresh. A torn last line (a run killed
     mid-write) is dropped, but only once the header shows that the file is ours: a file that is
     not a results file is refused untouched, with ``fresh`` too. A malformed line elsewhere is
-    an error.
+    an error. With ``definitions`` (row name -> :func:`benchmarks.definitions.row_definitions`),
+    a row whose definition differs from its row's today is stale: it stays in the file but is
+    not resumed (:attr:`stale` holds its key), so exactly the rows an edited variant, model,
+    harbour or conditions file affects run again.
     """
 
-    def __init__(self, path: Path, settings: dict, code: str, fresh: bool = False) -> None:
+    def __init__(
+        self,
+        path: Path,
+        settings: dict,
+        code: str,
+        fresh: bool = False,
+        definitions: dict[str, str] | None = None,
+    ) -> None:
         self.path = path
         self.records: dict[tuple[int, str], EpisodeRecord] = {}
+        # Row name -> what defines its episodes now; a stored row of another definition is
+        # stale: left in the file (append-only) but not resumed, so it runs again.
+        self.definitions = definitions
+        self.stale: set[tuple[int, str]] = set()
         self.moved_stale_to: Path | None = None
         path.parent.mkdir(parents=True, exist_ok=True)
         if fresh and path.exists() and path.stat().st_size > 0:
@@ -127,7 +144,7 @@ class EpisodeStore:
                 return
             self.moved_stale_to = _free_name(path, old_code)
             os.replace(path, self.moved_stale_to)
-            self.records = {}
+            self.records, self.stale = {}, set()  # other code: nothing is resumed or "again"
         header = {
             "type": "header",
             "magic": MAGIC,
@@ -162,13 +179,16 @@ class EpisodeStore:
         header = self._header(raw)
         if header.get("schema_version") != SCHEMA_VERSION:
             raise ConfigurationError(
-                f"{self.path}: schema version {header.get('schema_version')!r} is not "
+                f"{self.path}: schema version {_short(header.get('schema_version'))} is not "
                 f"{SCHEMA_VERSION}; use another --out or --fresh"
             )
-        old = header.get("settings", {})
+        self._check_header_types(header)
+        old = header["settings"]
         differ = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
         if differ:
-            detail = ", ".join(f"{k}: {old.get(k)!r} -> {settings.get(k)!r}" for k in differ)
+            detail = ", ".join(
+                f"{k}: {_short(old.get(k))} -> {_short(settings.get(k))}" for k in differ[:5]
+            )
             raise ConfigurationError(
                 f"{self.path} holds results of other settings ({detail}); use another --out "
                 "or --fresh to start over"
@@ -187,8 +207,34 @@ class EpisodeStore:
                 record = EpisodeRecord.from_dict(json.loads(line))
             except (json.JSONDecodeError, TypeError, ConfigurationError) as exc:
                 raise ConfigurationError(f"{self.path}:{number}: malformed row ({exc})") from exc
-            self.records.setdefault(record.key, record)
-        return str(header.get("code"))
+            if self._current(record):
+                self.records.setdefault(record.key, record)
+            else:
+                self.stale.add(record.key)
+        self.stale -= set(self.records)  # superseded by a later row of today's definition
+        return header["code"]
+
+    def _check_header_types(self, header: dict) -> None:
+        """Refuse a header whose settings are not a table or whose code is not a fingerprint
+        (the code names the file the stale rows are moved to: no path may hide in it)."""
+        if not isinstance(header.get("settings"), dict):
+            got = type(header.get("settings")).__name__
+            raise ConfigurationError(
+                f"{self.path}: malformed header (settings is a {got}, not a table); use another "
+                "--out or --fresh"
+            )
+        code = header.get("code")
+        if not isinstance(code, str) or not _CODE.fullmatch(code):
+            raise ConfigurationError(
+                f"{self.path}: malformed header (code {_short(code)} is not a fingerprint); use "
+                "another --out or --fresh"
+            )
+
+    def _current(self, record: EpisodeRecord) -> bool:
+        """Whether a stored row was produced by what defines its row today."""
+        if self.definitions is None or record.controller not in self.definitions:
+            return True
+        return record.definition == self.definitions[record.controller]
 
     def append(self, record: EpisodeRecord) -> None:
         """Write one row and make it durable before the next episode is taken."""
@@ -197,6 +243,16 @@ class EpisodeStore:
             f.flush()
             os.fsync(f.fileno())
         self.records.setdefault(record.key, record)
+
+
+_CODE = re.compile(r"[A-Za-z0-9_-]{1,64}")  # a code fingerprint as a header may hold it
+_SHORT = 60  # characters of a header value quoted in a message
+
+
+def _short(value: object) -> str:
+    """``repr(value)`` cut to :data:`_SHORT` characters (a header's values can be any size)."""
+    text = repr(value)
+    return text if len(text) <= _SHORT else text[: _SHORT - 3] + "..."
 
 
 def _free_name(path: Path, code: str) -> Path:

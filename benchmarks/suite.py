@@ -8,10 +8,10 @@ are exactly the rows ``asvdock bench`` would record for that plant.
 
 Results: one results file per condition, ``OUT/<condition>/episodes.jsonl``, each with the
 header, resume and stale-code rules of :class:`benchmarks.store.EpisodeStore` (the condition's
-fields are part of its settings, so changing a condition's values is refused as other
-settings, while adding a condition runs only the new one). One lock (``OUT/.lock``) and one
-engine serve the whole matrix: first the expert of every (condition, scenario), then every
-other row, so the workers stay busy across conditions. The report
+fields are part of each row's definition, so changing a condition's values reruns that
+condition's episodes only, and adding a condition runs only the new one). One lock
+(``OUT/.lock``) and one engine serve the whole matrix: first the expert of every (condition,
+scenario), then every other row, so the workers stay busy across conditions. The report
 (:func:`summarise_suite`, :func:`write_suite_outputs`) is one summary, one table of every
 (condition, controller) cell, a heat map and every failure with its scenario and condition.
 """
@@ -33,6 +33,7 @@ from asv.atomic import check_output_dir
 from asv.conditions import Condition, check_distinct
 from asv.errors import ConfigurationError
 from benchmarks.config import BenchConfig
+from benchmarks.definitions import row_definitions
 from benchmarks.docking import EpisodeJob, _row, check_controllers, run_job
 from benchmarks.engines import make_engine
 from benchmarks.records import EXPERT, SCHEMA_VERSION, EpisodeRecord
@@ -84,6 +85,7 @@ class SuiteResult:
     records: dict[str, tuple[EpisodeRecord, ...]]
     resumed: int
     ran: int
+    rerun_stale: int  # of those run, episodes stored before under another definition
     wall_time_s: float
     code: str
     moved_stale_to: tuple[str, ...]
@@ -95,10 +97,13 @@ def _run_locked(config: SuiteConfig, out: Path, engine, progress: bool, fresh: b
     from tqdm import tqdm
 
     start = time.perf_counter()
-    code = code_fingerprint(config.bench.model)
+    code = code_fingerprint()
     configs = {c.name: config.config_of(c) for c in config.conditions}
+    definitions = {name: row_definitions(cfg) for name, cfg in configs.items()}
     stores = {
-        name: EpisodeStore(out / name / "episodes.jsonl", cfg.result_settings(), code, fresh)
+        name: EpisodeStore(
+            out / name / "episodes.jsonl", cfg.result_settings(), code, fresh, definitions[name]
+        )
         for name, cfg in configs.items()
     }
     n = config.bench.scenarios
@@ -116,7 +121,10 @@ def _run_locked(config: SuiteConfig, out: Path, engine, progress: bool, fresh: b
     def run(jobs: list[EpisodeJob]) -> None:
         def done(index: int, result) -> None:
             job = jobs[index]
-            stores[job.config.condition.name].append(_row(job, result))
+            name = job.config.condition.name
+            row = _row(job, result)
+            definition = definitions[name][row.controller]
+            stores[name].append(dataclasses.replace(row, definition=definition))
             bar.update()
 
         if jobs:
@@ -135,7 +143,10 @@ def _run_locked(config: SuiteConfig, out: Path, engine, progress: bool, fresh: b
                         configs[c],
                         i,
                         row,
-                        expert_trace=None if expert is None else expert.trace,
+                        # A cut-off expert path is no reference: no similarity metrics.
+                        expert_trace=None
+                        if expert is None or expert.status != "docked"
+                        else expert.trace,
                     )
                 )
             run(others)
@@ -148,6 +159,9 @@ def _run_locked(config: SuiteConfig, out: Path, engine, progress: bool, fresh: b
     return SuiteResult(
         records=records,
         resumed=len(wanted) - len(pending),
+        rerun_stale=sum(
+            len(stores[c].stale & {(i, r) for c2, i, r in pending if c2 == c}) for c in stores
+        ),
         ran=len(pending),
         wall_time_s=time.perf_counter() - start,
         code=code,

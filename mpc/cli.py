@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +52,8 @@ MAP_PANELS = 4  # reward maps drawn
 
 def register(subparsers: Any) -> None:
     """Add the ``dock`` subcommand (argument declarations only; imports happen on run)."""
-    from asv.cli import add_family_options, seed_arg  # noqa: PLC0415 - asv.cli imports this
+    from asv.cli import add_family_options, cpus_arg, max_time_arg, seed_arg  # noqa: PLC0415
+    from mpc.variants_cli import add_set_option  # noqa: PLC0415
 
     dock = subparsers.add_parser("dock", help="run one closed-loop docking episode")
     which = dock.add_mutually_exclusive_group(required=True)
@@ -68,32 +70,81 @@ def register(subparsers: Any) -> None:
     add_family_options(dock, ("paper", "varied"))
     dock.add_argument(
         "--max-time",
-        type=float,
-        help="episode time limit, s (default: 150 for the paper family, 300 otherwise)",
+        type=max_time_arg,
+        help="episode time limit, s (default: 150 for the paper family, 300 otherwise; at "
+        "most 3600)",
     )
     dock.add_argument(
         "--disturbance", default="calm", help="plant disturbance: calm, current or gusts"
     )
+    dock.add_argument(
+        "--threads",
+        type=cpus_arg("--threads"),
+        default=1,
+        help="torch threads for the reward network (default: 1, as in bench: more threads "
+        "only add overhead for one small grid and slow a busy machine down)",
+    )
+    dock.add_argument("--no-progress", action="store_true", help="no progress line")
+    add_set_option(dock)
     dock.set_defaults(func=run_dock)
 
 
-def _build(name: str, model: str | None, record: bool) -> Any:
+def _build(name: str, model: str | None, record: bool, overrides: list[str]) -> Any:
+    """The controller of ``--controller``: a variant file or a variant with ``--set``
+    overrides from its spec (warnings about the spec on stderr), else by name."""
     from asv import controllers  # noqa: PLC0415
+    from mpc.variants_cli import is_variant_file, resolve_spec  # noqa: PLC0415
 
-    if name.endswith((".toml", ".yaml", ".yml")):
+    if is_variant_file(name) or overrides:
+        from mpc.config import spec_warnings  # noqa: PLC0415
         from mpc.controller import make_controller  # noqa: PLC0415
 
+        spec = resolve_spec(name, overrides)
+        for warning in spec_warnings(spec):
+            print(f"asvdock: warning: {warning}", file=sys.stderr)
         options = {"record_maps_every": MAP_SNAPSHOT_EVERY_S} if record else {}
-        return make_controller(Path(name), model=model, **options)
+        return make_controller(spec, model=model, **options)
     if name.startswith("mpc") and record:
         return controllers.build(name, model=model, record_maps_every=MAP_SNAPSHOT_EVERY_S)
     return controllers.build(name, model=model)
+
+
+class _Progress:
+    """A controller that moves a progress bar to the simulated time at every ``act``; every
+    other attribute is the wrapped controller's (so ``run_episode`` sees it unchanged)."""
+
+    def __init__(self, controller: Any, bar: Any) -> None:
+        self._controller = controller
+        self._bar = bar
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._controller, name)
+
+    def act(self, t: float, state: Any) -> Any:
+        self._bar.update(round(t, 1) - self._bar.n)
+        return self._controller.act(t, state)
+
+
+def _run_with_progress(scenario, controller, plant, show: bool):
+    """``run_episode`` with a one-line progress bar on stderr over simulated seconds."""
+    from tqdm import tqdm  # noqa: PLC0415
+
+    from asv.sim import run_episode  # noqa: PLC0415
+
+    if not show:
+        return run_episode(scenario, controller, plant)
+    label = getattr(controller, "name", "controller")
+    with tqdm(
+        total=round(plant.max_time, 1), desc=f"dock {label}", unit="sim s", file=sys.stderr
+    ) as bar:
+        return run_episode(scenario, _Progress(controller, bar), plant)
 
 
 def run_dock(args: argparse.Namespace) -> int:
     """Run the episode, write the figure and the summary; 0 whatever the outcome."""
     from asv.cli import (  # noqa: PLC0415
         check_json_option,
+        check_model_option,
         check_output_dir,
         harbour_option,
         write_json,
@@ -101,7 +152,8 @@ def run_dock(args: argparse.Namespace) -> int:
     from asv.dataset import scenario_seed  # noqa: PLC0415
     from asv.errors import ConfigurationError  # noqa: PLC0415
     from asv.families import episode_time_limit, scenario_for  # noqa: PLC0415
-    from asv.sim import Disturbance, PlantConfig, run_episode  # noqa: PLC0415
+    from asv.sim import Disturbance, PlantConfig  # noqa: PLC0415
+    from asv.threads import limit_torch_threads  # noqa: PLC0415
 
     if args.out:
         check_output_dir(args.out, "--out")
@@ -116,6 +168,7 @@ def run_dock(args: argparse.Namespace) -> int:
         raise ConfigurationError(f"--seed must be >= 0, got {seed}")
     family = args.family or "paper"
     spec = harbour_option(args)  # reads and checks the file before any work
+    check_model_option(args.model)  # now, even for a controller that does not read it
     max_time = episode_time_limit(family, spec) if args.max_time is None else args.max_time
     if not (math.isfinite(max_time) and max_time > 0):
         raise ConfigurationError(f"--max-time must be > 0 s, got {max_time}")
@@ -124,8 +177,9 @@ def run_dock(args: argparse.Namespace) -> int:
     # Seeded by the scenario, as in the benchmark: every controller meets the same gusts.
     disturbance = Disturbance.named(args.disturbance, seed=scenario.seed)
     plant = PlantConfig(max_time=max_time, disturbance=disturbance)
-    controller = _build(args.controller, args.model, record=bool(args.out))
-    episode = run_episode(scenario, controller, plant)
+    controller = _build(args.controller, args.model, bool(args.out), args.overrides)
+    limit_torch_threads(args.threads)  # as bench: one thread unless asked (the step time)
+    episode = _run_with_progress(scenario, controller, plant, not args.no_progress)
     label = getattr(controller, "name", args.controller)
     summary = episode_summary(scenario, episode, controller, plant)
     summary.update(
@@ -134,12 +188,14 @@ def run_dock(args: argparse.Namespace) -> int:
             "seed": int(seed),
             "family": scenario.family,
             "max_time_s": float(max_time),
+            "overrides": list(args.overrides),
+            "threads": int(args.threads),
         }
     )
     if args.out:
         where = "" if scenario.family == "paper" else f"_{_safe(scenario.family)}"
         fig = Path(args.out) / f"dock_{_safe(Path(str(label)).stem)}{where}_{seed}.png"
-        plot_dock_episode(scenario, episode, controller, fig, title=_title(summary))
+        plot_dock_episode(scenario, episode, controller, fig, _title(summary), str(label))
         summary["figure"] = str(fig)
     print(_title(summary))
     write_json(args.json, summary)
@@ -222,13 +278,19 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
 
 
 def plot_dock_episode(
-    scenario: Any, episode: Any, controller: Any, out: str | Path, title: str = ""
+    scenario: Any,
+    episode: Any,
+    controller: Any,
+    out: str | Path,
+    title: str = "",
+    name: str | None = None,
 ) -> Path:
     """Harbour, trajectory and reward maps at a few instants (PNG).
 
     The top panel draws the maps translucently where they were (4 m squares on the vessel's
-    path); the bottom row shows each map with the vessel's hull at that instant. Controllers
-    without a reward map get the top panel only.
+    path), the trajectory in the controller's colour of every figure (``name``, default its
+    ``name`` attribute) with hull outlines every 2 s; the bottom row shows each map with the
+    vessel's hull at that instant. Controllers without a reward map get the top panel only.
     """
     import matplotlib  # noqa: PLC0415
 
@@ -237,7 +299,12 @@ def plot_dock_episode(
     import numpy as np  # noqa: PLC0415
 
     from asv.harbour import hull_polygon  # noqa: PLC0415
-    from asv.plotting import draw_scenario, draw_trajectory, save_figure  # noqa: PLC0415
+    from asv.plotting import (  # noqa: PLC0415
+        controller_colour,
+        draw_scenario,
+        draw_trajectory,
+        save_figure,
+    )
 
     snaps = list(getattr(controller, "map_snapshots", []) or [])
     if len(snaps) > MAP_PANELS:
@@ -252,7 +319,17 @@ def plot_dock_episode(
     for _, m in snaps:
         ext = _extent(m)
         ax.imshow(m.reward, origin="lower", extent=ext, cmap="viridis", alpha=0.45, zorder=2)
-    draw_trajectory(ax, scenario, episode.eta, None, label=str(getattr(controller, "name", "")))
+    label = name if name is not None else str(getattr(controller, "name", ""))
+    draw_trajectory(
+        ax,
+        scenario,
+        episode.eta,
+        None,
+        colour=controller_colour(label),
+        label=label,
+        t=episode.t,
+        outline_every_s=2.0,
+    )
     ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
     ax.set_title(title, fontsize=9)
     t = episode.t

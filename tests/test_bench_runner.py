@@ -260,8 +260,13 @@ def test_cli_writes_json_and_rejects_bad_input(tmp_path, capsys):
     args += ["--workers", "1", "--out", str(tmp_path / "o"), "--json", str(tmp_path / "s.json")]
     args += ["--max-time", "30", "--provider", __name__, "--no-figures", "--no-progress"]
     assert main(args) == 0
-    printed = capsys.readouterr().out
-    assert "| expert |" in printed and f"| {GO} |" in printed
+    captured = capsys.readouterr()
+    printed = captured.out
+    # The compact terminal table: one row per controller (the full table is in report.md).
+    rows = [line.split("|")[1].strip() for line in printed.splitlines() if line.startswith("| ")]
+    assert rows[0] == "controller" and rows[1:] == ["expert", GO]
+    # The expert timed out at 30 s: no similarity reference, said on stderr.
+    assert "asvdock: warning:" in captured.err
     data = json.loads((tmp_path / "s.json").read_text())
     assert data["rows"] == ["expert", GO]
     assert data["controllers"]["expert"]["timeout_rate"] == 1.0  # 30 s is too short for it

@@ -73,6 +73,7 @@ from shapely.geometry import LineString, Point  # noqa: E402
 
 from asv.errors import ConfigurationError  # noqa: E402
 from asv.families import (  # noqa: E402
+    BLOCKING_KINDS,
     CLUTTER_KINDS,
     FAMILIES,
     VARIED,
@@ -196,6 +197,23 @@ def test_varied_has_long_paths_from_the_far_end(varied):
 
 
 @pytest.mark.slow
+def test_varied_blocking_item_lies_across_the_straight_way_to_the_goal(varied):
+    """The sampler puts an anchored boat, a pontoon or a line of buoys across the straight way
+    from the spawn to the goal's pre-docking point. Measured over these 60 scenarios: the
+    way to the final goal is cut by such an item in 26 (43 %). The rest: no block drawn
+    (BLOCK_SHARE, 11), a way under 4.7 m with no room for one (14), the block made another bay
+    nearer by water (9, so the final straight way is another). With the item placed at random
+    instead (same count and kinds, tried by hand), 3 of 60 (5 %) are cut."""
+    scenarios = [d.scenario for d in varied] + [draw_varied(s).scenario for s in range(1030, 1060)]
+    cut = 0
+    for sc in scenarios:
+        way = LineString([sc.spawn[:2], pre_docking_point(sc, PlannerConfig().approach_distance)])
+        cut += any(way.intersects(o.polygon) for o in sc.obstacles if o.kind in BLOCKING_KINDS)
+    assert len(scenarios) == 60
+    assert cut >= 23, f"{cut} of 60 straight ways cut"  # 38 %, a little below the 43 % measured
+
+
+@pytest.mark.slow
 def test_varied_is_deterministic_and_round_trips(varied):
     again = draw_varied(VARIED_SEEDS[3])
     assert again.scenario == varied[3].scenario
@@ -257,6 +275,7 @@ def test_family_and_harbour_enter_the_fingerprint():
 
 def test_bench_scenarios_follow_the_family_and_harbour():
     from asv.harbour_file import load_harbour
+    from benchmarks.definitions import row_definitions
 
     paper = BenchConfig()
     assert scenario_of(paper, 2) == make_scenario(scenario_seed(0, "test", 2))
@@ -266,7 +285,10 @@ def test_bench_scenarios_follow_the_family_and_harbour():
     assert varied.result_settings()["family"] == "varied"
     marina = BenchConfig(harbour=load_harbour(MARINA))
     assert scenario_of(marina, 0).family == "marina"
-    assert marina.result_settings()["harbour"]["name"] == "marina"
+    # The harbour's fields define every row (benchmarks.definitions): an edited harbour
+    # file reruns them, where another family is other settings.
+    assert "harbour" not in marina.result_settings()
+    assert row_definitions(marina)["expert"] != row_definitions(paper)["expert"]
     with pytest.raises(ConfigurationError, match="unknown harbour family"):
         BenchConfig(family="mixed")
 

@@ -11,11 +11,13 @@ import math
 import numpy as np
 import pytest
 
+from asv.cli import available_cpus
 from asv.conditions import Condition
 from asv.controllers import register
 from asv.errors import ConfigurationError
 from asv.vessel import wrap_angle
 from benchmarks.config import BenchConfig
+from benchmarks.definitions import row_definitions
 from benchmarks.metrics import longest_stall
 from benchmarks.suite import SuiteConfig, run_suite, suite_table
 
@@ -60,6 +62,7 @@ BENCH = BenchConfig(
     scenarios=2, controllers=(GO, STILL), oracle=False, max_time=80.0, providers=(__name__,)
 )
 SUITE = SuiteConfig(conditions=(CALM, COMBINED), bench=BENCH, name="tiny")
+NOISE = Condition("noise", position_noise=0.02)
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +75,13 @@ def tiny(tmp_path_factory):
 
 def _rows(out, condition: str) -> list[dict]:
     lines = (out / condition / "episodes.jsonl").read_text().splitlines()
-    header = json.loads(lines[0])
-    assert header["settings"]["condition"]["name"] == condition
-    return [json.loads(line) for line in lines[1:]]
+    rows = [json.loads(line) for line in lines[1:]]
+    # The condition's fields are part of each row's definition, so the rows of one condition
+    # share their definitions, and no row of another condition has them.
+    config = SUITE.config_of(next(c for c in SUITE.conditions if c.name == condition))
+    definitions = row_definitions(config)
+    assert all(row["definition"] == definitions[row["controller"]] for row in rows)
+    return rows
 
 
 @pytest.mark.slow
@@ -145,16 +152,24 @@ def test_the_suite_resumes_and_runs_only_a_new_condition(tiny, tmp_path):
         if "_ms_" not in k and not k.startswith("reset_s")
     }
     assert untimed(again["cells"]) == untimed(first["cells"])
-    bigger = dataclasses.replace(
-        SUITE, conditions=(*SUITE.conditions, Condition("noise", position_noise=0.02))
-    )
+    bigger = dataclasses.replace(SUITE, conditions=(*SUITE.conditions, NOISE))
     grown = run_suite(bigger, out, workers=1, progress=False, figures=False)
     assert (grown["run"]["episodes_run"], grown["run"]["episodes_resumed"]) == (6, 12)
+    # An edited condition reruns exactly its own episodes (the calm ones stay).
     changed = dataclasses.replace(
-        SUITE, conditions=(CALM, dataclasses.replace(COMBINED, current_speed=0.1))
+        bigger, conditions=(CALM, dataclasses.replace(COMBINED, current_speed=0.1), NOISE)
     )
-    with pytest.raises(ConfigurationError, match="other settings"):
-        run_suite(changed, out, workers=1, progress=False, figures=False)
+    rerun = run_suite(changed, out, workers=1, progress=False, figures=False)
+    run = rerun["run"]
+    assert (run["episodes_run"], run["episodes_resumed"], run["episodes_rerun_stale"]) == (
+        6,
+        12,
+        6,
+    )
+    assert (
+        run_suite(changed, out, workers=1, progress=False, figures=False)["run"]["episodes_run"]
+        == 0
+    )
 
 
 def test_a_suite_refuses_duplicate_and_missing_conditions():
@@ -270,7 +285,8 @@ def test_the_command_line_builds_the_suite_it_says(tmp_path, monkeypatch, capsys
         assert config.bench.scenarios == scenarios and len(config.conditions) == n_conditions
         assert config.bench.oracle is oracle and out == "out/suite"
         assert config.bench.controllers == ("mpc-learned", "mpc-handcrafted")
-        assert options["workers"] == 3
+        # --workers above the CPUs this process may use is lowered to them (asv.cli.cpus_arg).
+        assert options["workers"] == min(3, available_cpus())
     capsys.readouterr()
     clash = tmp_path / "clash.toml"
     clash.write_text('[[condition]]\nname = "calm"\n')
