@@ -7,6 +7,7 @@ maintained ``similaritymeasures`` library; everything else is a few lines of num
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import similaritymeasures
@@ -192,3 +193,89 @@ def median_or_none(values) -> float | None:
     """Median of the finite values, or None when there are none."""
     finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
     return float(np.median(finite)) if finite else None
+
+
+# ------------------------------------------------------------------ trajectory comparison
+@dataclass(frozen=True)
+class Separation:
+    """Where a trajectory is farthest from a reference trajectory (SI units)."""
+
+    distance_m: float  # m, from the trajectory's sample to the nearest point of the reference
+    index: int  # the trajectory's sample where that happens
+    point: tuple[float, float]  # (x, y) m, that sample
+    nearest: tuple[float, float]  # (x, y) m, the nearest point on the reference polyline
+
+
+def max_separation(xy: np.ndarray, reference_xy: np.ndarray) -> Separation | None:
+    """The sample of ``xy`` farthest from the polyline through ``reference_xy``.
+
+    This is the one-sided (directed) Hausdorff distance from the samples to the reference
+    *polyline* (not to its samples), and where it is attained: the place along the trajectory
+    where it strays farthest from the reference's route, whatever the two speeds. It is a
+    closed-loop measure between executed trajectories, not the IRL evaluation's Hausdorff
+    distance between a policy's rollouts and a demonstration (docs/irl.md).
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Trajectory positions, m.
+    reference_xy : (M, 2) array
+        Reference positions, m (one point is a point reference).
+
+    Returns
+    -------
+    Separation or None
+        None when either array is empty.
+    """
+    import shapely
+    from shapely.geometry import LineString, Point
+
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    ref = np.asarray(reference_xy, dtype=float).reshape(-1, 2)
+    if not len(xy) or not len(ref):
+        return None
+    line = LineString(ref) if len(ref) > 1 and path_length(ref) > 0 else Point(ref[0])
+    distances = shapely.distance(line, shapely.points(xy))
+    k = int(np.argmax(distances))
+    if isinstance(line, Point):
+        nearest = (float(ref[0, 0]), float(ref[0, 1]))
+    else:
+        on = line.interpolate(line.project(Point(xy[k])))
+        nearest = (float(on.x), float(on.y))
+    return Separation(float(distances[k]), k, (float(xy[k, 0]), float(xy[k, 1])), nearest)
+
+
+#: m/s: below this ground speed the direction of travel is undefined (heading_to_course NaN).
+COURSE_MIN_SPEED = 0.02
+
+
+def ground_velocity(t: np.ndarray, eta: np.ndarray) -> np.ndarray:
+    """World-frame velocity over ground (N, 2), m/s, from the poses' positions.
+
+    Central differences of ``eta[:, :2]`` over ``t`` (one-sided at the ends): over ground, so
+    a current is included, unlike the body velocity ``nu`` (through the water's frame of the
+    model only when there is no current).
+    """
+    t = np.asarray(t, dtype=float)
+    xy = np.asarray(eta, dtype=float)[:, :2]
+    if len(t) < 2:
+        return np.zeros((len(t), 2))
+    return np.gradient(xy, t, axis=0)
+
+
+def heading_to_course(
+    t: np.ndarray, eta: np.ndarray, min_speed: float = COURSE_MIN_SPEED
+) -> np.ndarray:
+    """Heading against the direction of travel, rad in (-pi, pi], per sample (N,).
+
+    ``wrap(course - psi)`` with the course the direction of the ground velocity
+    (:func:`ground_velocity`): 0 going bow first, +-pi/2 crabbing sideways, pi astern. NaN
+    where the ground speed is below ``min_speed`` m/s (no direction of travel).
+    """
+    from asv.vessel import wrap_angle
+
+    velocity = ground_velocity(t, eta)
+    course = np.arctan2(velocity[:, 1], velocity[:, 0])
+    offset = np.asarray(wrap_angle(course - np.asarray(eta, dtype=float)[:, 2]), dtype=float)
+    offset[np.hypot(velocity[:, 0], velocity[:, 1]) < min_speed] = np.nan
+    return offset

@@ -9,6 +9,7 @@ every episode.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import os
 import platform
@@ -75,6 +76,7 @@ EPISODE_COLUMNS = (
     "solver_failures",
     "frechet_to_expert_m",
     "dtw_to_expert_m",
+    "max_separation_m",
     "step_ms_median",
     "step_ms_p95",
     "step_ms_max",
@@ -90,8 +92,9 @@ EPISODE_COLUMNS = (
     "message",
 )
 
-# One colour per table row, stable across figures (matplotlib's tab10 order).
-_COLOURS = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf")
+#: s, the expert's median time to dock on the 50 test scenarios of each family (calm water,
+#: docs/benchmark.md's results): a --max-time below it cuts off most references.
+EXPERT_MEDIAN_TIME_S = {"paper": 62.1, "varied": 122.7}
 
 
 def run_info(result, moved_stale_to) -> dict:
@@ -105,6 +108,9 @@ def run_info(result, moved_stale_to) -> dict:
         "workers": result.workers,
         "episodes_run": result.ran,
         "episodes_resumed": result.resumed,
+        # Of the episodes run, those stored before under another definition (an edited
+        # variant, model, harbour or conditions file): benchmarks.definitions.
+        "episodes_rerun_stale": getattr(result, "rerun_stale", 0),
         "episodes_wall_time_s": round(result.wall_time_s, 3),
         "code": result.code,
         "moved_stale_results_to": moved_stale_to,
@@ -152,6 +158,79 @@ def time_ratios(records: Sequence[EpisodeRecord]) -> dict[tuple[int, str], float
         ok = r.time_to_dock_s is not None and t_o is not None and t_o > 0
         out[r.key] = r.time_to_dock_s / t_o if ok else None
     return out
+
+
+def _docked_references(records: Sequence[EpisodeRecord]) -> dict[int, EpisodeRecord]:
+    """The expert's row of every scenario where it docked, by scenario."""
+    return {r.scenario: r for r in records if r.controller == EXPERT and r.status == "docked"}
+
+
+def against_docked_reference(records: Sequence[EpisodeRecord]) -> list[EpisodeRecord]:
+    """``records`` with the similarity to the expert left empty where the expert did not dock.
+
+    An expert that timed out (a ``--max-time`` below its time) or failed leaves a cut-off
+    path: a distance to it says how far a controller got, not how alike the two are. Those
+    rows' ``frechet_to_expert_m`` and ``dtw_to_expert_m`` become None (empty cells, left
+    out of the medians), the expert's own row included.
+    """
+    docked = _docked_references(records)
+    return [
+        r
+        if r.scenario in docked or (r.frechet_to_expert_m is None and r.dtw_to_expert_m is None)
+        else dataclasses.replace(r, frechet_to_expert_m=None, dtw_to_expert_m=None)
+        for r in records
+    ]
+
+
+def separations(
+    records: Sequence[EpisodeRecord],
+) -> dict[tuple[int, str], metrics.Separation | None]:
+    """Where each row's trajectory is farthest from the expert's on its scenario
+    (:func:`benchmarks.metrics.max_separation` on the sampled traces); None where the expert
+    did not dock (as :func:`against_docked_reference`) or a row has no trajectory."""
+    docked = _docked_references(records)
+    out: dict[tuple[int, str], metrics.Separation | None] = {}
+    for r in records:
+        ref = docked.get(r.scenario)
+        usable = ref is not None and ref.trace is not None and r.trace is not None
+        out[r.key] = metrics.max_separation(r.trace[:, 1:3], ref.trace[:, 1:3]) if usable else None
+    return out
+
+
+def max_time_warning(family: str, harbour, max_time: float) -> str | None:
+    """A warning when ``max_time`` (s) is below the expert's median time to dock in ``family``
+    (:data:`EXPERT_MEDIAN_TIME_S`; None for a user's ``harbour``, whose times are unknown)."""
+    typical = None if harbour is not None else EXPERT_MEDIAN_TIME_S.get(family)
+    if typical is None or max_time >= typical:
+        return None
+    return (
+        f"--max-time {max_time:g} s is below the expert's median time to dock in the {family} "
+        f"family ({typical:g} s): expect its reference to time out, and the similarity to it "
+        "(Frechet, DTW, max separation) to be left empty there"
+    )
+
+
+def reference_warnings(records: Sequence[EpisodeRecord], max_time: float) -> list[str]:
+    """One warning naming the scenarios where the expert's reference did not dock."""
+    failed = sorted(
+        (r.scenario, r.outcome) for r in records if r.controller == EXPERT and r.status != "docked"
+    )
+    if not failed:
+        return []
+    scenarios = sum(r.controller == EXPERT for r in records)
+    where = ", ".join(f"{i} ({outcome})" for i, outcome in failed)
+    return [
+        f"the expert did not dock in {len(failed)} of {scenarios} scenario(s) within --max-time "
+        f"{max_time:g} s: {where}; the similarity to it (Frechet, DTW, max separation) is left "
+        "empty there"
+    ]
+
+
+def run_warnings(records: Sequence[EpisodeRecord], config: BenchConfig) -> list[str]:
+    """The summary's ``warnings``: a --max-time below the expert's typical time, and every
+    scenario whose reference did not dock."""
+    early = max_time_warning(config.family, config.harbour, config.max_time)
+    return ([early] if early else []) + reference_warnings(records, config.max_time)
 
 
 def _pooled(records: Sequence[EpisodeRecord], attr: str, fallback: str | None = None):
@@ -222,7 +301,9 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
 
 def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
     """The benchmark summary (``summary.json``, ``--json``): see docs/benchmark.md."""
+    records = against_docked_reference(records)
     ratios = time_ratios(records)
+    apart = separations(records)
     rows = list(config.rows)
     controllers = {
         name: controller_summary([r for r in records if r.controller == name], ratios)
@@ -248,6 +329,7 @@ def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
     for r in records:
         row = r.scalars()
         row["time_ratio_to_oracle"] = ratios.get(r.key)
+        row["max_separation_m"] = None if apart[r.key] is None else apart[r.key].distance_m
         episodes.append({k: row.get(k) for k in EPISODE_COLUMNS})
     failures = [
         {
@@ -277,6 +359,7 @@ def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
         "oracle": oracle,
         "episodes": episodes,
         "failures": failures,
+        "warnings": run_warnings(records, config),
     }
 
 
@@ -299,6 +382,13 @@ def fmt_cell(value, digits: int = 2, percent: bool = False) -> str:
     return f"{value:.{digits}f}"
 
 
+#: Column headers of the similarity to the expert: closed-loop trajectories of two controllers,
+#: not the IRL evaluation's Hausdorff distances between rollouts and demonstrations.
+FRECHET_HEADER = "Fréchet to expert, closed loop (m)"
+DTW_HEADER = "DTW to expert, closed loop (m)"
+SEPARATION_HEADER = "max separation from expert (m)"
+
+
 def markdown_table(summary: dict) -> str:
     """The per-controller table in markdown (what ``asvdock bench`` prints)."""
     head = (
@@ -306,7 +396,7 @@ def markdown_table(summary: dict) -> str:
         "| ratio to oracle | path (m) | energy (N^2 s) | pos err (m) | heading err (deg) "
         "| min clearance (m) | longest stall (s) | solve ms median | solve ms p95 "
         "| step ms median | step ms p95 | solver failures "
-        "| Frechet to expert (m) |"
+        f"| {FRECHET_HEADER} | {DTW_HEADER} |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for name in summary["rows"]:
@@ -332,10 +422,62 @@ def markdown_table(summary: dict) -> str:
                     fmt_cell(s["step_ms_p95"], 2),
                     str(s["solver_failures"]),
                     fmt_cell(s["frechet_to_expert_m_median"], 2),
+                    fmt_cell(s["dtw_to_expert_m_median"], 2),
                 ]
             )
             + " |"
         )
+    return "\n".join(lines)
+
+
+def _aligned(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A markdown table with every column padded to its widest cell (readable in a terminal)."""
+    widths = [max([len(h), *(len(r[i]) for r in rows)]) for i, h in enumerate(header)]
+
+    def line(cells: Sequence[str]) -> str:
+        return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+
+    rule = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+    return "\n".join([line(header), rule, *map(line, rows)])
+
+
+def terminal_table(summary: dict) -> str:
+    """The compact per-controller table ``asvdock bench`` prints: success, time to dock, ratio
+    to the oracle, Frechet to the expert and step time (the full table is in report.md)."""
+    header = ("controller", "success", "time (s)", "ratio", "Frechet (m)", "step ms")
+    rows = [
+        (
+            name,
+            fmt_cell(c["success_rate"], percent=True),
+            fmt_cell(c["time_to_dock_s_median"], 1),
+            fmt_cell(c["time_ratio_to_oracle_median"], 2),
+            fmt_cell(c["frechet_to_expert_m_median"], 2),
+            fmt_cell(c["step_ms_median"], 2),
+        )
+        for name, c in ((n, summary["controllers"][n]) for n in summary["rows"])
+    ]
+    return _aligned(header, rows)
+
+
+def scenario_table(episodes: Sequence[dict]) -> str:
+    """Per scenario and controller: outcome, time to dock, path length, Frechet to the expert
+    (closed loop) and max separation from the expert's path (summary ``episodes`` rows)."""
+    head = (
+        "| scenario | controller | outcome | time to dock (s) | path (m) "
+        f"| {FRECHET_HEADER} | {SEPARATION_HEADER} |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for e in sorted(episodes, key=lambda e: e["scenario"]):
+        cells = [
+            str(e["scenario"]),
+            e["controller"],
+            e["outcome"],
+            fmt_cell(e["time_to_dock_s"], 1),
+            fmt_cell(e["path_length_m"], 2),
+            fmt_cell(e["frechet_to_expert_m"], 2),
+            fmt_cell(e.get("max_separation_m"), 2),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -366,6 +508,8 @@ def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
         "on the same scenario; solve ms pooled over all steps (the controller's reported solve "
         "time, else its act() time).",
         "",
+        *[f"**Warning:** {w}." for w in summary.get("warnings", [])],
+        *([""] if summary.get("warnings") else []),
         markdown_table(summary),
         "",
     ]
@@ -392,6 +536,17 @@ def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
         ]
     else:
         lines.append("None.")
+    lines += [
+        "",
+        "## Per scenario",
+        "",
+        "Fréchet to expert: discrete Fréchet distance between the two executed trajectories "
+        "(0.5 s samples); max separation: the largest distance from a sample of the trajectory "
+        "to the expert's executed path, marked with a cross in the trajectory figures. Both are "
+        "empty where the expert did not dock.",
+        "",
+        scenario_table(summary["episodes"]),
+    ]
     if figures:
         lines += ["", "## Figures", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in figures]
     path.write_text("\n".join(lines) + "\n")
@@ -399,37 +554,44 @@ def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
 
 # ------------------------------------------------------------------------------ figures
 def _colours(rows: Sequence[str]) -> dict[str, str]:
-    return {name: _COLOURS[i % len(_COLOURS)] for i, name in enumerate(rows)}
+    from asv.plotting import controller_colour
+
+    return {name: controller_colour(name) for name in rows}
+
+
+def episode_label(name: str, outcome: str, time_to_dock_s: float | None) -> str:
+    """A trajectory's legend label: controller, outcome and time to dock."""
+    return f"{name}: {outcome}" + (f" {time_to_dock_s:.1f} s" if time_to_dock_s is not None else "")
 
 
 def plot_trajectories(out: Path, records: Sequence[EpisodeRecord], config: BenchConfig) -> list:
-    """trajectories_<scenario>.png: every controller's trajectory on the scenario's harbour."""
+    """trajectories_<scenario>.png: every controller's trajectory on the scenario, zoomed to
+    them, hull outlines every 2 s, the expert's RRT* path, and where each controller is
+    farthest from the expert's path (:func:`asv.plotting.draw_comparison`)."""
     import matplotlib.pyplot as plt
 
-    from asv.plotting import draw_scenario, draw_trajectory, save_figure
+    from asv.plotting import draw_comparison, save_figure
 
-    colours = _colours(config.rows)
+    apart = separations(records)
     written = []
     for index in range(config.scenarios):
         rows = [r for r in records if r.scenario == index and r.trace is not None]
         if not rows:
             continue
+        rows.sort(key=lambda r: r.controller != EXPERT)  # the reference first, with its path
         scenario = scenario_of(config, index)
-        fig, ax = plt.subplots(figsize=(9, 6.5), constrained_layout=True)
-        draw_scenario(ax, scenario)
-        for r in rows:
-            path = r.path if r.controller == EXPERT else None
-            draw_trajectory(
-                ax,
-                scenario,
-                r.trace[:, 1:4],
-                path,
-                outline_every_m=2.0,
-                colour=colours[r.controller],
-                label=f"{r.controller}: {r.outcome}"
-                + (f" {r.time_to_dock_s:.1f} s" if r.time_to_dock_s is not None else ""),
-            )
-        ax.legend(loc="upper right", fontsize=7, framealpha=0.9)
+        fig, ax = plt.subplots(figsize=(10, 6), constrained_layout=True)
+        expert = next((r for r in rows if r.controller == EXPERT), None)
+        draw_comparison(
+            ax,
+            scenario,
+            [
+                (r.controller, r.trace, episode_label(r.controller, r.outcome, r.time_to_dock_s))
+                for r in rows
+            ],
+            path=None if expert is None else expert.path,
+            separations={r.controller: apart[r.key] for r in rows if r.controller != EXPERT},
+        )
         ax.set_title(
             f"scenario {index} (seed {scenario.seed}), goal bay {scenario.goal_bay}, "
             f"disturbance {config.disturbance}",

@@ -154,3 +154,118 @@ def test_the_ratio_tail_and_the_farthest_timeout_by_hand():
     assert summary["timeout_pos_err_m_max"] == pytest.approx(3.5)
     docked_only = controller_summary([r for r in records[6:10]], ratios)
     assert docked_only["timeout_pos_err_m_max"] is None
+
+
+# ------------------------------------------------------------------ trajectory comparison
+def _line(*points):
+    return np.asarray(points, dtype=float)
+
+
+def test_max_separation_is_to_the_reference_polyline_not_its_samples():
+    reference = _line((0, 0), (5, 0), (10, 0))  # sparse samples of the x axis
+    # (2.5, 0.3) is 2.5 m from the nearest reference sample but 0.3 m from the polyline.
+    xy = _line((0, 0), (2.5, 0.3), (5, 2.0), (7, 1.0), (10, 0))
+    sep = metrics.max_separation(xy, reference)
+    assert sep.distance_m == pytest.approx(2.0)
+    assert sep.index == 2 and sep.point == (5.0, 2.0)
+    assert sep.nearest == pytest.approx((5.0, 0.0))
+
+
+def test_max_separation_beyond_the_reference_end_and_degenerate_inputs():
+    reference = _line((0, 0), (10, 0))
+    sep = metrics.max_separation(_line((5, 1.5), (12, 0)), reference)
+    assert sep.distance_m == pytest.approx(2.0) and sep.index == 1
+    assert sep.nearest == pytest.approx((10.0, 0.0))  # the reference's end point
+    point = metrics.max_separation(_line((3, 4), (0, 1)), _line((0, 0), (0, 0)))
+    assert point.distance_m == pytest.approx(5.0) and point.nearest == (0.0, 0.0)
+    assert metrics.max_separation(np.zeros((0, 2)), reference) is None
+    assert metrics.max_separation(reference, np.zeros((0, 2))) is None
+
+
+def test_heading_to_course_by_hand():
+    t = np.arange(5) * 0.5
+    along_x = np.column_stack([0.2 * t, np.zeros(5)])
+    cases = {  # heading psi while moving +x at 0.2 m/s -> expected offset (rad)
+        0.0: 0.0,  # bow first
+        math.pi / 2: -math.pi / 2,  # crabbing to starboard
+        math.pi: math.pi,  # astern
+    }
+    for psi, expected in cases.items():
+        eta = np.column_stack([along_x, np.full(5, psi)])
+        assert metrics.heading_to_course(t, eta) == pytest.approx(np.full(5, expected))
+        assert metrics.ground_velocity(t, eta) == pytest.approx(np.tile([0.2, 0.0], (5, 1)))
+    still = np.column_stack([np.ones(5), np.ones(5), np.zeros(5)])
+    assert np.isnan(metrics.heading_to_course(t, still)).all()
+
+
+def _traced(scenario, controller, status, xy, **kw):
+    xy = np.asarray(xy, dtype=float)
+    trace = np.column_stack([0.5 * np.arange(len(xy)), xy, np.zeros(len(xy))])
+    docked = status == "docked"
+    return _record(scenario, controller, 20.0 if docked else None, status=status, trace=trace, **kw)
+
+
+def _two_scenarios():
+    """Scenario 0: the expert timed out (its path cut off); scenario 1: it docked."""
+    return [
+        _traced(0, "expert", "timeout", [(0, 0), (1, 0)], frechet_to_expert_m=0.0),
+        _traced(0, "mpc", "docked", [(0, 0), (4, 0)], frechet_to_expert_m=3.0),
+        _traced(1, "expert", "docked", [(0, 0), (4, 0)], frechet_to_expert_m=0.0),
+        _traced(1, "mpc", "docked", [(0, 0), (2, 0.5), (4, 0)], frechet_to_expert_m=0.5),
+    ]
+
+
+def test_similarity_is_empty_where_the_reference_did_not_dock(tmp_path):
+    from benchmarks.config import BenchConfig
+    from benchmarks.report import markdown_table, scenario_table, summarise, write_csv
+
+    config = BenchConfig(scenarios=2, controllers=("mpc",), oracle=False, max_time=40.0)
+    summary = summarise(_two_scenarios(), config)
+    rows = {(e["scenario"], e["controller"]): e for e in summary["episodes"]}
+    for who in ("expert", "mpc"):
+        assert rows[(0, who)]["frechet_to_expert_m"] is None
+        assert rows[(0, who)]["dtw_to_expert_m"] is None
+        assert rows[(0, who)]["max_separation_m"] is None
+    assert rows[(1, "mpc")]["frechet_to_expert_m"] == pytest.approx(0.5)
+    assert rows[(1, "mpc")]["max_separation_m"] == pytest.approx(0.5)  # (2, 0.5) off the x axis
+    assert rows[(1, "expert")]["max_separation_m"] == pytest.approx(0.0)
+    # The median leaves scenario 0 out: 0.5, not the median of 3.0 and 0.5.
+    assert summary["controllers"]["mpc"]["frechet_to_expert_m_median"] == pytest.approx(0.5)
+    mpc_line = next(line for line in markdown_table(summary).splitlines() if "| mpc |" in line)
+    assert mpc_line.rstrip(" |").split(" | ")[-2:] == ["0.50", "0.10"]  # Frechet, DTW
+    first = next(
+        line for line in scenario_table(summary["episodes"]).splitlines() if "| 0 |" in line
+    )
+    assert first.rstrip(" |").split(" | ")[-2:] == ["-", "-"]
+    write_csv(tmp_path / "e.csv", summary)
+    import csv
+
+    csv_rows = list(csv.DictReader(open(tmp_path / "e.csv")))
+    assert csv_rows[1]["frechet_to_expert_m"] == "" and csv_rows[1]["max_separation_m"] == ""
+    assert float(csv_rows[3]["frechet_to_expert_m"]) == pytest.approx(0.5)
+    # Warned twice: --max-time 40 s is below the paper expert's median, and scenario 0.
+    assert len(summary["warnings"]) == 2
+    assert "62.1 s" in summary["warnings"][0] and "0 (timeout)" in summary["warnings"][1]
+
+
+def test_max_time_warning_only_below_the_family_median():
+    from benchmarks.report import EXPERT_MEDIAN_TIME_S, max_time_warning
+
+    assert max_time_warning("paper", None, 40.0) is not None
+    assert max_time_warning("paper", None, 150.0) is None
+    assert max_time_warning("varied", None, EXPERT_MEDIAN_TIME_S["varied"]) is None
+    assert max_time_warning("varied", None, 100.0) is not None
+    assert max_time_warning("paper", object(), 10.0) is None  # a user's harbour: unknown
+
+
+def test_terminal_table_is_compact():
+    from benchmarks.config import BenchConfig
+    from benchmarks.report import summarise, terminal_table
+
+    config = BenchConfig(scenarios=2, controllers=("mpc",), oracle=False)
+    lines = terminal_table(summarise(_two_scenarios(), config)).splitlines()
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert header == ["controller", "success", "time (s)", "ratio", "Frechet (m)", "step ms"]
+    mpc = [c.strip() for c in lines[3].strip("|").split("|")]
+    assert mpc == ["mpc", "100 %", "20.0", "-", "0.50", "2.00"]
+    assert len({len(line) for line in lines}) == 1  # aligned columns
