@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import tomllib
+import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +31,7 @@ import numpy as np
 
 from asv.errors import ConfigurationError
 from asv.sim import Disturbance, MeasurementNoise, PlantConfig
+from asv.untrusted import check_shape, parse_toml, read_text
 
 #: Stream of the current's direction: ``default_rng((scenario seed, CURRENT_STREAM))``. The
 #: direction depends on the scenario only, so the current conditions of one scenario differ in
@@ -43,6 +44,33 @@ CURRENT_STREAM = 2
 YAW_RATE_NOISE = 0.01
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")  # also a directory name of the suite's results
+#: Most characters of a condition's name (a directory name of the suite's results).
+MAX_NAME_CHARS = 64
+#: Most ``[[condition]]`` tables in a conditions file: each one reruns the whole benchmark (the
+#: robustness suite has 10).
+MAX_CONDITIONS = 64
+#: The closed range of each field (SI units; ``gust_std`` bounds each of its three entries).
+#: Beyond it a condition makes no physical sense for CyberShip II (1.255 m, top speed
+#: 0.58 m/s, thrust at most 2 N) or overflows the plant: a current 3.4 times the top speed,
+#: gusts ten times the largest thrust, a lag or gust period beyond any episode (a period of
+#: 1e308 s overflows the plant's step count), noise larger than the harbour's bays or half a
+#: turn. The plant's mass and damping stay within half and twice the model's: the plant's
+#: RK4 step diverges to nan at mass x0.2 with damping x5 (the damping's time constant falls
+#: under the step), and is stable at every corner of [0.5, 2] x [0.5, 2] with the largest
+#: current and gusts, from 3 m/s.
+BOUNDS: dict[str, tuple[float, float]] = {
+    "current_speed": (0.0, 2.0),  # m/s
+    "current_direction_deg": (-360.0, 360.0),  # deg
+    "gust_std": (0.0, 20.0),  # N, N, N m
+    "gust_period": (0.0, 3600.0),  # s, > 0
+    "thrust_time_constant": (0.0, 60.0),  # s
+    "mass_scale": (0.5, 2.0),
+    "damping_scale": (0.5, 2.0),
+    "position_noise": (0.0, 10.0),  # m
+    "heading_noise": (0.0, math.pi),  # rad
+    "velocity_noise": (0.0, 2.0),  # m/s
+    "yaw_rate_noise": (0.0, 2.0),  # rad/s
+}
 
 
 @dataclass(frozen=True)
@@ -73,10 +101,11 @@ class Condition:
     yaw_rate_noise: float = 0.0  # rad/s, std of the measured r
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not _NAME.fullmatch(self.name):
+        name = self.name
+        if not isinstance(name, str) or not _NAME.fullmatch(name) or len(name) > MAX_NAME_CHARS:
             raise ConfigurationError(
-                f"Condition.name must be letters, digits and _ . + - (not starting with a "
-                f"sign), got {self.name!r}"
+                f"Condition.name must be 1-{MAX_NAME_CHARS} letters, digits and _ . + - (not "
+                f"starting with a sign), got {reprlib.repr(name)}"
             )
         try:
             gust = tuple(_number(self, "gust_std", g) for g in self.gust_std)
@@ -85,7 +114,7 @@ class Condition:
         if len(gust) != 3:
             raise ConfigurationError(
                 f"condition {self.name!r}: gust_std must be 3 numbers (N, N, N m), got "
-                f"{self.gust_std!r}"
+                f"{reprlib.repr(self.gust_std)}"
             )
         object.__setattr__(self, "gust_std", gust)
         for f in dataclasses.fields(self):
@@ -118,6 +147,14 @@ class Condition:
             raise ConfigurationError(
                 f"condition {self.name!r}: gust_std must be >= 0, got {self.gust_std!r}"
             )
+        for name, (lo, hi) in BOUNDS.items():
+            values = gust if name == "gust_std" else (getattr(self, name),)
+            for value in values:
+                if value is not None and not lo <= value <= hi:
+                    raise ConfigurationError(
+                        f"condition {self.name!r}: {name} must be in [{lo:g}, {hi:g}] "
+                        f"(asv.conditions.BOUNDS), got {value!r}"
+                    )
 
     def current(self, seed: int) -> tuple[float, float]:
         """World-frame current [Vx, Vy] (m/s) of the scenario with ``seed``.
@@ -174,11 +211,16 @@ class Condition:
 
 def _number(condition: Condition, name: str, value: object) -> float:
     is_number = isinstance(value, int | float) and not isinstance(value, bool)
-    if not is_number or not math.isfinite(value):
+    try:
+        number = float(value) if is_number else math.nan
+    except OverflowError:  # an integer beyond a float's range
+        number = math.inf
+    if not math.isfinite(number):
         raise ConfigurationError(
-            f"condition {condition.name!r}: {name} must be a finite number, got {value!r}"
+            f"condition {condition.name!r}: {name} must be a finite number, got "
+            f"{reprlib.repr(value)}"
         )
-    return float(value)
+    return number
 
 
 def _short(value: object) -> str:
@@ -240,28 +282,48 @@ def load_conditions(path: str | Path) -> tuple[Condition, ...]:
         current_speed = 0.1
         current_direction_deg = 0.0
 
+    The file is untrusted input: read within the bounds of :mod:`asv.untrusted` (size,
+    nesting, string length), at most :data:`MAX_CONDITIONS` tables, every value within
+    :data:`BOUNDS`.
+
     Raises
     ------
     asv.errors.ConfigurationError
         One line naming the file: it cannot be read or is not TOML, it has keys other than
-        ``condition`` or no condition, a table has an unknown key or a bad value, or two
-        tables share a name.
+        ``condition`` or no condition or too many, a table has an unknown key or a bad value,
+        or two tables share a name.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigurationError(f"{path}: cannot read conditions ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigurationError(f"{path}: not a TOML file ({exc})") from exc
+    if not path.exists():
+        raise ConfigurationError(f"{path}: cannot read conditions (no such file)")
+    return conditions_from_data(parse_toml(read_text(path, "conditions file"), str(path)), path)
+
+
+def conditions_from_data(data: dict, path: str | Path) -> tuple[Condition, ...]:
+    """The conditions of the parsed TOML ``data`` of a conditions file (see
+    :func:`load_conditions`); ``path`` names the file in messages.
+
+    Raises
+    ------
+    asv.errors.ConfigurationError
+        One line starting with ``path``.
+    """
+    check_shape(data, str(path))
+    if not isinstance(data, dict):
+        raise ConfigurationError(f"{path}: a conditions file is a table of [[condition]] tables")
     extra = sorted(set(data) - {"condition"})
     if extra:
         raise ConfigurationError(
-            f"{path}: unknown top-level key(s) {extra}; conditions are [[condition]] tables"
+            f"{path}: unknown top-level key(s) {reprlib.repr(extra)}; conditions are "
+            "[[condition]] tables"
         )
     tables = data.get("condition")
     if not isinstance(tables, list) or not tables:
         raise ConfigurationError(f"{path}: no [[condition]] table")
+    if len(tables) > MAX_CONDITIONS:
+        raise ConfigurationError(
+            f"{path}: {len(tables)} [[condition]] tables, at most {MAX_CONDITIONS} (MAX_CONDITIONS)"
+        )
     known = {f.name for f in dataclasses.fields(Condition)}
     conditions: list[Condition] = []
     for number, table in enumerate(tables, start=1):
@@ -270,7 +332,9 @@ def load_conditions(path: str | Path) -> tuple[Condition, ...]:
             raise ConfigurationError(f"{where} is not a table")
         unknown = sorted(set(table) - known)
         if unknown:
-            raise ConfigurationError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+            raise ConfigurationError(
+                f"{where}: unknown key(s) {reprlib.repr(unknown)}; known: {sorted(known)}"
+            )
         if "name" not in table:
             raise ConfigurationError(f"{where} has no name")
         values = dict(table)

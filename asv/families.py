@@ -73,6 +73,12 @@ BLOCK_FROM_SPAWN = 2.5
 BLOCK_FROM_APPROACH = 2.2
 #: Share of varied spawns in the end basins beyond the rows of bays (the long paths).
 END_BASIN_SHARE = 0.6
+#: Most corners of the planner's free space in a user's harbour (:func:`draw_in`). The goal's
+#: shortest path builds a visibility graph on them, whose time and memory grow with their
+#: square: 576 corners (16 bays per side, no clutter) take 1.9 s and 51 MB on one core, 720
+#: take 2.7 s, 3,784 took 150 s (and would take about 2 GB). The paper's harbour has 150, the
+#: marina example 249, varied harbours up to 420 (60 seeds measured).
+MAX_FREE_CORNERS = 800
 
 
 @dataclass(frozen=True)
@@ -222,6 +228,23 @@ class _Prepared:
                 for a, b in zip(self.approaches, self.free_bays, strict=True)
             ]
         )
+        self.reachable = self._reachable_water()
+
+    def _reachable_water(self) -> shapely.Geometry:
+        """The parts of the free space that hold a usable pre-docking point.
+
+        A spawn outside them reaches no bay, so :meth:`scenario` skips the visibility graph
+        (the expensive step) for it: a spawn region cut off from the bays costs a point test
+        per draw, not a graph. The parts are those of the free space grown by 1e-6 m, coarser
+        than the 1e-9 m the visibility test allows, so a spawn refused here is one the graph
+        would find unreachable too.
+        """
+        grown = self.free.free.buffer(1e-6)
+        targets = [Point(a) for a, ok in zip(self.approaches, self.usable, strict=True) if ok]
+        parts = [p for p in getattr(grown, "geoms", [grown]) if any(p.covers(t) for t in targets)]
+        reachable = shapely.union_all(parts) if parts else Polygon()
+        shapely.prepare(reachable)
+        return reachable
 
     def spawn_clear(self, pose) -> bool:
         """Centre clear of the grown obstacles, footprint ``spawn_clearance`` from everything."""
@@ -234,6 +257,8 @@ class _Prepared:
 
     def scenario(self, seed: int, pose, nu0) -> Scenario | None:
         """The scenario with the goal nearest by shortest path; None when no bay is reachable."""
+        if not self.reachable.covers(Point(pose[:2])):
+            return None
         lengths = np.where(self.usable, self.free.lengths_from(pose[:2], self.approaches), np.inf)
         if not np.isfinite(lengths).any():
             return None
@@ -278,6 +303,11 @@ def draw_in(
             sorted(int(i) for i in rng.choice(config.n_bays, config.n_occupied, False))
         )
     harbour = _Prepared(spec, occupied, vessel)
+    if len(harbour.free.corners) > MAX_FREE_CORNERS:
+        raise ConfigurationError(
+            f"harbour {spec.name!r}: its free space has {len(harbour.free.corners)} corners, "
+            f"at most {MAX_FREE_CORNERS} (MAX_FREE_CORNERS); use fewer bays or less clutter"
+        )
     for _ in range(spawn_tries):
         pose, nu0 = _spawn(spec.spawn_region, rng, spec)
         if not harbour.spawn_clear(pose):

@@ -1,6 +1,7 @@
 """The harbour of the paper, its random scenarios and the geometry questions asked of them.
 
-Frame and layout (one place for the conventions; SI units throughout):
+Frame and layout (one place for the conventions; SI units throughout; the figure in
+docs/harbours.md, "The frame", draws them):
 
 * World frame: x east along the waterway, y north, heading psi from the x axis
   counter-clockwise, wrapped to (-pi, pi].
@@ -37,6 +38,22 @@ from asv.errors import ConfigurationError, ScenarioError
 from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 
 Pose = tuple[float, float, float]
+
+# Bounds of a layout, checked before any geometry is built: a harbour comes from a user's
+# file (asv.harbour_file), and a huge count or length would allocate without bound, overflow
+# to inf in shapely or run for hours.
+#: Most bays per side. The varied family draws up to 6; with 16 per side (32 bays) a user's
+#: harbour draws a scenario in about 1.5 s (the shortest path's visibility graph grows with
+#: the square of the number of corners, :data:`asv.families.MAX_FREE_CORNERS`).
+MAX_BAYS_PER_SIDE = 16
+#: m, the largest value of any length field of :class:`HarbourConfig` (a 100 m waterway or
+#: bay is far beyond a marina for a 1-2 m model vessel; the varied family stays under 12 m).
+MAX_LENGTH_M = 100.0
+#: m, the farthest any coordinate of a harbour (its basin, clutter, spawn region) may lie
+#: from the origin.
+MAX_EXTENT_M = 1000.0
+#: Most spawn draws ``make_scenario`` may try (each costs about 0.1 ms).
+MAX_SPAWN_TRIES = 100_000
 
 
 def hull_polygon(length: float, beam: float, pose: Pose = (0.0, 0.0, 0.0)) -> Polygon:
@@ -99,6 +116,7 @@ class HarbourConfig:
                 f"HarbourConfig.{name} must be {rule}, got {getattr(self, name)!r}"
             )
 
+        counts = {"n_bays_per_side": MAX_BAYS_PER_SIDE, "spawn_max_tries": MAX_SPAWN_TRIES}
         for name in ("n_bays_per_side", "n_occupied", "spawn_max_tries"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Integral):
@@ -107,12 +125,12 @@ class HarbourConfig:
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise fail(f.name, "a number")
-            if not math.isfinite(value):
-                raise fail(f.name, "finite")
-        if self.n_bays_per_side < 1:
-            raise fail("n_bays_per_side", ">= 1")
-        if self.spawn_max_tries < 1:
-            raise fail("spawn_max_tries", ">= 1")
+            # Integers first: math.isfinite of an int beyond a float's range overflows.
+            if f.name not in counts and f.name != "n_occupied" and not abs(value) <= MAX_LENGTH_M:
+                raise fail(f.name, f"finite and at most {MAX_LENGTH_M:g} m (MAX_LENGTH_M)")
+        for name, limit in counts.items():
+            if not 1 <= getattr(self, name) <= limit:
+                raise fail(name, f"in 1..{limit}")
         for name in (
             "bay_width",
             "bay_depth",
@@ -142,6 +160,11 @@ class HarbourConfig:
             raise fail(
                 "spawn_y_half_width",
                 f"in (0, {self.waterway_width / 2}) m to stay in the waterway",
+            )
+        if max(map(abs, self.bounds)) > MAX_EXTENT_M:
+            raise ConfigurationError(
+                f"HarbourConfig: the basin {[round(b, 3) for b in self.bounds]} m reaches beyond "
+                f"{MAX_EXTENT_M:g} m from the origin (MAX_EXTENT_M)"
             )
         if 2 * self.spawn_x_margin >= self.row_length:
             raise ConfigurationError(

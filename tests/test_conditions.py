@@ -105,6 +105,18 @@ def test_the_current_direction_is_drawn_per_scenario_and_fixed_when_given():
         ({"name": ""}, ("name", "''")),
         ({"name": "a/b"}, ("name", "'a/b'")),
         ({"name": "-x"}, ("name", "'-x'")),
+        # Finite but beyond what makes sense, or what the plant can step without overflow.
+        ({"current_speed": 1e308}, ("current_speed", "[0, 2]", "1e+308")),
+        ({"current_speed": 10**400}, ("current_speed", "finite number")),
+        ({"current_direction_deg": 1e300}, ("current_direction_deg", "[-360, 360]")),
+        ({"gust_std": (0.1, 1e308, 0.0)}, ("gust_std", "[0, 20]", "1e+308")),
+        ({"gust_period": 1e308}, ("gust_period", "[0, 3600]")),
+        ({"thrust_time_constant": 1e9}, ("thrust_time_constant", "[0, 60]")),
+        ({"mass_scale": 1e-300}, ("mass_scale", "[0.5, 2]")),
+        ({"damping_scale": 5.0}, ("damping_scale", "[0.5, 2]")),
+        ({"position_noise": 1e308}, ("position_noise", "[0, 10]")),
+        ({"heading_noise": 4.0}, ("heading_noise", "[0, 3.14159]")),
+        ({"name": "x" * 10_000}, ("name", "1-64 letters")),
     ],
 )
 def test_a_bad_field_is_refused_naming_field_and_value(changes, names):
@@ -113,6 +125,22 @@ def test_a_bad_field_is_refused_naming_field_and_value(changes, names):
         Condition(**values)
     for text in names:
         assert text in str(info.value)
+
+
+def test_the_bounds_are_inclusive():
+    edge = Condition(
+        "edge",
+        current_speed=2.0,
+        current_direction_deg=-360.0,
+        gust_std=(20.0, 0.0, 20.0),
+        gust_period=3600.0,
+        thrust_time_constant=60.0,
+        mass_scale=0.5,
+        damping_scale=2.0,
+        heading_noise=math.pi,
+    )
+    assert edge.plant_config(0).mass_scale == 0.5
+    assert Condition("n" * 64).name == "n" * 64
 
 
 def test_a_condition_is_frozen_and_keeps_numbers_as_floats():
@@ -164,7 +192,7 @@ def test_a_good_file_gives_its_conditions_combinations_included(tmp_path):
         ("title = 'x'\n", "unknown top-level key(s) ['title']"),
         ("", "no [[condition]] table"),
         ("condition = 3\n", "no [[condition]] table"),
-        ("[[condition]\nname = 'a'\n", "not a TOML file"),
+        ("[[condition]\nname = 'a'\n", "not valid TOML"),
     ],
 )
 def test_a_bad_file_is_one_line_naming_the_file(tmp_path, text, message):
@@ -174,6 +202,27 @@ def test_a_bad_file_is_one_line_naming_the_file(tmp_path, text, message):
         load_conditions(path)
     assert str(path) in str(info.value) and message in str(info.value)
     assert "\n" not in str(info.value)
+
+
+HOSTILE_FILES = [
+    # 1 MiB and more: refused before it is read.
+    ("big", "# " + "x" * (1 << 20) + "\n", "too large"),
+    # tomllib recurses once per level: 3,000 levels overflow its stack.
+    ("deep", "x = " + "[" * 3000 + "]" * 3000 + "\n", "nested deeper than 16"),
+    ("long", '[[condition]]\nname = "' + "a" * 10_000 + '"\n', "a string of 10000 characters"),
+    ("many", '[[condition]]\nname = "c"\n' * 65, "65 [[condition]] tables, at most 64"),
+    ("huge-int", '[[condition]]\nname = "a"\ncurrent_speed = ' + "9" * 400 + "\n", "finite"),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "message"), HOSTILE_FILES)
+def test_a_hostile_file_is_one_line_naming_the_file(tmp_path, name, text, message):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigurationError) as info:
+        load_conditions(path)
+    assert str(info.value).startswith(f"{path}: ") and message in str(info.value)
+    assert "\n" not in str(info.value) and len(str(info.value)) < 600
 
 
 def test_random_bytes_and_a_missing_file_are_one_line_naming_the_file(tmp_path):

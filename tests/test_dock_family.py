@@ -111,7 +111,9 @@ def test_a_users_harbour_draws_its_scenarios():
     ("options", "message"),
     [
         ({"family": "nope"}, "unknown harbour family"),
-        ({"family": "varied", "harbour_spec": "marina.toml"}, "HarbourSpec"),
+        # A string is a harbour file's path (loaded as a TOML harbour); anything else is no spec.
+        ({"family": "varied", "harbour_spec": "missing-marina.toml"}, "no such file"),
+        ({"family": "varied", "harbour_spec": 42}, "HarbourSpec"),
         ({"family": "varied", "harbour": HarbourConfig(n_bays_per_side=5)}, "draws its own"),
     ],
 )

@@ -345,6 +345,37 @@ def test_harbour_field_of_wrong_sign_or_type_is_refused_by_name(kwargs, field):
         HarbourConfig(**kwargs)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n_bays_per_side": 2**63 - 1}, r"n_bays_per_side must be in 1\.\.16"),
+        ({"n_bays_per_side": 10**6}, r"n_bays_per_side must be in 1\.\.16"),
+        ({"n_bays_per_side": 2**200}, r"n_bays_per_side must be in 1\.\.16"),
+        ({"waterway_width": 1e308}, r"waterway_width must be finite and at most 100 m"),
+        ({"bay_width": 100.5}, r"bay_width must be finite and at most 100 m"),
+        ({"end_margin": 2**80}, r"end_margin must be finite and at most 100 m"),
+        ({"spawn_max_tries": 10**9}, r"spawn_max_tries must be in 1\.\.100000"),
+        # Every field within its bound, but 16 bays of 70 m make a 1.1 km row.
+        ({"n_bays_per_side": 16, "bay_width": 70.0}, r"beyond 1000 m from the origin"),
+    ],
+)
+def test_harbour_config_beyond_its_bounds_is_refused_before_any_geometry(kwargs, message):
+    with pytest.raises(ConfigurationError, match=message) as info:
+        HarbourConfig(**kwargs)
+    assert "\n" not in str(info.value)
+
+
+def test_harbour_config_bounds_admit_the_largest_legal_layout():
+    """The bounds are inclusive: 16 bays per side and a 100 m waterway are legal, and the
+    largest varied layout (asv.families.VARIED) lies well inside them."""
+    big = HarbourConfig(n_bays_per_side=16, waterway_width=100.0, end_margin=100.0)
+    assert big.n_bays == 32 and max(map(abs, big.bounds)) < 1000.0
+    varied = HarbourConfig(
+        n_bays_per_side=6, bay_width=4.0, bay_depth=4.0, waterway_width=12.0, end_margin=12.0
+    )
+    assert max(map(abs, varied.bounds)) < 50.0
+
+
 def test_zero_end_margin_is_a_legal_closed_basin():
     """end_margin = 0 puts the end walls at the outer piers: legal, and still closed."""
     scenario = make_scenario(0, HarbourConfig(end_margin=0.0))
@@ -683,8 +714,26 @@ BAD_HARBOURS = [
     ),
     ('[[clutter]]\nkind = "buoy"\ncircle = [2, 0, -1]\n', r"clutter\[0\] circle radius"),
     ('[[clutter]]\nkind = "buoy"\ncircle = [2, 0]\nsize = 1\n', r"clutter\[0\]: unknown key"),
-    ("[harbour\nbay_width = 3\n", r"not TOML"),
+    ("[harbour\nbay_width = 3\n", r"not valid TOML"),
     ('name = "paper"\n', r"name 'paper' is a built-in"),
+    # Bounds, each checked before any geometry is built.
+    ("[harbour]\nwaterway_width = 1e308\n", r"waterway_width must be finite and at most 100 m"),
+    ("[harbour]\nn_bays_per_side = 9223372036854775807\n", r"n_bays_per_side must be in 1\.\.16"),
+    ("[harbour]\nbay_width = [1, 2]\n", r"HarbourConfig.bay_width must be a number, got \[1, 2\]"),
+    ("[spawn]\nx = [-1e308, 1.0]\n", r"\[spawn\] x must be two numbers .* within \+-1000 m"),
+    ("[spawn]\nspeed = [0.0, 1e308]\n", r"\[spawn\] speed .* within \+-1 m/s"),
+    ("[spawn]\nyaw_rate = 1e308\n", r"\[spawn\] yaw_rate must be a number in \[0, 1\] rad/s"),
+    ('[[clutter]]\nkind = "buoy"\ncircle = [1e308, 0, 1e308]\n', r"clutter\[0\] circle must be 3"),
+    ('[[clutter]]\nkind = "buoy"\ncircle = [2, 0, 1e-300]\n', r"clutter\[0\] .*MIN_CLUTTER_AREA"),
+    ('[[clutter]]\nkind = "mole"\nbox = [1, 0, 2, 0.00000001]\n', r"clutter\[0\] .*under 0.0001"),
+    ('[[clutter]]\nkind = "anchored"\nhull = [4, 0, 7.0, 2, 1]\n', r"psi must be within \+-2 pi"),
+    ('[[clutter]]\nkind = "anchored"\nhull = [4, 0, 1e300, 2, 1]\n', r"hull must be 5 numbers"),
+    ('name = "' + "n" * 65 + '"\n', r"name \('n+\.\.\.n+'\) must be 1-64 letters"),
+    ('name = "../up"\n', r"name \('\.\./up'\) must be 1-64 letters, digits and _ \. -"),
+    ('name = "my marina"\n', r"must be 1-64 letters"),
+    ("occupied = [" + "0, " * 40 + "]\n", r"occupied must be a list of fewer than 32 bay indices"),
+    ("occupied = [0]\n[harbour]\nn_occupied = 2\n", r"holds 1 bays but \[harbour\] n_occupied = 2"),
+    ("occupied = [0, 1, 2, 3]\n[harbour]\nn_bays_per_side = 2\n", r"occupied: .*leave no free bay"),
     # A wall across the whole waterway west of the spawn region cuts the vessel off.
     (
         "[harbour]\nend_margin = 5.0\n[spawn]\nx = [-4.0, -3.0]\n"
@@ -702,6 +751,96 @@ def test_bad_harbour_file_is_one_line_naming_file_and_key(tmp_path, text, messag
         load_harbour(path)
     assert str(info.value).startswith(f"--harbour {path}: ")
     assert "\n" not in str(info.value)
+
+
+def _ngon(kind: str, centre: tuple[float, float], radius: float, n: int) -> str:
+    """A ``[[clutter]]`` table of a regular ``n``-gon (TOML text)."""
+    angles = [2 * math.pi * k / n for k in range(n)]
+    points = ", ".join(
+        f"[{centre[0] + radius * math.cos(a):.6f}, {centre[1] + radius * math.sin(a):.6f}]"
+        for a in angles
+    )
+    return f'[[clutter]]\nkind = "{kind}"\npolygon = [{points}]\n'
+
+
+HOSTILE_HARBOURS = [
+    # 1 MiB and more: refused before it is read.
+    ("big", "# " + "x" * (1 << 20) + "\n", r"bytes is too large for a harbour file"),
+    # tomllib recurses once per level: 3,000 levels overflow its stack.
+    ("deep", "x = " + "[" * 3000 + "]" * 3000 + "\n", r"nested deeper than 16 levels"),
+    # The name goes into file names: 10,000 characters would be ENAMETOOLONG downstream.
+    ("long", 'name = "' + "a" * 10_000 + '"\n', r"a string of 10000 characters"),
+    ("items", '[[clutter]]\nkind = "buoy"\ncircle = [2, 0, 0.2]\n' * 33, r"33 items, at most 32"),
+    ("vertices", _ngon("pontoon", (4.0, 0.0), 1.0, 65), r"polygon must be a list of 3-64"),
+    (
+        "total-vertices",
+        "".join(_ngon("buoy", (-1.0 + 1.2 * k, 0.0), 0.3, 60) for k in range(9)),
+        r"540 vertices in all, at most 512",
+    ),
+    # Every bound kept, but 16 bays a side and 20 buoys make more corners than the shortest
+    # path's visibility graph can afford (it would take about 10 s and 1 GB).
+    (
+        "corners",
+        "[harbour]\nn_bays_per_side = 16\nwaterway_width = 20.0\nn_occupied = 0\n"
+        + "".join(
+            f'[[clutter]]\nkind = "buoy"\ncircle = [{2.5 * i + 1.0}, {3 * j - 4.5}, 0.2]\n'
+            for i in range(10)
+            for j in range(2)
+        ),
+        r"free space has \d+ corners, at most 800",
+    ),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "message"), HOSTILE_HARBOURS)
+def test_hostile_harbour_file_is_one_short_line(tmp_path, name, text, message):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigurationError, match=message) as info:
+        load_harbour(path)
+    assert str(info.value).startswith(f"--harbour {path}: ")
+    assert "\n" not in str(info.value) and len(str(info.value)) < 600
+
+
+def test_a_file_stem_that_is_no_name_asks_for_one(tmp_path):
+    path = tmp_path / "my marina.toml"
+    path.write_text("[harbour]\nn_bays_per_side = 3\n")
+    with pytest.raises(ConfigurationError, match=r"the file's stem 'my marina'.*set name ="):
+        load_harbour(path)
+    path.write_text('name = "my-marina_2.0"\n[harbour]\nn_bays_per_side = 3\n')
+    assert load_harbour(path).name == "my-marina_2.0"
+
+
+def test_occupied_sets_the_number_of_occupied_bays(tmp_path):
+    """``occupied = [0]`` in a 4-bay harbour: one moored vessel, whatever the paper's default
+    n_occupied (4, which would leave no free bay) says; an equal n_occupied is accepted."""
+    path = tmp_path / "small.toml"
+    for extra in ("", "n_occupied = 1\n"):
+        path.write_text(f"occupied = [0]\n[harbour]\nn_bays_per_side = 2\n{extra}")
+        spec = load_harbour(path)
+        assert spec.occupied == (0,) and spec.config.n_occupied == 1
+        for seed in range(3):
+            sc = draw_harbour(spec, seed).scenario
+            assert sc.occupied == (0,) and sc.goal_bay in (1, 2, 3)
+            assert [o.kind for o in sc.obstacles].count("moored") == 1
+    marina = load_harbour(EXAMPLE)
+    assert marina.occupied == (1, 3) and marina.config.n_occupied == 2
+
+
+def test_a_spawn_region_cut_off_from_the_bays_is_refused_quickly(tmp_path):
+    """The marina with its entrance closed: every spawn west of the moles is clear but reaches
+    no bay. Each is refused by a point test, not a visibility graph (19 s before, 0.5 s now)."""
+    import time
+
+    closed = EXAMPLE.read_text().replace(
+        "box = [-4.5, 1.3, -4.0, 4.5]", "box = [-4.5, -1.3, -4.0, 4.5]"
+    )
+    path = tmp_path / "closed.toml"
+    path.write_text(closed)
+    start = time.perf_counter()
+    with pytest.raises(ConfigurationError, match=r"free bay reachable.*'unreachable': 147"):
+        load_harbour(path)
+    assert time.perf_counter() - start < 5.0
 
 
 def test_missing_harbour_file_is_an_error(tmp_path):
