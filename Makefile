@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 # One pytest worker per core (pytest-xdist), a test file per worker at a time so that a
 # module's fixtures are built once: on the 2-core CI machine this halves the wall time.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto --dist loadfile
+	$(BIN)/python -m pytest -q -rs -n auto --dist loadfile
 
 # The main job on its built-in default: the closed-loop docking benchmark (expert, oracle,
 # mpc-learned with the shipped model, mpc-handcrafted) on the first 10 test-split scenarios of

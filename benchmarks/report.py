@@ -754,7 +754,8 @@ def write_outputs(
     figures: bool = True,
     gif: bool = True,
 ) -> list[Path]:
-    """Write summary.json, episodes.csv, report.md and (optionally) the figures into ``out``."""
+    """Write summary.json, episodes.csv, report.md, report.html (the replay page,
+    :mod:`benchmarks.html_report`) and (optionally) the figures into ``out``."""
     from asv.cli import write_json
 
     out.mkdir(parents=True, exist_ok=True)
@@ -780,11 +781,15 @@ def write_outputs(
         "episodes_csv": str(out / "episodes.csv"),
         "summary_json": str(out / "summary.json"),
         "report_md": str(out / "report.md"),
+        "report_html": str(out / "report.html"),
         "figures": [str(p) for p in written],
     }
     write_csv(out / "episodes.csv", summary)
     # Figures first in the report: the summary table, then the overview figures, then scenarios.
     order = sorted(written, key=lambda p: (p.name.startswith("trajectories_"), p.name))
     write_report(out / "report.md", summary, [str(p) for p in order])
+    from benchmarks.html_report import write_html  # noqa: PLC0415 - it imports this module
+
+    write_html(out / "report.html", summary, records, config)
     write_json(str(out / "summary.json"), summary)
     return written
