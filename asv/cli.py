@@ -59,13 +59,17 @@ __all__ = [
 ]
 
 # Modules that add subcommands: each has ``register(subparsers)``, which only declares its
-# arguments (heavy imports such as torch happen when a command runs, not when parsing).
+# arguments (heavy imports such as torch happen when a command runs, not when parsing). They
+# are announced as entry points of this group (pyproject.toml's [project.entry-points.
+# "asv_docking.commands"], registered by entry name), so floor 1 names no module above it;
+# reinstall (pip install -e ., or make) after adding one.
+COMMAND_ENTRY_POINTS = "asv_docking.commands"
+# Further command modules of floor 1, registered after the entry points' ones (a module named
+# in both registers once). A module of a floor above belongs in pyproject.toml instead:
+# tests/test_import_floors.py refuses its name here.
 COMMAND_MODULES: tuple[str, ...] = (
-    "irl.cli",
-    "benchmarks.cli",
-    "mpc.cli",
-    "mpc.variants_cli",
-    "benchmarks.compare",
+    "asv.logs.cli",
+    "asv.export_cli",
 )
 
 
@@ -425,9 +429,30 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--json", help="write a summary here")
     add_family_options(plot, ("paper", "varied"))
     plot.set_defaults(func=_plot)
-    for name in COMMAND_MODULES:
+    for name in command_modules():
         importlib.import_module(name).register(sub)
     return parser
+
+
+def command_modules() -> list[str]:
+    """The modules that add subcommands: the entry points' (by entry name), then
+    :data:`COMMAND_MODULES`, each once.
+
+    Raises
+    ------
+    ConfigurationError
+        No entry point at all: the package's metadata is missing or older than its
+        pyproject.toml (reinstall it).
+    """
+    from importlib import metadata  # noqa: PLC0415
+
+    points = sorted(metadata.entry_points(group=COMMAND_ENTRY_POINTS), key=lambda p: p.name)
+    if not points:
+        raise ConfigurationError(
+            f"no subcommands are announced (entry points {COMMAND_ENTRY_POINTS!r}); "
+            "reinstall the package: pip install -e . (or make)"
+        )
+    return list(dict.fromkeys([*(p.module for p in points), *COMMAND_MODULES]))
 
 
 # ----------------------------------------------------------------------------- Ctrl-C

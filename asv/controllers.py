@@ -1,20 +1,50 @@
 """Controllers by name: one registry that the CLI, the dataset and the benchmark share.
 
-A provider module registers factories with :func:`register`; :func:`build` imports the known
+A provider module registers factories with :func:`register`; :func:`build` imports the
 providers on first use, so ``build("mpc-learned")`` works without the caller importing
-:mod:`mpc`. A factory takes keyword options (for example ``model=`` a reward model path) and
-returns an object with the simulator's controller protocol (see :mod:`asv.sim`).
+:mod:`mpc`. The providers are announced as entry points of the group :data:`ENTRY_POINTS`
+(pyproject.toml's ``[project.entry-points."asv_docking.controllers"]``; Gymnasium finds its
+plugins the same way), so this floor names no module of a floor above it; a package of your
+own adds its controllers by declaring an entry point there. The entry points are package
+metadata: after editing them, reinstall (``pip install -e .``; ``make`` does it when
+pyproject.toml changes). A factory takes keyword options (for example ``model=`` a reward
+model path) and returns an object with the simulator's controller protocol (see
+:mod:`asv.sim`).
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from importlib import metadata
 
 from asv.errors import ConfigurationError
 
-# Modules that register controllers when imported.
-PROVIDERS: tuple[str, ...] = ("asv.expert", "mpc.controller", "benchmarks.oracle")
+#: Entry-point group of the modules that register controllers when imported.
+ENTRY_POINTS = "asv_docking.controllers"
+#: Further provider modules, imported after the entry points' ones (for code that cannot
+#: declare an entry point, such as a test); none in the package.
+PROVIDERS: tuple[str, ...] = ()
+
+
+def provider_modules() -> list[str]:
+    """The modules that register controllers: the entry points' (by entry name), then
+    :data:`PROVIDERS`, each once.
+
+    Raises
+    ------
+    ConfigurationError
+        No entry point at all: the package's metadata is missing or older than its
+        pyproject.toml (reinstall it).
+    """
+    points = sorted(metadata.entry_points(group=ENTRY_POINTS), key=lambda p: p.name)
+    if not points:
+        raise ConfigurationError(
+            f"no controllers are announced (entry points {ENTRY_POINTS!r}); reinstall the "
+            "package: pip install -e . (or make)"
+        )
+    return list(dict.fromkeys([*(p.module for p in points), *PROVIDERS]))
+
 
 _REGISTRY: dict[str, Callable[..., object]] = {}
 _loaded = False
@@ -35,7 +65,7 @@ def register(name: str) -> Callable[[Callable[..., object]], Callable[..., objec
 def _load_providers() -> None:
     global _loaded
     if not _loaded:
-        for module in PROVIDERS:
+        for module in provider_modules():
             try:
                 importlib.import_module(module)
             except ModuleNotFoundError as exc:

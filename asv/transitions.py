@@ -8,7 +8,6 @@ into episodes with ``episode_ids`` (``rewards``, ``terminations``, ``truncations
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -17,6 +16,7 @@ import numpy as np
 
 from asv.envs.docking import RewardWeights, flat_observation, shaped_reward
 from asv.errors import ConfigurationError, DatasetError
+from asv.history import HistoryWindow
 from asv.vessel import CYBERSHIP_II, VesselParams
 
 TERMINAL_OUTCOMES = ("docked", "collision", "invalid_state")
@@ -172,9 +172,9 @@ def _maps(scenario, states: np.ndarray, dt: float) -> np.ndarray:
     from irl.features import GridSpec, feature_maps
 
     grid = GridSpec()
-    history: deque = deque(maxlen=int(round(grid.history_s / dt)) + 1)
+    history = HistoryWindow(grid.history_s, dt)
     out = []
     for s in states:
-        history.append(s[:2].copy())
-        out.append(feature_maps(scenario, s, np.array(history), grid))
+        history.push(s)
+        out.append(feature_maps(scenario, s, history.positions(), grid))
     return np.array(out)

@@ -30,7 +30,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import importlib
-import math
 import sys
 import time
 import traceback
@@ -208,13 +207,12 @@ def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> Ep
         dtw = metrics.dtw_distance(trace[:, 1:3], job.expert_trace[:, 1:3])
     else:
         frechet = dtw = None
-    pos_err, heading_err = scenario.target_errors(episode.eta[-1])
-    step_ms = np.asarray(episode.step_seconds, dtype=float) * 1e3
-    solve = episode.diagnostics.get("solve_ms")
-    solve_ms = np.asarray(solve, dtype=float) if solve is not None else None
-    step_stats = metrics.percentiles(step_ms)
-    solve_stats = metrics.percentiles(step_ms if solve_ms is None else solve_ms)
-    docked = outcome == "docked"
+    # The measures dock reports too, by the same definitions (asv.metrics, floor 1).
+    m = metrics.episode_metrics(scenario, episode, config.dt)
+    shared = ("n_steps", "duration_s", "time_to_dock_s", "path_length_m", "energy")
+    shared += ("final_pos_err_m", "final_heading_err_deg", "min_clearance_m", "solver_failures")
+    shared += ("longest_stall_s", "step_ms", "solve_ms")
+    shared += tuple(f"{k}_ms_{s}" for k in ("step", "solve") for s in ("median", "p95", "max"))
     return EpisodeRecord(
         scenario=job.scenario,
         controller=job.controller,
@@ -223,34 +221,17 @@ def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> Ep
         outcome=outcome,
         status=STATUS_OF_OUTCOME[outcome],
         message=message,
-        n_steps=len(episode.tau),
-        duration_s=episode.duration,
-        time_to_dock_s=episode.duration if docked else None,
-        path_length_m=metrics.path_length(episode.eta[:, :2]),
-        energy=metrics.control_energy(episode.tau, config.dt),
-        final_pos_err_m=pos_err,
-        final_heading_err_deg=math.degrees(heading_err),
-        min_clearance_m=metrics.min_clearance(scenario, episode.eta),
-        solver_failures=metrics.count_solver_failures(episode.diagnostics),
+        **{key: m[key] for key in shared},
         frechet_to_expert_m=frechet,
         dtw_to_expert_m=dtw,
-        longest_stall_s=metrics.longest_stall(episode.t, episode.eta, episode.nu, scenario.target),
         ocp_time_s=ocp.get("ocp_time_s"),
         ocp_iterations=ocp.get("ocp_iterations"),
         ocp_status=ocp.get("ocp_status"),
         reset_s=episode.reset_seconds,
         ocp_solve_s=ocp.get("ocp_solve_s"),
-        step_ms_median=step_stats[0],
-        step_ms_p95=step_stats[1],
-        step_ms_max=step_stats[2],
-        solve_ms_median=solve_stats[0],
-        solve_ms_p95=solve_stats[1],
-        solve_ms_max=solve_stats[2],
         wall_s=wall_s,
         trace=trace,
         path=None if episode.path is None else np.asarray(episode.path, dtype=float),
-        step_ms=step_ms,
-        solve_ms=solve_ms,
         samples=episode_samples(scenario, episode, config.sample_dt),
     )
 

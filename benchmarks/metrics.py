@@ -1,281 +1,56 @@
-"""Per-episode metrics of the docking benchmark: pure functions of arrays (SI units).
+"""Per-episode metrics of the docking benchmark: now :mod:`asv.metrics` (floor 1), re-exported.
 
-Trajectory similarity (discrete Frechet distance, dynamic time warping) comes from the
-maintained ``similaritymeasures`` library; everything else is a few lines of numpy.
+They moved down so that ``asvdock dock`` (:mod:`mpc.cli`) measures an episode with the same
+definitions as the benchmark without importing :mod:`benchmarks` (issue 19, point 3). Import
+them from :mod:`asv.metrics` in new code.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from asv.metrics import (
+    COURSE_MIN_SPEED,
+    SOLVER_FAILURE_KEYS,
+    STALL_DISTANCE,
+    STALL_MIN_S,
+    STALL_SPEED,
+    STALL_YAW_RATE,
+    Separation,
+    control_energy,
+    count_solver_failures,
+    dtw_distance,
+    episode_metrics,
+    frechet_distance,
+    ground_velocity,
+    heading_to_course,
+    longest_stall,
+    max_separation,
+    median_or_none,
+    min_clearance,
+    path_length,
+    percentiles,
+    subsample,
+)
 
-import numpy as np
-import similaritymeasures
-
-from asv.harbour import Scenario
-
-#: Per-step diagnostics keys that report a solver failure, and the test that flags a failed step.
-#: Controllers report one of them from ``step_diagnostics()`` (asv.sim records every key).
-SOLVER_FAILURE_KEYS: dict[str, object] = {
-    "solver_success": lambda v: v == 0,  # 1 when the solver converged, 0 when it did not
-    "success": lambda v: v == 0,
-    "solver_failed": lambda v: v != 0,  # 1 when the solver failed
-    "failed": lambda v: v != 0,
-    "fallback": lambda v: v != 0,  # non-zero when a fallback force replaced a failed solve
-}
-
-
-def path_length(xy: np.ndarray) -> float:
-    """Length (m) of the polyline through the points ``xy`` (N, 2); 0 for fewer than two."""
-    xy = np.asarray(xy, dtype=float)
-    if len(xy) < 2:
-        return 0.0
-    return float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
-
-
-def control_energy(tau: np.ndarray, dt: float) -> float:
-    """Integral of |tau|^2 dt for a force held constant over each step.
-
-    Parameters
-    ----------
-    tau : (N, 3) array
-        Applied generalised force per step, [X N, Y N, N N m].
-    dt : float
-        Step length, s.
-
-    Returns
-    -------
-    float
-        sum_k |tau_k|^2 dt, in N^2 s (the moment counted as if in N: the components are summed
-        as they are, which is what an effort cost on tau does).
-    """
-    tau = np.asarray(tau, dtype=float).reshape(-1, 3)
-    return float(np.sum(tau * tau) * dt)
-
-
-def subsample(t: np.ndarray, values: np.ndarray, every: float) -> tuple[np.ndarray, np.ndarray]:
-    """Every sample at least ``every`` seconds after the previous kept one, plus the last.
-
-    Parameters
-    ----------
-    t : (N,) array
-        Sample times, s, increasing and evenly spaced.
-    values : (N, ...) array
-    every : float
-        Spacing, s (>= the sample spacing).
-
-    Returns
-    -------
-    t_sub : (M,) array, values_sub : (M, ...) array
-    """
-    t = np.asarray(t, dtype=float)
-    values = np.asarray(values)
-    if len(t) < 2:
-        return t.copy(), values.copy()
-    stride = max(1, int(round(every / (t[1] - t[0]))))
-    idx = np.arange(0, len(t), stride)
-    if idx[-1] != len(t) - 1:
-        idx = np.append(idx, len(t) - 1)
-    return t[idx], values[idx]
-
-
-def frechet_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Discrete Frechet distance (m) between two curves (N, 2) and (M, 2) (similaritymeasures)."""
-    return float(similaritymeasures.frechet_dist(np.asarray(a, float), np.asarray(b, float)))
-
-
-def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean distance (m) between matched samples on the optimal dynamic-time-warping path.
-
-    ``similaritymeasures.dtw`` returns the summed distance along the warping path; dividing by
-    the path's number of matched pairs makes curves of different lengths comparable.
-    """
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    total, cumulative = similaritymeasures.dtw(a, b)
-    path = similaritymeasures.dtw_path(cumulative)
-    return float(total) / len(path)
-
-
-#: A stall: ground speed |(u, v)| below STALL_SPEED (m/s) and |r| below STALL_YAW_RATE (rad/s)
-#: for at least STALL_MIN_S (s), farther than STALL_DISTANCE (m) from the docking target. The
-#: yaw-rate and duration bounds keep manoeuvres out: a turn on the spot, and the passage through
-#: zero speed when the vessel reverses (about 0.5 s at its accelerations), are not sitting still.
-STALL_SPEED = 0.02
-STALL_YAW_RATE = 0.02
-STALL_DISTANCE = 0.3
-STALL_MIN_S = 1.0
-
-
-def longest_stall(
-    t: np.ndarray,
-    eta: np.ndarray,
-    nu: np.ndarray,
-    target: tuple[float, float] | np.ndarray,
-    speed: float = STALL_SPEED,
-    distance: float = STALL_DISTANCE,
-    yaw_rate: float = STALL_YAW_RATE,
-    min_duration: float = STALL_MIN_S,
-) -> float:
-    """Longest time (s) the vessel sat still away from the target.
-
-    A stall is a run of consecutive samples with ``|(u, v)| < speed``, ``|r| < yaw_rate`` and a
-    hull centre more than ``distance`` from ``target``, lasting (from its first sample to its
-    last) at least ``min_duration``. The run from the start at rest is the vessel getting under
-    way, not a stall, unless it never moves faster than ``speed`` in the whole episode.
-
-    Parameters
-    ----------
-    t : (N,) array
-        Sample times, s.
-    eta, nu : (N, 3) arrays
-        Poses [x m, y m, psi rad] and body velocities [u m/s, v m/s, r rad/s].
-    target : (2,) or (3,) sequence
-        Docking target; its x, y (m) are used.
-
-    Returns
-    -------
-    float
-        Duration of the longest stall, s; 0.0 when there is none.
-    """
-    t = np.asarray(t, dtype=float)
-    eta, nu = np.asarray(eta, dtype=float), np.asarray(nu, dtype=float)
-    ground_speed = np.hypot(nu[:, 0], nu[:, 1])
-    far = np.hypot(eta[:, 0] - target[0], eta[:, 1] - target[1]) > distance
-    stalled = (ground_speed < speed) & (np.abs(nu[:, 2]) < yaw_rate) & far
-    moving = ground_speed >= speed
-    if moving.any():
-        stalled[: int(np.argmax(moving))] = False
-    longest, start = 0.0, None
-    for k, still in enumerate(stalled):
-        if still and start is None:
-            start = k
-        if start is not None and (not still or k == len(stalled) - 1):
-            end = k if still else k - 1
-            duration = float(t[end] - t[start])
-            if duration >= min_duration - 1e-9:
-                longest = max(longest, duration)
-            start = None
-    return longest
-
-
-def min_clearance(scenario: Scenario, eta: np.ndarray) -> float:
-    """Least footprint-to-obstacle distance (m) over the poses ``eta`` (N, 3); 0 when touching."""
-    return float(min(scenario.clearance(pose) for pose in np.asarray(eta)))
-
-
-def percentiles(values: np.ndarray) -> tuple[float | None, float | None, float | None]:
-    """(median, 95th percentile, max) of ``values``; Nones when empty or all NaN."""
-    values = np.asarray(values, dtype=float)
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return None, None, None
-    return (
-        float(np.median(values)),
-        float(np.percentile(values, 95)),
-        float(np.max(values)),
-    )
-
-
-def count_solver_failures(diagnostics: dict[str, np.ndarray]) -> int:
-    """Steps whose diagnostics flag a solver failure (see :data:`SOLVER_FAILURE_KEYS`).
-
-    The first key of :data:`SOLVER_FAILURE_KEYS` that the controller reports is used; a
-    controller that reports none of them (the PD expert) has no solver and no failures.
-    """
-    for key, failed in SOLVER_FAILURE_KEYS.items():
-        if key in diagnostics:
-            values = np.asarray(diagnostics[key], dtype=float)
-            return int(np.sum([bool(failed(v)) for v in values if math.isfinite(v)]))
-    return 0
-
-
-def median_or_none(values) -> float | None:
-    """Median of the finite values, or None when there are none."""
-    finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
-    return float(np.median(finite)) if finite else None
-
-
-# ------------------------------------------------------------------ trajectory comparison
-@dataclass(frozen=True)
-class Separation:
-    """Where a trajectory is farthest from a reference trajectory (SI units)."""
-
-    distance_m: float  # m, from the trajectory's sample to the nearest point of the reference
-    index: int  # the trajectory's sample where that happens
-    point: tuple[float, float]  # (x, y) m, that sample
-    nearest: tuple[float, float]  # (x, y) m, the nearest point on the reference polyline
-
-
-def max_separation(xy: np.ndarray, reference_xy: np.ndarray) -> Separation | None:
-    """The sample of ``xy`` farthest from the polyline through ``reference_xy``.
-
-    This is the one-sided (directed) Hausdorff distance from the samples to the reference
-    *polyline* (not to its samples), and where it is attained: the place along the trajectory
-    where it strays farthest from the reference's route, whatever the two speeds. It is a
-    closed-loop measure between executed trajectories, not the IRL evaluation's Hausdorff
-    distance between a policy's rollouts and a demonstration (docs/irl.md).
-
-    Parameters
-    ----------
-    xy : (N, 2) array
-        Trajectory positions, m.
-    reference_xy : (M, 2) array
-        Reference positions, m (one point is a point reference).
-
-    Returns
-    -------
-    Separation or None
-        None when either array is empty.
-    """
-    import shapely
-    from shapely.geometry import LineString, Point
-
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    ref = np.asarray(reference_xy, dtype=float).reshape(-1, 2)
-    if not len(xy) or not len(ref):
-        return None
-    line = LineString(ref) if len(ref) > 1 and path_length(ref) > 0 else Point(ref[0])
-    distances = shapely.distance(line, shapely.points(xy))
-    k = int(np.argmax(distances))
-    if isinstance(line, Point):
-        nearest = (float(ref[0, 0]), float(ref[0, 1]))
-    else:
-        on = line.interpolate(line.project(Point(xy[k])))
-        nearest = (float(on.x), float(on.y))
-    return Separation(float(distances[k]), k, (float(xy[k, 0]), float(xy[k, 1])), nearest)
-
-
-#: m/s: below this ground speed the direction of travel is undefined (heading_to_course NaN).
-COURSE_MIN_SPEED = 0.02
-
-
-def ground_velocity(t: np.ndarray, eta: np.ndarray) -> np.ndarray:
-    """World-frame velocity over ground (N, 2), m/s, from the poses' positions.
-
-    Central differences of ``eta[:, :2]`` over ``t`` (one-sided at the ends): over ground, so
-    a current is included, unlike the body velocity ``nu`` (through the water's frame of the
-    model only when there is no current).
-    """
-    t = np.asarray(t, dtype=float)
-    xy = np.asarray(eta, dtype=float)[:, :2]
-    if len(t) < 2:
-        return np.zeros((len(t), 2))
-    return np.gradient(xy, t, axis=0)
-
-
-def heading_to_course(
-    t: np.ndarray, eta: np.ndarray, min_speed: float = COURSE_MIN_SPEED
-) -> np.ndarray:
-    """Heading against the direction of travel, rad in (-pi, pi], per sample (N,).
-
-    ``wrap(course - psi)`` with the course the direction of the ground velocity
-    (:func:`ground_velocity`): 0 going bow first, +-pi/2 crabbing sideways, pi astern. NaN
-    where the ground speed is below ``min_speed`` m/s (no direction of travel).
-    """
-    from asv.vessel import wrap_angle
-
-    velocity = ground_velocity(t, eta)
-    course = np.arctan2(velocity[:, 1], velocity[:, 0])
-    offset = np.asarray(wrap_angle(course - np.asarray(eta, dtype=float)[:, 2]), dtype=float)
-    offset[np.hypot(velocity[:, 0], velocity[:, 1]) < min_speed] = np.nan
-    return offset
+__all__ = [
+    "COURSE_MIN_SPEED",
+    "SOLVER_FAILURE_KEYS",
+    "STALL_DISTANCE",
+    "STALL_MIN_S",
+    "STALL_SPEED",
+    "STALL_YAW_RATE",
+    "Separation",
+    "control_energy",
+    "count_solver_failures",
+    "dtw_distance",
+    "episode_metrics",
+    "frechet_distance",
+    "ground_velocity",
+    "heading_to_course",
+    "longest_stall",
+    "max_separation",
+    "median_or_none",
+    "min_clearance",
+    "path_length",
+    "percentiles",
+    "subsample",
+]

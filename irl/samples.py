@@ -17,6 +17,7 @@ import numpy as np
 
 from asv.dataset import Demonstration
 from asv.errors import ConfigurationError
+from asv.history import HistoryWindow
 from irl.features import GridSpec, chain_cells, feature_maps
 
 
@@ -66,8 +67,7 @@ class SampleSet:
 
 def history_window(eta: np.ndarray, k: int, dt: float, grid: GridSpec) -> np.ndarray:
     """Positions (K, 2) from ``grid.history_s`` seconds before step k up to step k."""
-    n_back = int(round(grid.history_s / dt)) if dt > 0 else 0
-    return eta[max(0, k - n_back) : k + 1, :2]
+    return HistoryWindow(grid.history_s, dt).of(eta, k)
 
 
 def future_chain(eta: np.ndarray, k: int, grid: GridSpec, config: SampleConfig) -> np.ndarray:

@@ -29,9 +29,10 @@ alone; the ``act`` time for a controller that reports none), ``parts_ms_median``
 before the plant saturates it: false when the controller asked for more than the thrusters
 give), ``slack_max_m``, ``controller``, ``seed`` (the scenario seed), ``family`` (the
 scenario's family, or the user's harbour's name), ``max_time_s``, ``goal_bay``, ``figure``,
-``message``.
-Energy, clearance, failures and timings are :mod:`benchmarks.metrics`' definitions, the same
-as in ``asvdock bench``'s rows; the disturbance is seeded by the scenario as there, so
+``mcap`` (with ``--mcap FILE``: the episode for Foxglove, :mod:`asv.logs.mcap_out`),
+``message``, and as in bench ``path_length_m`` and ``longest_stall_s`` (s sitting still away
+from the target). Every measure both commands report is :func:`asv.metrics.episode_metrics`',
+the same as in ``asvdock bench``'s rows; the disturbance is seeded by the scenario as there, so
 ``dock --index I`` (with the same ``--family``/``--harbour``) repeats the benchmark's episode
 on scenario ``I``.
 """
@@ -67,6 +68,9 @@ def register(subparsers: Any) -> None:
     dock.add_argument("--model", help="reward model checkpoint (default: the shipped one)")
     dock.add_argument("--out", help="directory for the figure")
     dock.add_argument("--json", help="write the summary here")
+    dock.add_argument(
+        "--mcap", metavar="FILE", help="write the episode as MCAP for Foxglove (docs/logs.md)"
+    )
     add_family_options(dock, ("paper", "varied"))
     dock.add_argument(
         "--max-time",
@@ -158,6 +162,10 @@ def run_dock(args: argparse.Namespace) -> int:
     if args.out:
         check_output_dir(args.out, "--out")
     check_json_option(args.json)
+    if args.mcap:
+        from asv.cli import check_output_file  # noqa: PLC0415
+
+        check_output_file(args.mcap, "--mcap")
     if args.index is not None:
         if args.index < 0:
             raise ConfigurationError(f"--index must be >= 0, got {args.index}")
@@ -177,7 +185,8 @@ def run_dock(args: argparse.Namespace) -> int:
     # Seeded by the scenario, as in the benchmark: every controller meets the same gusts.
     disturbance = Disturbance.named(args.disturbance, seed=scenario.seed)
     plant = PlantConfig(max_time=max_time, disturbance=disturbance)
-    controller = _build(args.controller, args.model, bool(args.out), args.overrides)
+    record = bool(args.out or args.mcap)  # the reward maps of the figure and the MCAP file
+    controller = _build(args.controller, args.model, record, args.overrides)
     limit_torch_threads(args.threads)  # as bench: one thread unless asked (the step time)
     episode = _run_with_progress(scenario, controller, plant, not args.no_progress)
     label = getattr(controller, "name", args.controller)
@@ -197,6 +206,12 @@ def run_dock(args: argparse.Namespace) -> int:
         fig = Path(args.out) / f"dock_{_safe(Path(str(label)).stem)}{where}_{seed}.png"
         plot_dock_episode(scenario, episode, controller, fig, _title(summary), str(label))
         summary["figure"] = str(fig)
+    if args.mcap:  # the harbour, the pose, the commanded force and the kept reward maps
+        from asv.logs.mcap_out import track_from_episode, write_episode_mcap  # noqa: PLC0415
+
+        snaps = getattr(controller, "map_snapshots", None) or []
+        write_episode_mcap(args.mcap, scenario, [track_from_episode(str(label), episode, snaps)])
+        summary["mcap"] = str(args.mcap)
     print(_title(summary))
     write_json(args.json, summary)
     return 0
@@ -224,16 +239,13 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
     """
     import numpy as np  # noqa: PLC0415
 
+    from asv.metrics import episode_metrics  # noqa: PLC0415
     from asv.vessel import CYBERSHIP_II  # noqa: PLC0415
-    from benchmarks import metrics  # noqa: PLC0415
 
-    eta, nu, tau = episode.eta, episode.nu, episode.tau
-    pos_err, head_err = scenario.target_errors(eta[-1])
     diag = episode.diagnostics
-    step_ms = 1e3 * np.asarray(episode.step_seconds, dtype=float)
-    solve_ms = np.asarray(diag["solve_ms"], dtype=float) if "solve_ms" in diag else step_ms
-    step_stats = metrics.percentiles(step_ms)
-    solve_stats = metrics.percentiles(solve_ms)
+    # What bench's rows report too, by the same definitions (asv.metrics, floor 1).
+    m = episode_metrics(scenario, episode, plant.dt)
+    timings = tuple(f"{k}_ms_{s}" for k in ("step", "solve") for s in ("median", "p95", "max"))
 
     def count(key: str, value: float) -> int:
         return int(np.sum(diag[key] == value)) if key in diag else 0
@@ -248,27 +260,19 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
     tau_cmd = np.asarray(episode.tau_cmd, dtype=float).reshape(-1, 3)
     max_abs = np.abs(tau_cmd).max(axis=0) if len(tau_cmd) else np.zeros(3)
     return {
-        "outcome": episode.outcome,
-        "docked": episode.outcome == "docked",
-        "time_to_dock_s": float(episode.duration) if episode.outcome == "docked" else None,
-        "duration_s": float(episode.duration),
-        "final_pos_err_m": float(pos_err),
-        "final_heading_err_deg": float(math.degrees(head_err)),
-        "final_speed_mps": float(math.hypot(nu[-1, 0], nu[-1, 1])),
-        "energy": metrics.control_energy(tau, plant.dt),
-        "steps": int(len(tau)),
-        "solver_failures": metrics.count_solver_failures(diag),
+        **{k: m[k] for k in ("outcome", "docked", "time_to_dock_s", "duration_s")},
+        **{k: m[k] for k in ("final_pos_err_m", "final_heading_err_deg", "final_speed_mps")},
+        "energy": m["energy"],
+        "steps": m["n_steps"],
+        "solver_failures": m["solver_failures"],
         "max_iter_steps": count("status", 1.0),
         "fallback_plan_steps": count("fallback", 1.0),
         "fallback_brake_steps": count("fallback", 2.0),
-        "step_ms_median": step_stats[0],
-        "step_ms_p95": step_stats[1],
-        "step_ms_max": step_stats[2],
-        "solve_ms_median": solve_stats[0],
-        "solve_ms_p95": solve_stats[1],
-        "solve_ms_max": solve_stats[2],
+        **{k: m[k] for k in timings},
         "parts_ms_median": parts,
-        "min_clearance_m": metrics.min_clearance(scenario, eta),
+        "min_clearance_m": m["min_clearance_m"],
+        "path_length_m": m["path_length_m"],
+        "longest_stall_s": m["longest_stall_s"],
         "max_abs_tau": [float(v) for v in max_abs],
         "tau_limits_ok": bool(np.all(max_abs <= tau_max + 1e-9)),
         "slack_max_m": float(np.max(diag["slack_max_m"])) if "slack_max_m" in diag else 0.0,

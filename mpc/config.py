@@ -76,6 +76,7 @@ __all__ = [
     "apply_overrides",
     "check_jit_flags",
     "load_spec",
+    "resolve_overlay",
     "spec_from_dict",
     "spec_to_dict",
     "spec_to_toml",
@@ -141,6 +142,8 @@ MAX_NAME_CHARS = 100
 #: or ``@file`` would write or read files.
 JIT_FLAGS = ("-O0", "-O1", "-O2", "-O3", "-Os", "-march=native", "-mtune=native")
 MAX_JIT_FLAGS = 8
+#: Overlays above a variant file: ``extends`` chains at most this many files deep (shipped: 1).
+MAX_EXTENDS = 4
 
 
 def _show(value: Any, limit: int = 60) -> str:
@@ -911,6 +914,9 @@ _TOP_KEYS = {
     "observer",
     "terms",
 }
+#: Keys of an overlay (a file with ``extends``), resolved before the spec is built.
+OVERLAY_KEYS = ("extends", "remove_terms", "replace_terms")
+VARIANT_SUFFIXES = (".toml", ".yaml", ".yml")
 
 
 def _section(data: Mapping[str, Any], cls: type, where: str, exclude=()) -> dict[str, Any]:
@@ -928,8 +934,14 @@ def _section(data: Mapping[str, Any], cls: type, where: str, exclude=()) -> dict
     return out
 
 
-def spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> ControllerSpec:
+def spec_from_dict(
+    data: Mapping[str, Any], source: str = "<dict>", *, chain: tuple[str, ...] = ()
+) -> ControllerSpec:
     """Build a :class:`ControllerSpec` from plain data (a parsed TOML/YAML file).
+
+    Data with ``extends`` is an overlay on another variant, resolved first (see
+    :func:`resolve_overlay`); a relative ``extends`` path is taken from ``source``'s folder.
+    ``chain`` is for :func:`load_spec`: the files being resolved above this one.
 
     Raises
     ------
@@ -940,9 +952,11 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Controlle
     try:
         if not isinstance(data, Mapping):
             raise ConfigurationError(f"the top level must be a table, got {type(data).__name__}")
+        data = resolve_overlay(data, source, chain)
         unknown = sorted(set(data) - _TOP_KEYS, key=str)
         if unknown:
-            raise ConfigurationError(f"unknown key(s) {_show(unknown)}; known: {sorted(_TOP_KEYS)}")
+            known = sorted(_TOP_KEYS | set(OVERLAY_KEYS))
+            raise ConfigurationError(f"unknown key(s) {_show(unknown)}; known: {known}")
         solver = SolverConfig(**_section(data.get("solver", {}), SolverConfig, "[solver]"))
         constraints = ConstraintConfig(
             **_section(data.get("constraints", {}), ConstraintConfig, "[constraints]")
@@ -984,6 +998,147 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Controlle
         raise ConfigurationError(f"{source}: {exc}") from exc
     except TypeError as exc:  # a value of the wrong type deep inside a dataclass
         raise ConfigurationError(f"{source}: {exc}") from exc
+
+
+# ------------------------------------------------------------------------------- overlays
+# A variant file may say ``extends = "mpc-learned"`` (a shipped variant) or ``extends =
+# "base.toml"`` (a file beside it) and give only what differs: python-control's layered
+# defaults, for variant files (STYLE.md, point 18). The base is resolved to a whole spec
+# first (its own ``extends`` included), then the overlay is laid on its plain data
+# (:func:`spec_to_dict`'s layout) and the result is checked as any file is.
+
+
+def _base_spec(extends: Any, source: str, chain: tuple[str, ...]) -> ControllerSpec:
+    """The spec ``extends`` names: a shipped variant, or a variant file in ``source``'s folder.
+
+    A path must stay inside the extending file's folder (relative, no ``..``, no link out of
+    it): an overlay reads only variant files beside or below the one the user passed.
+    """
+    from importlib import resources  # noqa: PLC0415 - only overlays need it
+
+    where = f"extends {_show(extends)}"
+    _text("extends", extends)
+    if extends.lower().endswith(VARIANT_SUFFIXES):
+        relative = Path(extends)
+        folder = Path(source).parent
+        inside = not relative.is_absolute() and ".." not in relative.parts
+        if not inside or not (folder / relative).resolve().is_relative_to(folder.resolve()):
+            raise ConfigurationError(
+                f"{where}: a variant file must be a path inside the extending file's folder"
+            )
+        return load_spec(folder / relative, chain=chain)
+    shipped = resources.files("mpc").joinpath("variants")
+    entry = shipped.joinpath(f"{extends}.toml")
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", extends) or not entry.is_file():
+        names = sorted(e.name.removesuffix(".toml") for e in shipped.iterdir() if e.is_file())
+        raise ConfigurationError(
+            f"{where}: not a shipped variant (known: {', '.join(names)}) nor a "
+            f"{'/'.join(VARIANT_SUFFIXES)} file"
+        )
+    with resources.as_file(entry) as path:
+        return load_spec(path, chain=chain)
+
+
+def _labels(data: Mapping[str, Any], key: str, known: list[str]) -> list[str]:
+    """``data[key]``: a list of distinct labels of the base's terms."""
+    labels = data.get(key, [])
+    if not isinstance(labels, list) or not all(isinstance(x, str) for x in labels):
+        raise ConfigurationError(f"{key} must be a list of term labels, got {_show(labels)}")
+    stray = [x for x in labels if x not in known]
+    if stray or len(set(labels)) != len(labels):
+        raise ConfigurationError(
+            f"{key} {_show(labels)} must name distinct terms of the base; its terms are {known}"
+        )
+    return labels
+
+
+def _term_key(entry: Mapping[str, Any]) -> Any:
+    return entry.get("label", entry.get("name"))
+
+
+def _overlay_terms(base: list[dict[str, Any]], data: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The base's terms with the overlay's ``remove_terms``, ``replace_terms`` and ``terms``.
+
+    Terms are matched by label (their name unless they have one). An overlay entry whose label
+    is a base term's changes that term in place, key by key (a weight, an option), or, when
+    the label is in ``replace_terms``, stands for it whole (options it leaves out are gone);
+    any other entry is a new term, appended in the overlay's order.
+    """
+    keys = [_term_key(t) for t in base]
+    remove = _labels(data, "remove_terms", keys)
+    replace = _labels(data, "replace_terms", keys)
+    if set(remove) & set(replace):
+        raise ConfigurationError(f"a term cannot be both removed and replaced: {remove}")
+    terms = {k: dict(t) for k, t in zip(keys, base, strict=True) if k not in remove}
+    entries = data.get("terms", [])
+    if not isinstance(entries, list) or len(entries) > MAX_TERMS:
+        raise ConfigurationError(f"terms must be a list of at most {MAX_TERMS} tables")
+    added, seen = [], set()
+    for i, entry in enumerate(entries):
+        key = _term_key(entry) if isinstance(entry, Mapping) else None
+        if not isinstance(key, str) or key in seen:
+            raise ConfigurationError(
+                f"terms[{i}] must be a table with a name (or the label of a base term), its "
+                f"label given once; got {_show(entry)}"
+            )
+        seen.add(key)
+        if key in replace:
+            terms[key] = dict(entry)
+        elif key in terms:
+            if entry.get("name", terms[key]["name"]) != terms[key]["name"]:
+                raise ConfigurationError(
+                    f"terms[{i}]: term {key!r} is a {terms[key]['name']!r}; an overlay cannot "
+                    "change its name (remove_terms it and add a term with another label)"
+                )
+            labelled = "label" in terms[key]
+            terms[key].update(entry)
+            if not labelled and terms[key].get("label") == terms[key]["name"]:
+                del terms[key]["label"]  # the label it already had, unwritten
+        else:
+            added.append(dict(entry))
+    missing = [k for k in replace if k not in seen]
+    if missing:
+        raise ConfigurationError(f"replace_terms {missing}: no [[terms]] entry gives them")
+    return [*terms.values(), *added]
+
+
+def resolve_overlay(
+    data: Mapping[str, Any], source: str = "<dict>", chain: tuple[str, ...] = ()
+) -> Mapping[str, Any]:
+    """``data`` laid over the spec it ``extends`` (``data`` itself when it extends nothing).
+
+    Rules (docs/mpc.md, "Overlays"): ``name`` is the overlay's own (its file name when it
+    gives none); ``description`` and ``reward_model`` replace the base's when given; each key
+    of ``[mpc]``, ``[solver]``, ``[constraints]`` and ``[observer]`` replaces the base's
+    (``solver.options`` option by option; a list is replaced whole); terms as
+    :func:`_overlay_terms` says. ``extends`` names a shipped variant or a variant file inside
+    ``source``'s folder, itself possibly an overlay, at most :data:`MAX_EXTENDS` deep.
+
+    Raises
+    ------
+    ConfigurationError
+        A base that does not load or does not exist, a path outside the folder, a cycle, too
+        deep a chain, overlay keys without ``extends``, or terms that do not match the base.
+    """
+    if "extends" not in data:
+        stray = [k for k in OVERLAY_KEYS if k in data]
+        if stray:
+            raise ConfigurationError(f"{', '.join(stray)} needs extends = a variant to change")
+        return data
+    base = spec_to_dict(_base_spec(data["extends"], source, chain))
+    out: dict[str, Any] = {**base, "name": data.get("name", Path(source).stem)}
+    for key, value in data.items():
+        if key in base and isinstance(base[key], dict):
+            if not isinstance(value, Mapping):
+                raise ConfigurationError(f"[{key}] must be a table, got {_show(value)}")
+            table = out[key] = dict(base[key])
+            for k, v in value.items():
+                both = isinstance(v, Mapping) and isinstance(table.get(k), dict)
+                table[k] = {**table[k], **v} if both else v  # solver.options, one by one
+        elif key not in (*OVERLAY_KEYS, "terms"):
+            out[key] = value  # name, description, reward_model; unknown keys are refused later
+    out["terms"] = _overlay_terms(base["terms"], data)
+    return out
 
 
 def _yaml_problem(yaml: Any, text: str) -> str:
@@ -1030,12 +1185,14 @@ def _parse_yaml(text: str, where: str) -> Any:
     return data
 
 
-def load_spec(path: str | Path) -> ControllerSpec:
+def load_spec(path: str | Path, *, chain: tuple[str, ...] = ()) -> ControllerSpec:
     """Read a controller spec from a ``.toml`` file (or ``.yaml``/``.yml`` with PyYAML).
 
     The file is untrusted input: it is read within :data:`asv.untrusted.MAX_FILE_BYTES`, its
     nesting and strings are bounded, and every value is checked by the dataclasses (their
-    limits and allow-lists) before anything is built.
+    limits and allow-lists) before anything is built. A file with ``extends`` is an overlay
+    (:func:`resolve_overlay`); ``chain`` holds the files that extend this one (resolved
+    paths), which bounds the chain and refuses a cycle.
 
     Raises
     ------
@@ -1043,6 +1200,14 @@ def load_spec(path: str | Path) -> ControllerSpec:
         One line naming the file and the problem.
     """
     path = Path(path)
+    here = str(path.resolve())
+    if here in chain:
+        cycle = " -> ".join(Path(p).name for p in (*chain, here))
+        raise ConfigurationError(f"{path}: extends goes round in a circle ({cycle})")
+    if len(chain) > MAX_EXTENDS:
+        raise ConfigurationError(
+            f"{path}: extends chains more than {MAX_EXTENDS} files deep ({len(chain)} above)"
+        )
     text = read_text(path, "controller config file")
     suffix = path.suffix.lower()
     if suffix == ".toml":
@@ -1051,7 +1216,7 @@ def load_spec(path: str | Path) -> ControllerSpec:
         data = _parse_yaml(text, str(path))
     else:
         raise ConfigurationError(f"{path}: controller configs are .toml or .yaml files")
-    return spec_from_dict(data, str(path))
+    return spec_from_dict(data, str(path), chain=(*chain, here))
 
 
 def spec_to_dict(spec: ControllerSpec) -> dict[str, Any]:

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -40,6 +39,7 @@ import numpy as np
 
 from asv.errors import ConfigurationError, SolverFailure
 from asv.harbour import Scenario
+from asv.history import HistoryWindow
 from asv.vessel import CYBERSHIP_II, VesselParams
 from mpc.config import ConstraintConfig, ControllerSpec, MpcConfig, load_spec
 from mpc.constraints import (
@@ -206,8 +206,8 @@ class NmpcController:
         self._disturbance = np.zeros(NDIST)
         self._observer_started = False
         dt = self.config.control_period
-        n_back = int(round(self.reward_model.grid.history_s / dt)) if self.reward_model else 0
-        self._history: deque = deque(maxlen=n_back + 1)
+        history_s = self.reward_model.grid.history_s if self.reward_model else 0.0
+        self._history = HistoryWindow(history_s, dt)
         self.failures = 0
         self.consecutive_failures = 0
         self.max_iter_steps = 0
@@ -265,7 +265,7 @@ class NmpcController:
         state = np.asarray(state, dtype=float).reshape(NX)
         timing = {"features": 0.0, "network": 0.0, "value": 0.0, "fit": 0.0}
         if np.all(np.isfinite(state[:2])):
-            self._history.append(state[:2].copy())
+            self._history.push(state)
         if self._plan is not None:
             self._plan.age += 1
         self._observe(state)
@@ -410,7 +410,7 @@ class NmpcController:
             planes = separating_halfplanes(boxes, centres, clearance)  # (N, discs, K, 3)
             values["halfplanes"] = planes.reshape(-1)
         if self.fields is not None:
-            hist = np.array(self._history)
+            hist = self._history.positions()
             maps = self.fields.compute(self._scenario, state, hist, self.needs_value)
             timing.update(maps.seconds)
             self._maps = maps

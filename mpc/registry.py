@@ -2,10 +2,11 @@
 
 Each ``mpc/variants/<name>.toml`` is one :class:`~mpc.config.ControllerSpec`, read with
 :func:`mpc.config.load_spec` (the files are package data, installed with the package); they
-are the single source of the variants. :data:`VARIANTS` maps each name to its spec, and every
-variant is registered by that name in the controller registry (:mod:`asv.controllers`), with a
-factory ``(model=None, **options) -> NmpcController`` (see :func:`mpc.controller.
-make_controller`). A new variant is a new file here; see docs/mpc.md for what each one shows.
+are the single source of the variants. :data:`VARIANTS` maps each name to its spec;
+:mod:`mpc.providers` registers every variant by that name in the controller registry
+(:mod:`asv.controllers`). A new variant is a new file here, most often an overlay of
+``mpc-learned`` or ``mpc-handcrafted`` (``extends``); see docs/mpc.md for what each one shows.
+It imports only :mod:`mpc.config`: :mod:`mpc.controller` imports it, never the other way round.
 """
 
 from __future__ import annotations
@@ -13,9 +14,7 @@ from __future__ import annotations
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any
 
-from asv.controllers import register
 from asv.errors import ConfigurationError
 from mpc.config import ControllerSpec, load_spec
 
@@ -53,18 +52,3 @@ def load_variants(folder: Traversable | Path | None = None) -> dict[str, Control
 
 #: The shipped variants, by name.
 VARIANTS: dict[str, ControllerSpec] = load_variants()
-
-
-def _factory(name: str):
-    def build(model: Any = None, **options: Any):
-        from mpc.controller import make_controller  # noqa: PLC0415 - controller imports us
-
-        return make_controller(name, model=model, **options)
-
-    build.__name__ = f"build_{name.replace('-', '_')}"
-    build.__doc__ = f"The registry's {name!r}: {VARIANTS[name].description}."
-    return build
-
-
-for _name in VARIANTS:
-    register(_name)(_factory(_name))

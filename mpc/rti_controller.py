@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -130,8 +129,7 @@ class RtiController(NmpcController):
         # state, with a position history that ends there (the network saw a state and its
         # own past in training); the real history is restored afterwards.
         history = self._history
-        self._history = deque(history, maxlen=history.maxlen)
-        self._history.append(inputs.state[:2].copy())
+        self._history = history.extended(inputs.state)
         try:
             p = self._parameters(inputs, w_bar[self._x_idx], timing)
         finally:

@@ -103,8 +103,9 @@ def test_the_variants_are_the_shipped_files():
     for path in files:
         spec = load_spec(path)
         assert spec_to_dict(spec) == spec_to_dict(VARIANTS[path.stem]), path.name
-        # Each file is written out in full (every option), as spec_to_toml writes it.
-        assert path.read_text() == spec_to_toml(spec), path.name
+        # Each file is an overlay or a base of non-default lines: what it resolves to is held
+        # by tests/test_variant_overlays.py, and spec_to_toml writes it back in full.
+        assert spec_from_dict(tomllib.loads(spec_to_toml(spec)), path.stem) == spec, path.name
     # Registered by name in the controller registry.
     assert set(VARIANTS) <= set(controllers.names())
 

@@ -24,7 +24,6 @@ benchmark imports the module in every worker process::
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -33,6 +32,7 @@ import numpy as np
 from asv.envs.docking import flat_observation, split_observation
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
+from asv.history import HistoryWindow
 from asv.vessel import CYBERSHIP_II, VesselParams
 
 
@@ -129,8 +129,8 @@ class PolicyController:
 
     def reset(self, scenario: Scenario) -> None:
         self.scenario = scenario
-        n_back = int(round(self._grid.history_s / self.dt)) if self._grid else 0
-        self._history: deque = deque(maxlen=n_back + 1)
+        history_s = self._grid.history_s if self._grid else 0.0
+        self._history = HistoryWindow(history_s, self.dt)
         reset = getattr(self.policy, "reset", None)
         if callable(reset):
             reset(scenario)
@@ -145,8 +145,8 @@ class PolicyController:
             from irl.features import feature_maps
 
             if np.all(np.isfinite(state)):
-                self._history.append(state[:2].copy())
-            hist = np.array(self._history) if self._history else None
+                self._history.push(state)
+            hist = self._history.positions() if len(self._history) else None
             obs = {
                 "state": obs[:6],
                 "target": obs[6:],

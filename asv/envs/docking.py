@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -37,6 +36,7 @@ from gymnasium import spaces
 from asv.errors import ConfigurationError, ScenarioError
 from asv.families import FAMILIES, VARIED, HarbourSpec, episode_time_limit, scenario_for
 from asv.harbour import HarbourConfig, Scenario
+from asv.history import HistoryWindow
 from asv.sim import Disturbance, Plant, PlantConfig
 from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 
@@ -441,8 +441,9 @@ class DockingEnv(gym.Env):
         self.plant = Plant(cfg.plant(self.disturbance, scenario.seed), cfg.vessel)
         state = self.plant.reset(scenario)
         self.outcome = ""
-        n_back = int(round(self._model.grid.history_s / cfg.dt)) if self._model else 0
-        self._history: deque = deque([state[:2].copy()], maxlen=n_back + 1)
+        history_s = self._model.grid.history_s if self._model else 0.0
+        self._history = HistoryWindow(history_s, cfg.dt)
+        self._history.push(state)
         self._trajectory = [state.copy()]
         if self.render_mode == "human":
             self.render()
@@ -460,7 +461,7 @@ class DockingEnv(gym.Env):
         applied = plant.step(a * self.tau_max)
         state = plant.state
         self._trajectory.append(state.copy())
-        self._history.append(state[:2].copy())
+        self._history.push(state)
         terminated, truncated = False, False
         if not np.all(np.isfinite(state)):
             self.outcome, terminated = "invalid_state", True
@@ -528,7 +529,7 @@ class DockingEnv(gym.Env):
         # One feature stack per step, shared by the observation and the learned reward.
         key = (id(self.plant), self.plant.k)
         if getattr(self, "_maps_key", None) != key:
-            self._maps_cache = self._model.features(self.scenario, state, np.array(self._history))
+            self._maps_cache = self._model.features(self.scenario, state, self._history.positions())
             self._maps_key = key
         return self._maps_cache
 
