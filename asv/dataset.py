@@ -47,6 +47,7 @@ import zlib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -166,16 +167,18 @@ def _record_one(job: tuple[GenerationConfig, str, int]) -> tuple[dict, list[str]
             failures.append(episode.outcome)
             continue
         replans = np.array(expert.diagnostics.replan_times, dtype=float)
-        return _pack(episode, scenario, index, attempt, replans), failures
+        return pack_episode(episode, scenario, index, attempt, replans), failures
     raise DatasetError(
         f"{split}[{index}]: the planner failed {config.max_attempts} times in a row; "
         "check the harbour and planner configuration"
     )
 
 
-def _pack(
+def pack_episode(
     episode: Episode, scenario: Scenario, index: int, attempt: int, replan_t: np.ndarray
 ) -> dict:
+    """One demonstration as a split file's record: its meta (index, attempt, outcome, the
+    scenario as a dict) and arrays (see :func:`write_dataset`)."""
     return {
         "meta": {
             "index": index,
@@ -195,7 +198,8 @@ def _pack(
     }
 
 
-def _write_split(path: Path, split: str, records: list[dict], config: GenerationConfig) -> None:
+def _write_split(path: Path, split: str, records: list[dict], config: Any) -> None:
+    """``config``: what the file's header records (``seed``, ``fingerprint()``)."""
     arrays: dict[str, np.ndarray] = {}
     for key in _ARRAYS:
         parts = [np.asarray(r[key], dtype=np.float64) for r in records]
@@ -284,42 +288,83 @@ def generate(
         bar.close()
     results = [done[i] for i in range(len(jobs))]
 
-    manifest_splits = {}
-    check_dataset_dir(out)  # again: the directory may have changed during the long run
+    split_info = {}
+    records_by_split = {}
+    for split, n in (("train", config.n_train), ("test", config.n_test)):
+        part = results[:n] if split == "train" else results[config.n_train :]
+        records = [r for r, _ in part]
+        outcomes = Counter(r["meta"]["outcome"] for r in records)
+        failures = Counter(f for _, fails in part for f in fails)
+        records_by_split[split] = records
+        split_info[split] = {
+            "outcomes": dict(sorted(outcomes.items())),
+            "planner_failures": int(failures.get("planner_failure", 0)),
+            "resampled_scenarios": int(sum(len(f) for _, f in part)),
+            "docked_fraction": (outcomes.get("docked", 0) / len(records)) if records else None,
+            "replans": int(sum(len(r["replan_t"]) for r in records)),
+        }
+    manifest = {
+        "seed": config.seed,
+        "config_sha256": config.fingerprint(),
+        "planner": {"name": "RRTstar", "library": "ompl", **dataclasses.asdict(config.planner)},
+        "vessel": dataclasses.asdict(config.vessel),
+        "harbour": dataclasses.asdict(config.harbour),
+        "family": config.family,
+        "harbour_file": None if config.harbour_spec is None else spec_to_dict(config.harbour_spec),
+        "plant": dataclasses.asdict(config.plant),
+        "workers": workers,
+        "wall_time_s": round(time.perf_counter() - start, 3),
+    }
+    return write_dataset(out, records_by_split, manifest, config, split_info)
+
+
+def write_dataset(
+    out_dir: str | Path,
+    records_by_split: dict[str, list[dict]],
+    manifest: dict,
+    fingerprint: Any,
+    split_info: dict[str, dict] | None = None,
+) -> dict:
+    """Write a dataset: one ``SPLIT.npz`` per split and ``manifest.json``, atomically.
+
+    The files are assembled in a hidden folder beside ``out_dir`` and moved into place as a
+    whole, so a reader sees the old dataset or the new one, never a mix; a failure removes
+    the folder. Used by :func:`generate` and by the rosbag2 importer (:mod:`asv.logs`).
+
+    Parameters
+    ----------
+    out_dir : path
+        A new directory, an empty one or an earlier dataset (:func:`check_dataset_dir`).
+    records_by_split : dict
+        Split name -> records of :func:`pack_episode`, in index order.
+    manifest : dict
+        The manifest's keys besides ``magic``, ``schema_version`` and ``splits`` (which this
+        function sets).
+    fingerprint : object
+        Its ``seed`` and ``fingerprint()`` go into each split file's header (a
+        :class:`GenerationConfig`, or a stand-in for data that was not generated).
+    split_info : dict, optional
+        Split name -> more keys of the manifest's entry for that split.
+
+    Returns
+    -------
+    dict
+        The manifest written.
+    """
+    out = check_dataset_dir(out_dir)  # again: the directory may have changed during the work
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=temp_prefix(out.name), suffix=".tmp"))
     try:
-        for split, n in (("train", config.n_train), ("test", config.n_test)):
-            part = results[:n] if split == "train" else results[config.n_train :]
-            records = [r for r, _ in part]
-            _write_split(tmp / f"{split}.npz", split, records, config)
-            outcomes = Counter(r["meta"]["outcome"] for r in records)
-            failures = Counter(f for _, fails in part for f in fails)
-            manifest_splits[split] = {
-                "file": f"{split}.npz",
-                "count": len(records),
-                "outcomes": dict(sorted(outcomes.items())),
-                "planner_failures": int(failures.get("planner_failure", 0)),
-                "resampled_scenarios": int(sum(len(f) for _, f in part)),
-                "docked_fraction": (outcomes.get("docked", 0) / len(records)) if records else None,
-                "replans": int(sum(len(r["replan_t"]) for r in records)),
-            }
+        splits = {}
+        for split, records in records_by_split.items():
+            _write_split(tmp / f"{split}.npz", split, records, fingerprint)
+            info = (split_info or {}).get(split, {})
+            splits[split] = {"file": f"{split}.npz", "count": len(records), **info}
         manifest = {
             "magic": MAGIC,
             "schema_version": SCHEMA_VERSION,
-            "seed": config.seed,
-            "config_sha256": config.fingerprint(),
-            "splits": manifest_splits,
-            "planner": {"name": "RRTstar", "library": "ompl", **dataclasses.asdict(config.planner)},
-            "vessel": dataclasses.asdict(config.vessel),
-            "harbour": dataclasses.asdict(config.harbour),
-            "family": config.family,
-            "harbour_file": None
-            if config.harbour_spec is None
-            else spec_to_dict(config.harbour_spec),
-            "plant": dataclasses.asdict(config.plant),
-            "workers": workers,
-            "wall_time_s": round(time.perf_counter() - start, 3),
+            **manifest,
+            "splits": splits,
         }
         atomic_write(
             tmp / "manifest.json",

@@ -125,6 +125,11 @@ def register(subparsers) -> None:
     p.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     p.add_argument("--no-gif", action="store_true", help="write no animation")
+    p.add_argument(
+        "--mcap-dir",
+        metavar="DIR",
+        help="also write each scenario's rows as MCAP for Foxglove (docs/logs.md)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_bench)
 
@@ -142,6 +147,13 @@ def _bench(args: argparse.Namespace) -> int:
     _check_suite_options(args, suite)
     harbour = harbour_option(args)
     check_model_option(args.model)  # now, even when no row reads it (expert, oracle...)
+    if args.mcap_dir:
+        from asv.atomic import check_output_dir
+        from asv.errors import ConfigurationError
+
+        if suite:
+            raise ConfigurationError("--mcap-dir goes with one benchmark, not a suite")
+        check_output_dir(args.mcap_dir, "--mcap-dir")
     scenarios = args.scenarios
     if scenarios is None:
         from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS
@@ -187,6 +199,11 @@ def _bench(args: argparse.Namespace) -> int:
         engine=args.engine,
         address=args.address,
     )
+    if args.mcap_dir:  # the rows as stored: trace and force samples (benchmarks.mcap_out)
+        from benchmarks.mcap_out import write_bench_mcap
+
+        mcaps = write_bench_mcap(args.out or "out/bench", args.mcap_dir, config)
+        summary["files"]["mcap"] = [str(p) for p in mcaps]
     run = summary["run"]
     if run["moved_stale_results_to"]:
         print(f"results of other code moved to {run['moved_stale_results_to']}; ran afresh")
