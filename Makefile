@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test bench example lint venv clean
+.PHONY: test test-acceptance bench example lint venv clean
 
 venv: $(STAMP)
 
@@ -20,7 +20,12 @@ $(STAMP): pyproject.toml
 # One pytest worker per core (pytest-xdist), a test file per worker at a time so that a
 # module's fixtures are built once: on the 2-core CI machine this halves the wall time.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -rs -n auto --dist loadfile
+	$(BIN)/python -m pytest -q -rs -n auto --dist loadfile -m "not acceptance"
+
+# The end-to-end acceptance checks that take a minute each (the README walk-through, Ctrl-C
+# at 20 moments of bench, a sweep on local Ray): CI runs them after make test.
+test-acceptance: $(STAMP)
+	$(BIN)/python -m pytest -q -rs -n auto --dist load -m acceptance
 
 # The main job on its built-in default: the closed-loop docking benchmark (expert, oracle,
 # mpc-learned with the shipped model, mpc-handcrafted) on the first 10 test-split scenarios of

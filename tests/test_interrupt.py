@@ -49,6 +49,7 @@ BENCH = (
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # a minute of its own: CI runs it (make test-acceptance)
 def test_ctrl_c_at_20_random_moments_of_bench_gives_130_and_one_line(tmp_path):
     rng = random.Random(18)
     env = dict(os.environ, PYTHONWARNINGS="ignore")
@@ -145,11 +146,20 @@ STUCK = textwrap.dedent(
     import sys, time
     import asv.dataset
 
-    def stuck(*args, **kwargs):
-        print("ready", flush=True)
-        while True:  # swallows every interrupt: only a second Ctrl-C ends it
+    def swallow():
+        while True:
             try:
                 time.sleep(10)
+            except KeyboardInterrupt:
+                pass
+
+    def stuck(*args, **kwargs):
+        print("ready", flush=True)
+        # Swallows every interrupt, as a library can: only a second Ctrl-C ends it. Nested,
+        # so that the watchdog's re-raise landing in one except clause is caught by the next.
+        while True:
+            try:
+                swallow()
             except KeyboardInterrupt:
                 pass
 

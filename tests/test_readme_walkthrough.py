@@ -54,6 +54,7 @@ def test_the_walkthrough_is_short():
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # a minute of its own: CI runs it (make test-acceptance)
 def test_the_walkthrough_runs_as_written(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     from benchmarks import docking

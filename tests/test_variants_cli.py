@@ -18,9 +18,11 @@ def test_controllers_lists_every_registered_name_with_a_description(capsys):
     assert main(["controllers"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines] == controllers.names()
-    for line in lines:
-        name, text = line.split(maxsplit=1)
-        assert text.strip(), f"{name} has no description"
+    # Every shipped controller says what it is (other test files may register bare ones in
+    # this process: their lines are the name alone).
+    described = dict(line.split(maxsplit=1) for line in lines if len(line.split()) > 1)
+    for name in [*VARIANTS, "expert", "oracle"]:
+        assert described.get(name, "").strip(), f"{name} has no description"
     learned = next(line for line in lines if line.startswith("mpc-learned "))
     assert VARIANTS["mpc-learned"].description in learned
 
