@@ -22,8 +22,8 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -rs -n auto --dist loadfile -m "not acceptance"
 
-# The end-to-end acceptance checks that take a minute each (the README walk-through, Ctrl-C
-# at 20 moments of bench, a sweep on local Ray): CI runs them after make test.
+# The end-to-end acceptance checks that take up to a minute each (the README walk-through,
+# Ctrl-C at 20 moments of bench, bench and a sweep on local Ray): CI runs them after make test.
 test-acceptance: $(STAMP)
 	$(BIN)/python -m pytest -q -rs -n auto --dist load -m acceptance
 

@@ -20,7 +20,9 @@ from asv.cli import main  # noqa: E402
 from benchmarks.docking import BenchConfig, comparable, run_episodes, scenario_of  # noqa: E402
 from benchmarks.ray_engine import RayEngine  # noqa: E402
 
-pytestmark = pytest.mark.slow
+# Each test starts a local Ray runtime (about 5 s) and runs episodes on it: CI runs them after
+# make test (make test-acceptance).
+pytestmark = [pytest.mark.slow, pytest.mark.acceptance]
 PROVIDER = "test_bench_failures"  # registers the misbehaving controllers below
 APPROACH = "test-bench-interrupts"  # a plain approach unless ASV_TEST_INTERRUPT_SEED names it
 KILLS = "test-bench-kills-its-process"
