@@ -83,7 +83,7 @@ __all__ = [
     "spec_warnings",
 ]
 
-SOLVERS = ("ipopt", "fatrop", "sqpmethod", "rti")
+SOLVERS = ("ipopt", "fatrop", "sqpmethod", "rti", "mppi")
 QP_SOLVERS = ("hpipm",)
 
 # ---------------------------------------------------------------------------------- limits
@@ -329,6 +329,21 @@ _SQP_OPTIONS = {
     "print_iteration": _FLAG,
     "print_status": _FLAG,
 }
+#: MPPI's options (:mod:`mpc.mppi`, defaults in :data:`mpc.mppi.MPPI_DEFAULTS`). The sample
+#: count bounds the memory of one step: samples x horizon states and forces, and one column
+#: of the NLP's rows per sample.
+_MPPI_OPTIONS = {
+    "mppi." + key: rule
+    for key, rule in {
+        "samples": _Option(int, 2, 4096),
+        "lambda": _POSITIVE,
+        "noise": _FRACTION,
+        "iterations": _Option(int, 1, 20),
+        "seed": _Option(int, 0, 2**31 - 1),
+        "violation_weight": _POSITIVE,
+        "support_points": _Option(int, 0, 200),
+    }.items()
+}
 #: The ``solver.options`` a variant may set, by ``solver.name``, each typed and bounded
 #: (``"rti"``: its IPOPT, which makes the first solve of an episode and the fallback).
 SOLVER_OPTIONS: dict[str, dict[str, _Option]] = {
@@ -336,6 +351,7 @@ SOLVER_OPTIONS: dict[str, dict[str, _Option]] = {
     "rti": {**_COMMON_OPTIONS, **_IPOPT_OPTIONS},
     "fatrop": {**_COMMON_OPTIONS, **_FATROP_OPTIONS},
     "sqpmethod": {**_COMMON_OPTIONS, **_SQP_OPTIONS},
+    "mppi": _MPPI_OPTIONS,
 }
 
 
@@ -414,8 +430,8 @@ class SolverConfig:
     ----------
     name : str
         ``"ipopt"`` (interior point, default), ``"fatrop"`` (structure-exploiting interior
-        point; needs ``collision != "soft"`` for its stage structure) or ``"sqpmethod"`` (SQP
-        with the ``qrqp`` QP solver).
+        point; needs ``collision != "soft"`` for its stage structure), ``"sqpmethod"`` (SQP
+        with the ``qrqp`` QP solver), ``"rti"`` (below) or ``"mppi"`` (sampling, below).
     max_iter : int
         Iteration limit per solve.
     warm_max_iter : int or None
@@ -453,6 +469,9 @@ class SolverConfig:
         ``"rti"`` only: the QP solver of the real-time iteration (``"hpipm"``, the default).
     hessian_floor : float or None
         ``"rti"`` only: smallest eigenvalue kept in each stage's Hessian block (default 1e-4).
+
+    With ``name = "mppi"`` (:mod:`mpc.mppi`) the same NLP is minimised by sampling (MPPI,
+    ``pytorch-mppi``): its ``mppi.*`` options only; the other fields here are not used.
 
     With ``name = "rti"`` (:mod:`mpc.rti`) the problem is the stage-wise OCP of
     :mod:`mpc.ocp`, one SQP iteration per control step, with IPOPT (the other options above)

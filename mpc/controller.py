@@ -350,9 +350,16 @@ class NmpcController:
         self.observer.update(self._tau_prev, state)
         self._disturbance = self.observer.prediction_disturbance()
 
-    def _build_problem(self) -> tuple[Any, NlpSolver]:
-        """The NLP and its solver (a subclass may transcribe the problem differently)."""
+    def _build_problem(self) -> tuple[Any, Any]:
+        """The NLP and its solver (a subclass may transcribe the problem differently): IPOPT
+        and the other ``nlpsol`` plugins, or MPPI (:class:`mpc.mppi.MppiSolver`), which
+        answers the same ``solve`` call by sampling."""
         nlp = build_nlp(self.model, self.context, self.terms, self.constraints)
+        if self.config.solver.name == "mppi":
+            from mpc.mppi import MppiSolver  # noqa: PLC0415 - imports torch
+
+            slacks = tuple((c.name, c.n_slack(self.context)) for c in self.constraints)
+            return nlp, MppiSolver(nlp, self.model, self.config.solver, slacks)
         return nlp, NlpSolver(nlp, self.config.solver)
 
     @property

@@ -23,6 +23,9 @@ from mpc.registry import VARIANTS
 VARIANT_DIR = Path(__file__).resolve().parents[1] / "mpc" / "variants"
 REFERENCE = json.loads((Path(__file__).parent / "fixtures" / "variant_specs.json").read_text())
 BASES = ("mpc-learned", "mpc-handcrafted")
+#: Variants written as overlays from the start, so with no complete copy to compare against
+#: (tests/test_mppi.py checks that they keep their base's problem).
+BORN_AS_OVERLAYS = ("mppi-handcrafted", "mppi-learned")
 
 
 def write(folder: Path, name: str, text: str) -> Path:
@@ -47,8 +50,10 @@ def terms_of(spec) -> list[tuple[str, float, dict]]:
 
 # ----------------------------------------------------------------------- shipped variants
 def test_every_shipped_variant_resolves_to_its_spec_before_the_overlays():
-    assert sorted(VARIANTS) == sorted(REFERENCE)
+    assert sorted(VARIANTS) == sorted([*REFERENCE, *BORN_AS_OVERLAYS])
     for name, spec in VARIANTS.items():
+        if name in BORN_AS_OVERLAYS:
+            continue
         # json.dumps keeps key order: the terms' and their options' order are checked too.
         assert json.dumps(spec_to_dict(spec)) == json.dumps(REFERENCE[name]), name
         assert spec == spec_from_dict(REFERENCE[name], name), name
