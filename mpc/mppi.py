@@ -290,4 +290,3 @@ class MppiSolver:
             iterations=self.iterations,
             seconds=seconds,
         )
-

@@ -75,8 +75,8 @@ def test_a_solution_the_nlp_accepts_scores_its_objective(solved):
 
 
 def test_the_rollout_of_the_solution_forces_is_the_solution(solved):
-    """IPOPT's states satisfy the defects (to its tolerance), so rolling its forces out through the prediction
-    model (what MPPI does) gives the same states."""
+    """IPOPT's states satisfy the defects (to its tolerance), so rolling its forces out
+    through the prediction model (what MPPI does) gives the same states."""
     ctl, _, cap = solved
     x0, xs, us = _trajectories(ctl, cap["result"].w)
     d = cap["p"][ctl.nlp.params.slices["disturbance"]]
@@ -208,6 +208,7 @@ def test_the_variants_are_overlays_of_their_nmpc(tmp_path):
 @pytest.mark.slow
 def test_mppi_handcrafted_docks(scenario):
     """Test scenario 3 of the paper family (docks in about 25 s)."""
-    episode = run_episode(scenario, controllers.build("mppi-handcrafted"), PlantConfig(max_time=60.0))
+    controller = controllers.build("mppi-handcrafted")
+    episode = run_episode(scenario, controller, PlantConfig(max_time=60.0))
     assert episode.outcome == "docked", episode.outcome
     assert np.all(np.abs(episode.tau) <= TAU_MAX + 1e-12)
