@@ -436,23 +436,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def command_modules() -> list[str]:
     """The modules that add subcommands: the entry points' (by entry name), then
-    :data:`COMMAND_MODULES`, each once.
+    :data:`COMMAND_MODULES`, each once (see :func:`asv.entry_points.announced_modules`)."""
+    from asv.entry_points import announced_modules  # noqa: PLC0415
 
-    Raises
-    ------
-    ConfigurationError
-        No entry point at all: the package's metadata is missing or older than its
-        pyproject.toml (reinstall it).
-    """
-    from importlib import metadata  # noqa: PLC0415
-
-    points = sorted(metadata.entry_points(group=COMMAND_ENTRY_POINTS), key=lambda p: p.name)
-    if not points:
-        raise ConfigurationError(
-            f"no subcommands are announced (entry points {COMMAND_ENTRY_POINTS!r}); "
-            "reinstall the package: pip install -e . (or make)"
-        )
-    return list(dict.fromkeys([*(p.module for p in points), *COMMAND_MODULES]))
+    return announced_modules(COMMAND_ENTRY_POINTS, COMMAND_MODULES, "subcommands")
 
 
 # ----------------------------------------------------------------------------- Ctrl-C

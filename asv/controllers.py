@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from importlib import metadata
 
+from asv.entry_points import announced_modules
 from asv.errors import ConfigurationError
 
 #: Entry-point group of the modules that register controllers when imported.
@@ -29,21 +29,8 @@ PROVIDERS: tuple[str, ...] = ()
 
 def provider_modules() -> list[str]:
     """The modules that register controllers: the entry points' (by entry name), then
-    :data:`PROVIDERS`, each once.
-
-    Raises
-    ------
-    ConfigurationError
-        No entry point at all: the package's metadata is missing or older than its
-        pyproject.toml (reinstall it).
-    """
-    points = sorted(metadata.entry_points(group=ENTRY_POINTS), key=lambda p: p.name)
-    if not points:
-        raise ConfigurationError(
-            f"no controllers are announced (entry points {ENTRY_POINTS!r}); reinstall the "
-            "package: pip install -e . (or make)"
-        )
-    return list(dict.fromkeys([*(p.module for p in points), *PROVIDERS]))
+    :data:`PROVIDERS`, each once (see :func:`asv.entry_points.announced_modules`)."""
+    return announced_modules(ENTRY_POINTS, PROVIDERS, "controllers")
 
 
 _REGISTRY: dict[str, Callable[..., object]] = {}
