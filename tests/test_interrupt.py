@@ -146,22 +146,24 @@ STUCK = textwrap.dedent(
     import sys, time
     import asv.dataset
 
-    def swallow():
+    def hold(depth):
+        # Each level catches what escapes the level below and goes back into it: a
+        # KeyboardInterrupt that lands inside an except clause (between bytecodes) is caught
+        # one level up, so it would take 20 interrupts in a row, each landing in a handler,
+        # to get out. The watchdog raises a couple at most.
         while True:
             try:
-                time.sleep(10)
+                if depth:
+                    hold(depth - 1)
+                else:
+                    time.sleep(10)
             except KeyboardInterrupt:
                 pass
 
     def stuck(*args, **kwargs):
         print("ready", flush=True)
-        # Swallows every interrupt, as a library can: only a second Ctrl-C ends it. Nested,
-        # so that the watchdog's re-raise landing in one except clause is caught by the next.
-        while True:
-            try:
-                swallow()
-            except KeyboardInterrupt:
-                pass
+        # Swallows every interrupt, as a library can: only a second Ctrl-C ends it.
+        hold(20)
 
     asv.dataset.generate = stuck
     from asv.cli import main
