@@ -191,8 +191,9 @@ def test_the_installed_entry_points_are_pyprojects(group):
         assert module in MODULES, module
 
 
-def test_the_providers_are_the_modules_of_the_old_list():
-    assert controllers.provider_modules()[:3] == [
+def test_the_providers_are_the_modules_of_the_old_list_and_the_baselines():
+    assert controllers.provider_modules()[:4] == [
+        "irl.bc",  # by entry name: bc, expert, mpc, oracle
         "asv.expert",
         "mpc.providers",
         "benchmarks.oracle",
