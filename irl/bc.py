@@ -33,6 +33,7 @@ from asv.controllers import register
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
 from asv.vessel import CYBERSHIP_II
+from irl.checkpoints import load_checked_state, read_checkpoint
 from irl.features import GridSpec, feature_maps
 
 __all__ = [
@@ -248,25 +249,9 @@ def load_policy(path: str | Path | None = None) -> BcNetwork:
         names or shapes are not the network's (checked before any is copied).
     """
     path = Path(path) if path is not None else DEFAULT_PATH
-    if not path.is_file():
-        raise ConfigurationError(f"{path}: no behaviour-cloning checkpoint (python -m irl.bc)")
-    if path.stat().st_size > MAX_BC_BYTES:
-        raise ConfigurationError(f"{path}: larger than a bc checkpoint can be ({MAX_BC_BYTES} B)")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same one line
-        raise ConfigurationError(f"{path}: not a bc checkpoint ({type(exc).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("version") != BC_VERSION:
-        raise ConfigurationError(f"{path}: not a bc checkpoint of version {BC_VERSION}")
+    payload = read_checkpoint(path, "bc", BC_VERSION, MAX_BC_BYTES)
     net = BcNetwork(payload.get("hidden"))
-    state = payload.get("state")
-    expected = net.state_dict()
-    if not isinstance(state, dict) or set(state) != set(expected):
-        raise ConfigurationError(f"{path}: the weights are not those of a bc network")
-    for key, tensor in expected.items():
-        if not isinstance(state[key], torch.Tensor) or state[key].shape != tensor.shape:
-            raise ConfigurationError(f"{path}: weight {key!r} has the wrong shape")
-    net.load_state_dict(state)
+    load_checked_state(net, payload.get("state"), path, "bc")
     return net.eval()
 
 
