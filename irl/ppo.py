@@ -25,7 +25,6 @@ checkpoints and their commands are in irl/models/README.md.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -63,11 +62,13 @@ def egocentric(obs: np.ndarray) -> np.ndarray:
     """Policy input (7,) float32 from the env's flat observation (9,): the target offset in
     the body frame (per 5 m), sin and cos of the heading error, u, v (m/s), r (rad/s)."""
     x, y, psi, u, v, r, xt, yt, psit = np.asarray(obs, dtype=np.float64).reshape(9)
-    c, s = math.cos(psi), math.sin(psi)
-    dx, dy = xt - x, yt - y
-    err = psit - psi
-    out = [(c * dx + s * dy) / 5, (-s * dx + c * dy) / 5, math.sin(err), math.cos(err), u, v, r]
-    return np.nan_to_num(np.array(out, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    with np.errstate(invalid="ignore", over="ignore"):  # an infinite heading has no sine
+        c, s = np.cos(psi), np.sin(psi)
+        dx, dy = xt - x, yt - y
+        err = psit - psi
+        out = [(c * dx + s * dy) / 5, (-s * dx + c * dy) / 5, np.sin(err), np.cos(err), u, v, r]
+        out = np.array(out, dtype=np.float64)
+    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
 
 
 @dataclass(frozen=True)

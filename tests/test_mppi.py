@@ -145,12 +145,13 @@ def _forces(spec, scenario, steps=4):
 
 
 def test_forces_are_reproducible_and_the_seed_matters(scenario):
-    first, ctl = _forces(_mppi_spec(), scenario)
+    few = {"mppi.samples": 32}
+    first, ctl = _forces(_mppi_spec(**few), scenario)
     # another episode in between: the stream restarts at each episode's first solve
-    _forces(_mppi_spec(), make_scenario(scenario_seed(0, "test", 0)), steps=2)
-    again, _ = _forces(_mppi_spec(), scenario)
+    _forces(_mppi_spec(**few), make_scenario(scenario_seed(0, "test", 0)), steps=2)
+    again, _ = _forces(_mppi_spec(**few), scenario)
     np.testing.assert_array_equal(first, again)
-    other, _ = _forces(_mppi_spec(**{"mppi.seed": 7}), scenario)
+    other, _ = _forces(_mppi_spec(**few, **{"mppi.seed": 7}), scenario)
     assert not np.array_equal(first, other)
     assert np.all(np.abs(first) <= TAU_MAX + 1e-12)
     diag = ctl.step_diagnostics()
@@ -206,6 +207,7 @@ def test_the_variants_are_overlays_of_their_nmpc(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # a closed-loop episode of 20 s: CI runs it (make test-acceptance)
 def test_mppi_handcrafted_docks(scenario):
     """Test scenario 3 of the paper family (docks in about 25 s)."""
     controller = controllers.build("mppi-handcrafted")

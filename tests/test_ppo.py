@@ -34,6 +34,7 @@ def test_the_input_is_the_target_seen_from_the_vessel():
     )
     np.testing.assert_allclose(out[4:], [0.3, -0.1, 0.05], rtol=1e-6)
     assert np.all(np.isfinite(egocentric(np.full(9, np.nan))))
+    assert np.all(np.isfinite(egocentric(np.array([0, 0, np.inf, 0, 0, 0, 1, 1, 0]))))
 
 
 @pytest.mark.parametrize("reward", ["shaped", "learned"])
