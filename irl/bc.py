@@ -28,12 +28,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from asv.atomic import atomic_write
+from asv.atomic import atomic_write, check_output_file
 from asv.controllers import register
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
 from asv.vessel import CYBERSHIP_II
-from irl.checkpoints import load_checked_state, read_checkpoint
+from irl.checkpoints import checkpoint_option, load_checked_state, read_checkpoint, run_command
 from irl.features import GridSpec, feature_maps
 
 __all__ = [
@@ -300,11 +300,7 @@ class BcController:
 @register("bc")
 def build_bc(**options: Any) -> BcController:
     """The registry's ``bc``: the shipped checkpoint (``path=`` another one)."""
-    options.pop("model", None)  # the benchmark's reward-model option means nothing here
-    path = options.pop("path", None)
-    if options:
-        raise ConfigurationError(f"unknown bc option(s) {sorted(options)}")
-    return BcController(load_policy(path))
+    return BcController(load_policy(checkpoint_option("bc", options, DEFAULT_PATH)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -317,17 +313,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--epochs", type=int, default=BcTrainConfig.epochs)
     p.add_argument("--seed", type=int, default=BcTrainConfig.seed)
     args = p.parse_args(argv)
-    config = BcTrainConfig(epochs=args.epochs, seed=args.seed)
-    torch.set_num_threads(1)
-    net, record = train_policy(load(args.data, "train"), load(args.data, "test"), config)
-    record["config"] = asdict(config)
-    save_policy(net, args.out, record)
-    print(
-        f"bc: {record['train_samples']} samples, {config.epochs} epochs in {record['seconds']} s "
-        f"(features {record['features_s']} s): validation MSE {record['val_mse']:.4f} "
-        f"(mean action {record['val_mse_mean_action']:.4f}) -> {args.out}"
-    )
-    return 0
+
+    def body() -> int:
+        config = BcTrainConfig(epochs=args.epochs, seed=args.seed)
+        check_output_file(args.out, "--out")  # before minutes of features and fitting
+        torch.set_num_threads(1)
+        net, record = train_policy(load(args.data, "train"), load(args.data, "test"), config)
+        record["config"] = asdict(config)
+        save_policy(net, args.out, record)
+        print(
+            f"bc: {record['train_samples']} samples, {config.epochs} epochs in "
+            f"{record['seconds']} s (features {record['features_s']} s): validation MSE "
+            f"{record['val_mse']:.4f} (mean action {record['val_mse_mean_action']:.4f}) "
+            f"-> {args.out}"
+        )
+        return 0
+
+    return run_command(p.prog, body)
 
 
 if __name__ == "__main__":

@@ -9,14 +9,16 @@ ask for a layer width of its own. Used by the baselines' checkpoints (:mod:`irl.
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from asv.errors import ConfigurationError
+from asv.errors import AsvError, ConfigurationError
 
-__all__ = ["load_checked_state", "read_checkpoint"]
+__all__ = ["checkpoint_option", "load_checked_state", "read_checkpoint", "run_command"]
 
 
 def read_checkpoint(path: str | Path, what: str, version: int, max_bytes: int) -> dict[str, Any]:
@@ -63,3 +65,25 @@ def load_checked_state(module: torch.nn.Module, state: Any, path: str | Path, wh
         if not isinstance(value, torch.Tensor) or value.shape != tensor.shape:
             raise ConfigurationError(f"{path}: weight {key!r} has the wrong shape")
     module.load_state_dict(state)
+
+
+def checkpoint_option(name: str, options: Mapping[str, Any], default: Path) -> Path:
+    """The checkpoint a baseline controller's registry factory was asked for: ``path=``, else
+    ``default``; the benchmark's ``model=`` (a reward model) is ignored, anything else refused.
+    """
+    options = dict(options)
+    options.pop("model", None)  # the benchmark's reward-model option means nothing here
+    path = options.pop("path", None)
+    if options:
+        raise ConfigurationError(f"unknown {name} option(s) {sorted(options)}")
+    return Path(path) if path is not None else default
+
+
+def run_command(prog: str, body: Callable[[], int]) -> int:
+    """Run a ``python -m`` training command: a bad setting, file or path is one line on stderr
+    and exit status 2 (argparse's own errors already exit 2)."""
+    try:
+        return body()
+    except (AsvError, OSError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2

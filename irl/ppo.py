@@ -33,13 +33,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from asv.atomic import atomic_write
+from asv.atomic import atomic_write, check_output_file
 from asv.controllers import register
 from asv.envs.docking import flat_observation
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
 from asv.vessel import CYBERSHIP_II
-from irl.checkpoints import load_checked_state, read_checkpoint
+from irl.checkpoints import checkpoint_option, load_checked_state, read_checkpoint, run_command
 
 __all__ = [
     "PPO_VERSION",
@@ -232,11 +232,7 @@ class PpoController:
 
 def _builder(name: str):
     def build(**options: Any) -> PpoController:
-        options.pop("model", None)  # the benchmark's reward-model option means nothing here
-        path = options.pop("path", None) or MODELS / f"{name}.pt"
-        if options:
-            raise ConfigurationError(f"unknown {name} option(s) {sorted(options)}")
-        policy, _ = load_ppo(path)
+        policy, _ = load_ppo(checkpoint_option(name, options, MODELS / f"{name}.pt"))
         return PpoController(policy, name)
 
     build.__doc__ = f"The registry's ``{name}``: irl/models/{name}.pt (``path=`` another)."
@@ -256,16 +252,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-envs", type=int, default=PpoConfig.n_envs)
     p.add_argument("--seed", type=int, default=PpoConfig.seed)
     args = p.parse_args(argv)
-    config = PpoConfig(args.reward, args.timesteps, args.n_envs, seed=args.seed)
-    torch.set_num_threads(1)
-    model, record = train_ppo(config)
-    save_ppo(model.policy, args.out, config, record)
-    print(
-        f"ppo-{config.reward}: {record['timesteps']} steps in {record['seconds']} s, last "
-        f"{record['last_episodes']} episodes: mean return {record['last_mean_return']}, mean "
-        f"length {record['last_mean_length']} -> {args.out}"
-    )
-    return 0
+
+    def body() -> int:
+        config = PpoConfig(args.reward, args.timesteps, args.n_envs, seed=args.seed)
+        check_output_file(args.out, "--out")  # before minutes of training
+        torch.set_num_threads(1)
+        model, record = train_ppo(config)
+        save_ppo(model.policy, args.out, config, record)
+        print(
+            f"ppo-{config.reward}: {record['timesteps']} steps in {record['seconds']} s, last "
+            f"{record['last_episodes']} episodes: mean return {record['last_mean_return']}, "
+            f"mean length {record['last_mean_length']} -> {args.out}"
+        )
+        return 0
+
+    return run_command(p.prog, body)
 
 
 if __name__ == "__main__":

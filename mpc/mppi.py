@@ -92,10 +92,10 @@ class MppiSolver:
         self.seed = int(options["mppi.seed"])
         self.violation_weight = float(options["mppi.violation_weight"])
         self.support_points = int(options["mppi.support_points"])
-        if self.support_points > self.horizon_of(nlp):
+        if self.support_points > nlp.layout.horizon:
             raise ConfigurationError(
                 f"mppi.support_points ({self.support_points}) must not exceed the horizon "
-                f"({self.horizon_of(nlp)})"
+                f"({nlp.layout.horizon})"
             )
         self.nlp = nlp
         self.model = model
@@ -135,10 +135,6 @@ class MppiSolver:
         self._n_g = len(nlp.lbg)
         self._rng_state = None
         self.last_sample_costs = np.zeros(0)
-
-    @staticmethod
-    def horizon_of(nlp: NlpProblem) -> int:
-        return nlp.layout.horizon
 
     # ----------------------------------------------------------------------- scoring
     def _mapped(self, count: int) -> tuple[ca.Function, ca.Function, ca.Function]:

@@ -128,3 +128,19 @@ def test_the_registered_controller_stays_within_the_thrust_limits(scenario):
 def test_training_settings_are_checked(changes):
     with pytest.raises(ConfigurationError):
         BcTrainConfig(**changes)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--data", "/nonexistent", "--out", "x.pt"],
+        ["--data", "/nonexistent", "--out", "x.pt", "--epochs", "0"],
+        ["--data", ".", "--out", "/proc/none/x.pt"],
+    ],
+)
+def test_the_training_command_refuses_in_one_line(argv, capsys):
+    from irl.bc import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("python -m irl.bc: error:") and err.count("\n") == 1

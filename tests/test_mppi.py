@@ -97,9 +97,18 @@ def test_slack_is_the_least_that_satisfies_the_collision_rows(solved):
     shifted[0, :, 1] -= 3.0
     both = np.concatenate([xs, shifted])
     W, g = mppi.pack(x0, both, np.concatenate([us, us]), p)
+    # Independent evaluations of the rows: with every slack zeroed, and at the packed slacks.
+    g_fun = ca.Function("g", [ctl.nlp.w, ctl.nlp.p], [ctl.nlp.g])
+    rows_kept = mppi._rows  # noqa: SLF001 - the rows MPPI keeps (no defects)
+    W0 = W.copy()
+    for _, s_index in groups:
+        W0[s_index] = 0.0
+    bare_all = np.column_stack([np.asarray(g_fun(W0[:, k], p)).ravel() for k in range(2)])
+    at_slack = np.column_stack([np.asarray(g_fun(W[:, k], p)).ravel() for k in range(2)])
+    np.testing.assert_allclose(g, at_slack[rows_kept], atol=1e-12)
     for rows, s_index in groups:
         slack = W[s_index]
-        bare = g[rows] - slack  # the rows without their slack
+        bare = bare_all[rows_kept][rows]  # the rows without their slack
         np.testing.assert_allclose(slack, np.maximum(0.0, (lbg[rows, None] - bare).max(axis=0)))
         assert np.all(g[rows] >= lbg[rows, None] - 1e-12)
     assert max(W[s, 1] for _, s in groups) > 0.1

@@ -84,3 +84,19 @@ def test_the_shipped_policies_act_within_the_thrust_limits(name):
 def test_training_settings_are_checked(changes):
     with pytest.raises(ConfigurationError):
         PpoConfig(**changes)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--out", "x.pt", "--timesteps", "0"],
+        ["--out", "x.pt", "--n-envs", "100000"],
+        ["--out", "/proc/none/x.pt"],
+    ],
+)
+def test_the_training_command_refuses_in_one_line_before_training(argv, capsys):
+    from irl.ppo import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("python -m irl.ppo: error:") and err.count("\n") == 1
