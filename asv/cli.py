@@ -269,6 +269,7 @@ def _generate(args: argparse.Namespace) -> int:
         plant=PlantConfig(max_time=max_time, force_noise=ForceNoise(fraction=args.dart_noise)),
         family=family,
         harbour_spec=spec,
+        expert=args.expert,
     )
     manifest = generate(args.out, config, workers=args.workers, progress=not args.no_progress)
     for split, info in manifest["splits"].items():
@@ -407,6 +408,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FRACTION",
         help="DART-style force noise on the executed force, as a fraction of each thrust limit "
         "(0: off; see asv.sim.ForceNoise)",
+    )
+    gen.add_argument(
+        "--expert",
+        choices=("expert", "expert-rules"),
+        default="expert",
+        help="who flies the demonstrations: the paper's RRT*+PD expert (default) or the "
+        "harbour-master expert that keeps the harbour rules (asv.expert_rules)",
     )
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")

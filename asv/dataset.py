@@ -54,6 +54,7 @@ import numpy as np
 from asv.atomic import atomic_write, check_output_dir, remove_stale_temporaries, temp_prefix
 from asv.errors import ConfigurationError, DatasetError
 from asv.expert import RrtStarPdExpert
+from asv.expert_rules import RulesExpert
 from asv.families import DATASET_FAMILIES, HarbourSpec, scenario_for
 from asv.harbour import HarbourConfig, Scenario, scenario_from_dict, scenario_to_dict
 from asv.harbour_file import spec_to_dict
@@ -108,6 +109,10 @@ class Demonstration:
     replan_t: np.ndarray | None = None  # (R,) s, times at which the expert replanned
 
 
+#: The experts a dataset can be flown by (``asvdock generate --expert``).
+EXPERTS = {"expert": RrtStarPdExpert, "expert-rules": RulesExpert}
+
+
 @dataclass(frozen=True)
 class GenerationConfig:
     """What ``asvdock generate`` produces."""
@@ -124,8 +129,13 @@ class GenerationConfig:
     # (a HarbourSpec, from --harbour FILE), which then wins over the family.
     family: str = "paper"
     harbour_spec: HarbourSpec | None = None
+    # Who flies the demonstrations: the paper's expert, or the harbour-master expert that
+    # keeps the harbour rules (asv.expert_rules); EXPERTS names both.
+    expert: str = "expert"
 
     def __post_init__(self) -> None:
+        if self.expert not in EXPERTS:
+            raise DatasetError(f"unknown expert {self.expert!r}; known: {', '.join(EXPERTS)}")
         if self.family not in DATASET_FAMILIES:
             raise DatasetError(
                 f"unknown harbour family {self.family!r}; known: {', '.join(DATASET_FAMILIES)}"
@@ -155,7 +165,7 @@ def scenario_seed(seed: int, split: str, index: int, attempt: int = 0) -> int:
 def _record_one(job: tuple[GenerationConfig, str, int]) -> tuple[dict, list[str]]:
     """Plan and fly demonstration ``index`` of ``split``; returns it and the failed outcomes."""
     config, split, index = job
-    expert = RrtStarPdExpert(config.vessel, config.planner)
+    expert = EXPERTS[config.expert](config.vessel, config.planner)
     failures: list[str] = []
     for attempt in range(config.max_attempts):
         seed = scenario_seed(config.seed, split, index, attempt)
@@ -310,6 +320,7 @@ def generate(
         "vessel": dataclasses.asdict(config.vessel),
         "harbour": dataclasses.asdict(config.harbour),
         "family": config.family,
+        "expert": config.expert,
         "harbour_file": None if config.harbour_spec is None else spec_to_dict(config.harbour_spec),
         "plant": dataclasses.asdict(config.plant),
         "workers": workers,

@@ -217,17 +217,29 @@ class RrtStarPdExpert:
         :attr:`ReplanPolicy.distance`.
         """
         t0 = time.perf_counter()
-        checker = make_edge_checker(scenario, self.planner_config)
-        plan = plan_path(scenario, self.planner_config, checker)
-        reference = build_reference(
-            plan.points, scenario.spawn[2], self.model, checker, self.reference_config
-        )
+        checker = self._make_checker(scenario)
+        plan = self._plan(scenario, checker)
+        reference = self._reference(plan.points, scenario.spawn[2], checker)
         self._scenario, self._checker = scenario, checker
         self._initial_path = plan.points
         self._last_attempt = -math.inf
         self.diagnostics = ExpertDiagnostics(
             plan=plan, reference=reference, plan_seconds=time.perf_counter() - t0
         )
+
+    # The three steps of a plan, one method each, so that a variant of the expert
+    # (asv.expert_rules) changes one step and keeps the rest, replans included.
+    def _make_checker(self, scenario: Scenario) -> EdgeChecker:
+        """The edge checker RRT* and the corner arcs are validated against."""
+        return make_edge_checker(scenario, self.planner_config)
+
+    def _plan(self, scenario: Scenario, checker: EdgeChecker) -> PlannedPath:
+        """RRT* from ``scenario``'s spawn to its target (path length objective)."""
+        return plan_path(scenario, self.planner_config, checker)
+
+    def _reference(self, points: np.ndarray, heading: float, checker: EdgeChecker) -> Reference:
+        """The time-parameterised reference along ``points`` from ``heading`` at rest."""
+        return build_reference(points, heading, self.model, checker, self.reference_config)
 
     @property
     def planned_path(self) -> np.ndarray | None:
@@ -263,14 +275,12 @@ class RrtStarPdExpert:
         )
         t0 = time.perf_counter()
         try:
-            plan = plan_path(here, self.planner_config, self._checker)
+            plan = self._plan(here, self._checker)
         except PlanningFailure:
             diag.failed_replan_times.append(float(t))
             diag.plan_seconds += time.perf_counter() - t0
             return
-        diag.reference = build_reference(
-            plan.points, here.spawn[2], self.model, self._checker, self.reference_config
-        )
+        diag.reference = self._reference(plan.points, here.spawn[2], self._checker)
         diag.plan, diag.reference_start = plan, float(t)
         diag.replan_times.append(float(t))
         diag.plan_seconds += time.perf_counter() - t0

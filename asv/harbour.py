@@ -206,6 +206,8 @@ class Bay:
 #: moles of a narrowed entrance (:mod:`asv.families`).
 STATIC_KINDS = ("pier", "wall")
 OBSTACLE_KINDS = (*STATIC_KINDS, "moored", "alongside", "anchored", "pontoon", "buoy", "mole")
+#: The kinds that are vessels (the harbour rules' clearance and slow zones: asv.rules).
+VESSEL_KINDS = ("moored", "alongside", "anchored")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import shapely
 import similaritymeasures
 
 from asv.harbour import Scenario
@@ -225,7 +226,8 @@ def episode_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, An
         controller's reported solve time, ms, or None when it reports none), and the
         :func:`percentiles` of each as ``step_ms_median``, ``step_ms_p95``, ``step_ms_max``,
         ``solve_ms_median``, ``solve_ms_p95``, ``solve_ms_max`` (the solve time's are the
-        ``act`` time's for a controller without one).
+        ``act`` time's for a controller without one), and the harbour rules' measures
+        (:func:`rule_metrics`, the default rules: :data:`RULE_METRIC_KEYS`).
     """
     eta, nu = episode.eta, episode.nu
     pos_err, heading_err = scenario.target_errors(eta[-1])
@@ -257,6 +259,7 @@ def episode_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, An
         "solve_ms_median": solve_stats[0],
         "solve_ms_p95": solve_stats[1],
         "solve_ms_max": solve_stats[2],
+        **rule_metrics(scenario, episode.t, eta),
     }
 
 
@@ -344,3 +347,91 @@ def heading_to_course(
     offset = np.asarray(wrap_angle(course - np.asarray(eta, dtype=float)[:, 2]), dtype=float)
     offset[np.hypot(velocity[:, 0], velocity[:, 1]) < min_speed] = np.nan
     return offset
+
+
+# ------------------------------------------------------------------------- harbour rules
+#: Keys of :func:`rule_metrics`, in the table's order (docs/benchmark.md explains each).
+RULE_METRIC_KEYS = (
+    "lane_share",
+    "vessel_clearance_m",
+    "slow_zone_speed_p95_mps",
+    "slow_zone_share",
+    "mouth_heading_err_deg",
+)
+
+
+def sample_weights(t: np.ndarray) -> np.ndarray:
+    """Time each sample stands for (N,), s: half the interval on each side of it."""
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return np.ones(len(t))
+    dt = np.diff(t)
+    return np.concatenate([[dt[0] / 2], (dt[:-1] + dt[1:]) / 2, [dt[-1] / 2]])
+
+
+def rule_metrics(scenario: Scenario, t: np.ndarray, eta: np.ndarray, rules=None) -> dict:
+    """How well the trajectory (``t`` (N,) s, ``eta`` (N, 3)) keeps the harbour rules.
+
+    Defined once, here, for the expert's tests, ``asvdock bench`` and ``asvdock evaluate``
+    (the rules and their geometry: :mod:`asv.rules`). Shares are of time (:func:`sample_weights`);
+    a measure is None where the trajectory gives it nothing to measure (or its rule is off).
+
+    Returns
+    -------
+    dict
+        ``lane_share``: of the time the lane applies (:func:`asv.rules.lane_applies`, the
+        direction of travel from the ground velocity's x, moving at least the rule's
+        ``min_speed_mps`` along the waterway and faster along it than across), the share in
+        the starboard half. ``vessel_clearance_m``: least hull-to-hull distance to moored,
+        alongside and anchored vessels, m. ``slow_zone_speed_p95_mps``: 95th percentile of the
+        ground speed with the hull centre in a slow zone, m/s; ``slow_zone_share``: the share
+        of that time at or below the limit. ``mouth_heading_err_deg``: |heading - the bay
+        axis' heading| when the hull centre first crosses the goal bay's mouth, degrees.
+    """
+    from asv import rules as harbour_rules  # noqa: PLC0415 (asv.rules imports asv.planner)
+    from asv.vessel import wrap_angle  # noqa: PLC0415
+
+    rules = rules or harbour_rules.DEFAULT_RULES
+    t = np.asarray(t, dtype=float)
+    eta = np.asarray(eta, dtype=float).reshape(-1, 3)
+    out: dict[str, float | None] = dict.fromkeys(RULE_METRIC_KEYS)
+    if len(t) == 0 or not np.all(np.isfinite(eta)):
+        return out
+    weight = sample_weights(t)
+    velocity = ground_velocity(t, eta)
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+
+    lane = rules.lane
+    direction = np.sign(velocity[:, 0])
+    moving = (np.abs(velocity[:, 0]) >= lane.min_speed_mps) & (
+        np.abs(velocity[:, 0]) > np.abs(velocity[:, 1])
+    )
+    counted = moving & harbour_rules.lane_applies(scenario, eta[:, 0], eta[:, 1], direction, lane)
+    if counted.any():
+        starboard = harbour_rules.in_starboard_half(eta[:, 1], direction)
+        out["lane_share"] = float(np.sum(weight[counted & starboard]) / np.sum(weight[counted]))
+
+    vessels = harbour_rules.vessel_polygons(scenario)
+    if rules.clearance.enabled and vessels:
+        union = shapely.union_all(vessels)
+        out["vessel_clearance_m"] = float(
+            min(scenario.footprint(pose).distance(union) for pose in eta)
+        )
+
+    zone = harbour_rules.in_slow_zone(scenario, eta[:, :2], rules.slow_zone)
+    if zone.any():
+        limit = rules.slow_zone.speed_mps
+        out["slow_zone_speed_p95_mps"] = float(np.percentile(speed[zone], 95))
+        slow = zone & (speed <= limit + 1e-9)
+        out["slow_zone_share"] = float(np.sum(weight[slow]) / np.sum(weight[zone]))
+
+    if rules.approach.enabled:
+        mouth = harbour_rules.bay_mouth_y(scenario)
+        inside = eta[:, 1] * math.copysign(1.0, mouth) >= abs(mouth)
+        bay = scenario.goal_polygon.bounds
+        inside &= (eta[:, 0] >= bay[0]) & (eta[:, 0] <= bay[2])
+        if inside.any():
+            k = int(np.argmax(inside))
+            err = wrap_angle(eta[k, 2] - scenario.target[2])
+            out["mouth_heading_err_deg"] = math.degrees(abs(float(err)))
+    return out

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,7 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from asv.errors import ConfigurationError, PlanningFailure
-from asv.harbour import STATIC_KINDS, HarbourConfig, Scenario, static_structure
+from asv.harbour import STATIC_KINDS, VESSEL_KINDS, HarbourConfig, Scenario, static_structure
 
 ou.setLogLevel(ou.LOG_WARN)  # OMPL's default level prints DEBUG lines from C++
 
@@ -41,6 +42,9 @@ class PlannerConfig:
     approach_distance: float = 1.3  # m, pre-docking point this far out from the bay entrance
     goal_bias: float = 0.05  # RRT* goal sampling probability (OMPL default)
     range: float = 0.0  # m, RRT* extension length; 0 lets OMPL choose (20 % of the extent)
+    # m kept from moored, alongside and anchored vessels on top of the safety margin (the
+    # harbour rules' clearance: asv.expert_rules); 0 treats them as any other obstacle.
+    vessel_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
@@ -48,6 +52,10 @@ class PlannerConfig:
         for name in ("safety_margin", "field_resolution", "min_step", "approach_distance"):
             if getattr(self, name) <= 0:
                 raise ConfigurationError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 <= self.vessel_margin < 50:
+            raise ConfigurationError(
+                f"vessel_margin must be in [0, 50) m, got {self.vessel_margin}"
+            )
 
 
 @dataclass(frozen=True)
@@ -59,7 +67,7 @@ class PlannedPath:
     """
 
     points: np.ndarray  # (P, 2) m, spawn first, docking target last
-    rrt_cost: float  # m, length of the RRT* part (spawn to pre-docking point)
+    rrt_cost: float  # objective cost of the RRT* part (spawn to pre-docking); length in m
     clearance_radius: float  # m, every edge keeps at least this distance to obstacles
     iterations: int  # RRT* iterations run
 
@@ -121,15 +129,23 @@ class ClearanceField:
         Obstacles; points outside the basin's bounds count as inside an obstacle.
     resolution : float
         Lattice spacing, m.
+    vessel_margin : float
+        m subtracted from the distance to vessels (:data:`~asv.harbour.VESSEL_KINDS`): a
+        checker then keeps that much more water from them. The field stays 1-Lipschitz.
     """
 
-    def __init__(self, scenario: Scenario, resolution: float) -> None:
+    def __init__(self, scenario: Scenario, resolution: float, vessel_margin: float = 0.0) -> None:
         x0, y0, _, _ = scenario.config.bounds
         self.x0, self.y0, self.resolution = x0, y0, resolution
         xx, yy, static = _static_field(scenario.config, float(resolution))
         # Everything but the shared structure: moored vessels and any clutter in the water.
-        extra = [o.polygon for o in scenario.obstacles if o.kind not in STATIC_KINDS]
-        self.values = np.minimum(static, _distance_to_polygons(xx, yy, extra))
+        extra = [o for o in scenario.obstacles if o.kind not in STATIC_KINDS]
+        vessels = [o.polygon for o in extra if o.kind in VESSEL_KINDS]
+        others = [o.polygon for o in extra if o.kind not in VESSEL_KINDS]
+        self.values = np.minimum(static, _distance_to_polygons(xx, yy, others))
+        if vessels:
+            near = _distance_to_polygons(xx, yy, vessels) - vessel_margin
+            np.minimum(self.values, np.maximum(near, 0.0), out=self.values)
         # Nested lists: scalar indexing of a list is several times faster than numpy's here,
         # and this lookup runs ~10^5 times per plan.
         self._rows = self.values.tolist()
@@ -222,16 +238,26 @@ def make_edge_checker(scenario: Scenario, config: PlannerConfig) -> EdgeChecker:
     """The exact edge checker for the point vessel in ``scenario`` (obstacles grown by the
     footprint's circumscribed radius plus the safety margin)."""
     radius = footprint_radius(scenario.vessel_length, scenario.vessel_beam) + config.safety_margin
-    return EdgeChecker(ClearanceField(scenario, config.field_resolution), radius, config.min_step)
+    field = ClearanceField(scenario, config.field_resolution, config.vessel_margin)
+    return EdgeChecker(field, radius, config.min_step)
+
+
+#: Builds RRT*'s optimisation objective for a space: ``(SpaceInformation) -> objective``.
+ObjectiveFactory = Callable[[ob.SpaceInformation], ob.OptimizationObjective]
 
 
 def plan_path(
-    scenario: Scenario, config: PlannerConfig | None = None, checker: EdgeChecker | None = None
+    scenario: Scenario,
+    config: PlannerConfig | None = None,
+    checker: EdgeChecker | None = None,
+    objective: ObjectiveFactory | None = None,
 ) -> PlannedPath:
     """Plan from the spawn to the docking target with RRT* (exactly ``config.iterations``).
 
     The RRT* part runs from the spawn position to the pre-docking point with a path-length
-    objective; a straight, axis-aligned final approach to the docking target is appended.
+    objective (or the one ``objective`` builds: :mod:`asv.expert_rules` adds the harbour
+    rules' costs); a straight, axis-aligned final approach to the docking target is appended.
+    ``rrt_cost`` is then that objective's cost of the path.
 
     ``checker`` may be passed in to reuse a clearance field already built for ``scenario``.
 
@@ -270,7 +296,8 @@ def plan_path(
     s_goal[0], s_goal[1] = approach
     pdef = ob.ProblemDefinition(si)
     pdef.setStartAndGoalStates(s_start, s_goal, 1e-6)
-    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    objective_of_space = objective or ob.PathLengthOptimizationObjective
+    pdef.setOptimizationObjective(objective_of_space(si))
     planner = og.RRTstar(si)
     planner.setGoalBias(config.goal_bias)
     if config.range > 0:
@@ -286,7 +313,7 @@ def plan_path(
         )
     path = pdef.getSolutionPath()
     points = [(path.getState(k)[0], path.getState(k)[1]) for k in range(path.getStateCount())]
-    rrt_cost = float(path.length())
+    rrt_cost = float(path.cost(pdef.getOptimizationObjective()).value())
     points = np.array(points + [target], dtype=float)
     return PlannedPath(
         points=points,

@@ -22,6 +22,7 @@ Steps, each a small pure function:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -187,11 +188,13 @@ def _densify(pieces, ds):
     return np.concatenate(pos), np.concatenate(rad), stops
 
 
-def _speed_profile(s, radius, stops, cfg):
+def _speed_profile(s, radius, stops, cfg, cap=None):
     v_lim = np.minimum(
         cfg.max_speed,
         np.minimum(np.sqrt(cfg.max_lateral_accel * radius), cfg.max_yaw_rate * radius),
     )
+    if cap is not None:
+        v_lim = np.minimum(v_lim, cap)
     v_lim[0] = v_lim[-1] = 0.0
     v_lim[stops] = 0.0
     ds = np.diff(s)
@@ -259,11 +262,12 @@ def _arc_length_at(times, s, v, max_accel):
     return np.minimum(np.where(hop[k], hopped, cruise), s[-1]), float(t_knots[-1])
 
 
-def _timed_samples(start_heading, pieces, cfg):
+def _timed_samples(start_heading, pieces, cfg, speed_cap=None):
     """(t, x, y, heading) of the whole manoeuvre, every ``cfg.dt`` within each phase."""
     pos, radius, stops = _densify(pieces, cfg.sample_ds)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
-    v = _speed_profile(s, radius, stops, cfg)
+    cap = None if speed_cap is None else np.asarray(speed_cap(pos), dtype=float)
+    v = _speed_profile(s, radius, stops, cfg, cap)
     step = np.diff(pos, axis=0)
     tangent = np.unwrap(np.arctan2(step[:, 1], step[:, 0]))
     tangent = np.concatenate([tangent, tangent[-1:]])
@@ -310,6 +314,7 @@ def build_reference(
     checker: EdgeChecker | None = None,
     config: ReferenceConfig | None = None,
     max_rescales: int = 12,
+    speed_cap: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Reference:
     """Time-parameterise a planned polyline (see the module docstring).
 
@@ -324,6 +329,11 @@ def build_reference(
     checker : EdgeChecker, optional
         Validates the corner arcs against the obstacles; without it arcs are not checked.
     config : ReferenceConfig, optional
+    max_rescales : int
+        Time scalings tried before giving up.
+    speed_cap : callable, optional
+        ``(K, 2) positions (m) -> (K,) speed limit (m/s)`` along the path, on top of the
+        config's (the slow zones of :mod:`asv.expert_rules`); time scaling leaves it as is.
 
     Raises
     ------
@@ -334,7 +344,7 @@ def build_reference(
     pieces = round_corners(points, checker, cfg)
     tau_max = vessel.tau_max
     for _ in range(max_rescales + 1):
-        t_raw, x_raw, y_raw, h_raw = _timed_samples(start_heading, pieces, cfg)
+        t_raw, x_raw, y_raw, h_raw = _timed_samples(start_heading, pieces, cfg, speed_cap)
         t_raw, unique = np.unique(t_raw, return_index=True)
         # A second of rest at each end, so derivatives start and end at zero.
         t = np.arange(0.0, t_raw[-1] + 2.0, cfg.dt)

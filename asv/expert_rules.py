@@ -1,0 +1,255 @@
+"""The harbour-master expert, ``expert-rules``: the paper's expert flown the way a skipper would.
+
+It is :class:`asv.expert.RrtStarPdExpert` (OMPL RRT*, 10,000 iterations, PD tracking, the same
+replanning) with each step of its plan changed by the harbour rules (:mod:`asv.rules`):
+
+* **Planning**, still RRT*: the objective is path length plus ``lane_weight`` times the length
+  run in the wrong half of the waterway where the lane applies (:class:`RulesObjective`, an
+  OMPL :class:`~ompl.base.OptimizationObjective`), and the checker keeps the rules' clearance
+  from vessels on top of the planner's margin (:attr:`asv.planner.PlannerConfig.vessel_margin`).
+  RRT* ends at the rules' set-up point on the bay axis. A spawn already inside the clearance
+  plans with the clearance it has; a harbour where the clearance leaves no way plans without
+  it (both recorded in :class:`RulesDiagnostics`).
+* **Reference**: :data:`RULES_REFERENCE` (limited on arcs by lateral acceleration and yaw rate,
+  scaled down by the thrust check as before) capped in the slow zones at
+  ``slow_zone_fraction`` of their limit, so that the PD's tracking error stays under it.
+
+The paper's ``expert`` is unchanged and stays the default of every dataset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from ompl import base as ob
+
+from asv.controllers import register
+from asv.errors import ConfigurationError, PlanningFailure
+from asv.expert import RrtStarPdExpert
+from asv.harbour import Scenario
+from asv.planner import EdgeChecker, PlannedPath, PlannerConfig, make_edge_checker, plan_path
+from asv.reference import Reference, ReferenceConfig, build_reference
+from asv.rules import (
+    DEFAULT_RULES,
+    HarbourRules,
+    lane_applies,
+    point_clearance_to_vessels,
+    slow_zone,
+)
+from asv.vessel import CYBERSHIP_II, VesselParams
+
+#: The rules expert's reference limits: the paper's, with a cruise speed of 0.4 m/s where the
+#: path is straight (the paper's 0.3). Faster turns are out of reach: 0.2 rad/s on an arc
+#: needs 1.4 times the sway force limit (Y_r r), and 0.05 m/s^2 of surge acceleration alone
+#: uses 65 % of the surge limit, so the thrust check scales such a profile down below the
+#: paper's (measured: 0.2 m/s cruise). The slow zones cap it further.
+RULES_REFERENCE = ReferenceConfig(max_speed=0.4)
+
+
+@dataclass(frozen=True)
+class RulesPlanning:
+    """How the rules enter the plan (the rules themselves are :class:`asv.rules.HarbourRules`)."""
+
+    lane_weight: float = 5.0  # extra cost per m run in the wrong half where the lane applies
+    lane_margin_m: float = 0.3  # m of the starboard half beside the centre line counted wrong
+    resolution_m: float = 0.1  # m, lattice along the waterway of where the lane applies
+    slow_zone_fraction: float = 0.85  # reference speed in a slow zone, share of its limit
+
+    def __post_init__(self) -> None:
+        checks = {
+            "lane_weight": 0.0 <= self.lane_weight <= 100.0,
+            "lane_margin_m": 0.0 <= self.lane_margin_m <= 10.0,
+            "resolution_m": 0.01 <= self.resolution_m <= 1.0,
+            "slow_zone_fraction": 0.0 < self.slow_zone_fraction <= 1.0,
+        }
+        for name, ok in checks.items():
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and ok):
+                raise ConfigurationError(f"RulesPlanning.{name} out of range: {value!r}")
+
+
+class LaneCost:
+    """The lane rule's cost density: 1 where a vessel bound for the goal is in the wrong half
+    of the waterway (or within ``lane_margin_m`` of the centre line) and the lane applies
+    (:func:`asv.rules.lane_applies`), else 0.
+
+    The direction of travel at x is towards the goal (:func:`asv.rules.goal_direction`), so
+    the density is a function of position alone, and RRT* can integrate it along an edge.
+    Where it is 1 is a few boxes: for each side of the goal, the runs of x (on a lattice of
+    ``resolution_m``) where the lane applies, times the wrong half's y range. An edge's
+    integral is then its length inside the boxes, exact for the boxes (Liang-Barsky
+    clipping), which is what makes a Python objective affordable at RRT*'s ~10^6 calls.
+    """
+
+    def __init__(self, scenario: Scenario, rules: HarbourRules, planning: RulesPlanning) -> None:
+        x0, _, x1, _ = scenario.config.bounds
+        res = planning.resolution_m
+        half, margin = scenario.config.waterway_width / 2, planning.lane_margin_m
+        xs = np.arange(x0, x1 + 0.5 * res, res)
+        goal_x = scenario.target[0]
+        boxes = []
+        for direction, side in ((1.0, xs <= goal_x), (-1.0, xs > goal_x)):
+            # The lane's own test at a point in the waterway's middle: it depends on x alone
+            # there (the y test only bounds the waterway, which the boxes' y range does).
+            applies = side & lane_applies(scenario, xs, np.zeros_like(xs), direction, rules.lane)
+            y_lo, y_hi = (-margin, half) if direction > 0 else (-half, margin)
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], applies.astype(int), [0]])))
+            for start, stop in zip(edges[::2], edges[1::2], strict=True):
+                lo = max(xs[start] - res / 2, x0)
+                hi = min(xs[stop - 1] + res / 2, x1)
+                boxes.append((float(lo), float(hi), float(y_lo), float(y_hi)))
+        self.boxes = tuple(boxes)  # (x_lo, x_hi, y_lo, y_hi) m, where the density is 1
+
+    def __call__(self, x: float, y: float) -> float:
+        """The density at (x, y): 1 inside a box, else 0."""
+        return float(any(a <= x <= b and c <= y <= d for a, b, c, d in self.boxes))
+
+    def density(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The density at arrays of points (any shape, broadcast): 1 inside a box, else 0."""
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        inside = np.zeros(x.shape, dtype=bool)
+        for a, b, c, d in self.boxes:
+            inside |= (x >= a) & (x <= b) & (y >= c) & (y <= d)
+        return inside.astype(float)
+
+    def integral(self, ax: float, ay: float, bx: float, by: float) -> float:
+        """Length (m) of the segment a-b inside the boxes: the density's integral along it."""
+        dx, dy = bx - ax, by - ay
+        total = 0.0
+        for x_lo, x_hi, y_lo, y_hi in self.boxes:
+            t0, t1 = 0.0, 1.0
+            for p, q_lo, q_hi in ((dx, x_lo - ax, x_hi - ax), (dy, y_lo - ay, y_hi - ay)):
+                if p == 0.0:
+                    if q_lo > 0.0 or q_hi < 0.0:  # parallel to the slab and outside it
+                        t1 = -1.0
+                        break
+                    continue
+                ta, tb = q_lo / p, q_hi / p
+                if ta > tb:
+                    ta, tb = tb, ta
+                t0, t1 = max(t0, ta), min(t1, tb)
+                if t0 >= t1:
+                    break
+            if t1 > t0:
+                total += t1 - t0
+        return total * math.hypot(dx, dy)
+
+
+class RulesObjective(ob.OptimizationObjective):
+    """RRT*'s objective: path length plus ``weight`` times the lane cost's integral, m."""
+
+    def __init__(self, si: ob.SpaceInformation, lane: LaneCost, weight: float) -> None:
+        super().__init__(si)
+        self._lane, self._weight = lane, weight
+        self.setCostThreshold(ob.Cost(0.0))  # never satisfied early: run every iteration
+
+    def stateCost(self, state) -> ob.Cost:  # noqa: N802 (OMPL's name)
+        return ob.Cost(0.0)
+
+    def motionCost(self, s1, s2) -> ob.Cost:  # noqa: N802 (OMPL's name)
+        ax, ay, bx, by = s1[0], s1[1], s2[0], s2[1]
+        length = math.hypot(bx - ax, by - ay)
+        if self._weight == 0.0:
+            return ob.Cost(length)
+        return ob.Cost(length + self._weight * self._lane.integral(ax, ay, bx, by))
+
+
+@dataclass
+class RulesDiagnostics:
+    """What the rules changed in the last plan (besides :class:`asv.expert.ExpertDiagnostics`)."""
+
+    vessel_margin_m: float = 0.0  # m kept from vessels on top of the planner's margin
+    relaxed: bool = False  # True: the clearance left no way, planned without it
+
+
+class RulesExpert(RrtStarPdExpert):
+    """``expert-rules``: RRT* with the rules' costs and clearance, a faster reference capped in
+    the slow zones, PD tracking (see the module docstring)."""
+
+    name = "expert-rules"
+
+    def __init__(
+        self,
+        vessel: VesselParams = CYBERSHIP_II,
+        planner: PlannerConfig | None = None,
+        reference: ReferenceConfig | None = None,
+        rules: HarbourRules = DEFAULT_RULES,
+        planning: RulesPlanning | None = None,
+        **options,
+    ) -> None:
+        planner = planner or PlannerConfig()
+        if rules.approach.enabled:
+            planner = dataclasses.replace(planner, approach_distance=rules.approach.setup_m)
+        super().__init__(vessel, planner, reference or RULES_REFERENCE, **options)
+        self.rules = rules
+        self.planning = planning or RulesPlanning()
+        self.rules_diagnostics = RulesDiagnostics()
+        self._lane: LaneCost | None = None
+        self._zone = None
+
+    def _make_checker(self, scenario: Scenario) -> EdgeChecker:
+        self._lane = LaneCost(scenario, self.rules, self.planning)
+        self._zone = slow_zone(scenario, self.rules.slow_zone)
+        if not self._zone.is_empty:
+            shapely.prepare(self._zone)
+        wanted = 0.0
+        if self.rules.clearance.enabled:
+            wanted = max(0.0, self.rules.clearance.vessels_m - self.planner_config.safety_margin)
+        plain = make_edge_checker(scenario, self.planner_config)
+        if wanted == 0.0:
+            self.rules_diagnostics = RulesDiagnostics()
+            return plain
+        # A spawn closer to a vessel than the rule asks plans with the clearance it has (less
+        # the lattice's lookup error), so that RRT* can start.
+        config = dataclasses.replace(self.planner_config, vessel_margin=wanted)
+        checker = make_edge_checker(scenario, config)
+        x, y = scenario.spawn[0], scenario.spawn[1]
+        if not checker.point_valid(x, y):
+            have = point_clearance_to_vessels(scenario, x, y) - checker.required
+            have -= checker.min_step + checker.field.lookup_error + 1e-3
+            config = dataclasses.replace(config, vessel_margin=min(wanted, max(0.0, have)))
+            checker = make_edge_checker(scenario, config)
+        self.rules_diagnostics = RulesDiagnostics(vessel_margin_m=config.vessel_margin)
+        self._plain_checker = plain
+        return checker
+
+    def _objective(self, si: ob.SpaceInformation) -> RulesObjective:
+        return RulesObjective(si, self._lane, self.planning.lane_weight)
+
+    def _plan(self, scenario: Scenario, checker: EdgeChecker) -> PlannedPath:
+        try:
+            return plan_path(scenario, self.planner_config, checker, self._objective)
+        except PlanningFailure:
+            plain = getattr(self, "_plain_checker", None)
+            if plain is None or plain is checker:
+                raise
+        # The clearance leaves no way (or blocks the final approach): the planner's margin.
+        self.rules_diagnostics = dataclasses.replace(self.rules_diagnostics, relaxed=True)
+        return plan_path(scenario, self.planner_config, plain, self._objective)
+
+    def _speed_cap(self, points: np.ndarray) -> np.ndarray:
+        """(K,) reference speed limit at ``points`` (K, 2): the slow zones', inf elsewhere."""
+        cap = np.full(len(points), np.inf)
+        if self._zone is not None and not self._zone.is_empty:
+            inside = shapely.intersects_xy(self._zone, points[:, 0], points[:, 1])
+            cap[inside] = self.planning.slow_zone_fraction * self.rules.slow_zone.speed_mps
+        return cap
+
+    def _reference(self, points: np.ndarray, heading: float, checker: EdgeChecker) -> Reference:
+        return build_reference(
+            points, heading, self.model, checker, self.reference_config, speed_cap=self._speed_cap
+        )
+
+
+@register("expert-rules")
+def _build_rules_expert(**options) -> RulesExpert:
+    """The harbour-master expert: the paper's expert keeping :data:`asv.rules.DEFAULT_RULES`.
+
+    Options go to :class:`RulesExpert` (``rules``, ``planning`` and the expert's own).
+    """
+    options.pop("model", None)  # the expert needs no reward model
+    return RulesExpert(**options)
