@@ -80,6 +80,13 @@ class EpisodeRecord:
     frechet_to_expert_m: float | None  # discrete Frechet distance to the expert's trajectory
     dtw_to_expert_m: float | None  # mean matched distance on the DTW path to the expert's
     longest_stall_s: float | None = None  # longest time still away from the target (metrics)
+    # The harbour rules (asv.metrics.rule_metrics); None where there was nothing to measure,
+    # and in rows written before they existed.
+    lane_share: float | None = None  # share of the lane's time in the starboard half
+    vessel_clearance_m: float | None = None  # least hull-to-hull distance to vessels, m
+    slow_zone_speed_p95_mps: float | None = None  # 95th-percentile speed in slow zones, m/s
+    slow_zone_share: float | None = None  # share of the slow zones' time within the limit
+    mouth_heading_err_deg: float | None = None  # |heading - bay axis| at the bay's mouth
     ocp_time_s: float | None = None  # oracle only: duration of the OCP solution, s
     ocp_iterations: int | None = None  # oracle only: IPOPT iterations
     ocp_status: str | None = None  # oracle only: IPOPT return status

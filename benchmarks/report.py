@@ -44,6 +44,11 @@ CONTROLLER_KEYS = (
     "min_clearance_m_min",
     "longest_stall_s_max",
     "timeout_pos_err_m_max",
+    "lane_share_median",
+    "vessel_clearance_m_min",
+    "slow_zone_speed_p95_mps_median",
+    "slow_zone_share_median",
+    "mouth_heading_err_deg_median",
     "solve_ms_median",
     "solve_ms_p95",
     "solve_ms_max",
@@ -73,6 +78,11 @@ EPISODE_COLUMNS = (
     "final_heading_err_deg",
     "min_clearance_m",
     "longest_stall_s",
+    "lane_share",
+    "vessel_clearance_m",
+    "slow_zone_speed_p95_mps",
+    "slow_zone_share",
+    "mouth_heading_err_deg",
     "solver_failures",
     "frechet_to_expert_m",
     "dtw_to_expert_m",
@@ -251,7 +261,11 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
     ratio_values = [ratios[r.key] for r in docked if ratios.get(r.key) is not None]
     solve = _pooled(records, "solve_ms", fallback="step_ms")
     step = _pooled(records, "step_ms")
+    every_median = lambda attr: metrics.median_or_none(  # noqa: E731
+        getattr(r, attr) for r in records
+    )
     clearances = [r.min_clearance_m for r in records if r.min_clearance_m is not None]
+    vessel_gaps = [r.vessel_clearance_m for r in records if r.vessel_clearance_m is not None]
     stalls = [r.longest_stall_s for r in records if r.longest_stall_s is not None]
     # How far from the target a timed-out episode ended: a vessel stuck behind clutter, or
     # one still creeping in the last metre.
@@ -286,6 +300,13 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
         "min_clearance_m_min": min(clearances) if clearances else None,
         "longest_stall_s_max": max(stalls) if stalls else None,
         "timeout_pos_err_m_max": max(timeout_errs) if timeout_errs else None,
+        # The harbour rules over every episode that measured them, docked or not: a rule
+        # broken on the way to a collision is broken all the same.
+        "lane_share_median": every_median("lane_share"),
+        "vessel_clearance_m_min": min(vessel_gaps) if vessel_gaps else None,
+        "slow_zone_speed_p95_mps_median": every_median("slow_zone_speed_p95_mps"),
+        "slow_zone_share_median": every_median("slow_zone_share"),
+        "mouth_heading_err_deg_median": every_median("mouth_heading_err_deg"),
         "solve_ms_median": solve[0],
         "solve_ms_p95": solve[1],
         "solve_ms_max": solve[2],
@@ -441,6 +462,28 @@ def _aligned(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join([line(header), rule, *map(line, rows)])
 
 
+#: The harbour rules' columns of :func:`rules_table`: (header, summary key, digits, percent).
+RULE_COLUMNS = (
+    ("lane share", "lane_share_median", 0, True),
+    ("least clearance to vessels (m)", "vessel_clearance_m_min", 2, False),
+    ("slow-zone speed p95 (m/s)", "slow_zone_speed_p95_mps_median", 3, False),
+    ("slow-zone share within limit", "slow_zone_share_median", 0, True),
+    ("heading error at the mouth (deg)", "mouth_heading_err_deg_median", 1, False),
+)
+
+
+def rules_table(summary: dict) -> str:
+    """Per controller, how it keeps the harbour rules (asv.rules; medians over its episodes
+    of each episode's measure, asv.metrics.rule_metrics; the clearance is the least)."""
+    head = "| controller | " + " | ".join(h for h, *_ in RULE_COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(RULE_COLUMNS) + 1)]
+    for name in summary["rows"]:
+        s = summary["controllers"][name]
+        cells = [fmt_cell(s.get(key), digits, percent) for _, key, digits, percent in RULE_COLUMNS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def terminal_table(summary: dict) -> str:
     """The compact per-controller table ``asvdock bench`` prints: success, time to dock, ratio
     to the oracle, Frechet to the expert and step time (the full table is in report.md)."""
@@ -511,6 +554,13 @@ def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
         *[f"**Warning:** {w}." for w in summary.get("warnings", [])],
         *([""] if summary.get("warnings") else []),
         markdown_table(summary),
+        "",
+        "## Harbour rules",
+        "",
+        "How each controller keeps the harbour's rules (docs/benchmark.md, asv.rules): the "
+        "median over its episodes of each episode's measure; the clearance is the least.",
+        "",
+        rules_table(summary),
         "",
     ]
     if oracle["enabled"]:
