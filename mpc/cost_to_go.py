@@ -55,6 +55,11 @@ class GeodesicMap:
         clearance. Such cells get the vessel out of a tight spot (between a pier and a moored
         hull, where no cell with ``inflate`` is near), but the path takes no narrow gap to
         save length: a gap of length L is worth it only when it saves ``tight_cost`` x L.
+    cell_factor : ndarray (H, W), optional
+        Factor (>= 1) on the length of a move, per lattice cell (a move takes the larger of
+        its two cells'), on the lattice of :class:`asv.planner.ClearanceField`: the harbour
+        rules' route (``cost_to_go`` with ``rules = true``) makes the wrong half of the
+        waterway and the water near vessels cost more. None: 1 everywhere.
 
     Attributes
     ----------
@@ -70,6 +75,7 @@ class GeodesicMap:
         inflate: float = 0.3,
         min_clearance: float = 0.3,
         tight_cost: float = 10.0,
+        cell_factor: np.ndarray | None = None,
     ) -> None:
         for name, value in (
             ("resolution", resolution),
@@ -100,6 +106,14 @@ class GeodesicMap:
         self.free = free
         tight = self.clearance < self.inflate
         tight[target_cell] = False
+        if cell_factor is None:
+            cell_factor = np.ones((n_rows, n_cols))
+        cell_factor = np.asarray(cell_factor, dtype=float)
+        if cell_factor.shape != (n_rows, n_cols) or not np.all(cell_factor >= 1.0):
+            raise ConfigurationError(
+                f"GeodesicMap cell_factor must be {n_rows} x {n_cols} factors >= 1 (the "
+                f"lattice's), got shape {cell_factor.shape}"
+            )
         index = np.arange(n_rows * n_cols).reshape(n_rows, n_cols)
         rows, cols, lengths = [], [], []
         for di, dj, length in _MOVES:
@@ -111,6 +125,7 @@ class GeodesicMap:
             rows.append(index[a][ok])
             cols.append(index[b][ok])
             factor = np.where((tight[a] | tight[b])[ok], tight_cost, 1.0)
+            factor = factor * np.maximum(cell_factor[a], cell_factor[b])[ok]
             lengths.append(factor * length * self.resolution)
         n = n_rows * n_cols
         graph = coo_matrix(

@@ -18,7 +18,7 @@ Terms are registered by name in :data:`TERMS`; :func:`build_term` makes one from
 options (unknown names or options raise :class:`~asv.errors.ConfigurationError`).
 
 Names (see each class): ``learned_reward``, ``soft_value``, ``goal_pose``, ``cost_to_go``,
-``effort``, ``smoothness``, ``clearance``, ``heading_alignment``, ``velocity``.
+``effort``, ``smoothness``, ``clearance``, ``heading_alignment``, ``velocity``, ``slow_zone``.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
+from shapely.geometry import Point
 
 from asv.errors import ConfigurationError
 from mpc.constraints import disc_centres_expr, halfplane_param, halfplane_rows
@@ -46,6 +47,7 @@ __all__ = [
     "GoalPose",
     "HeadingAlignment",
     "LearnedReward",
+    "SlowZone",
     "Smoothness",
     "SoftValueTerminal",
     "Velocity",
@@ -290,6 +292,12 @@ class CostToGo(CostTerm):
     clearance took gaps the expert never uses (between a pontoon and the quay in a varied
     scenario, where the learned reward, taught by the expert, pulled the other way and the
     vessel stalled for 270 s).
+
+    ``rules = true`` routes by the harbour rules (:mod:`asv.rules`, the defaults), written
+    down by hand: a metre in the wrong half of the waterway where the lane applies costs
+    ``1 + lane_weight`` metres (the lane cost of the rules expert,
+    :class:`asv.expert_rules.LaneCost`), and water less than the rules' vessel clearance
+    beyond ``inflate`` from a moored, alongside or anchored hull costs ten times its length.
     """
 
     name: ClassVar[str] = "cost_to_go"
@@ -299,9 +307,18 @@ class CostToGo(CostTerm):
     resolution: float = 0.1  # m
     inflate: float | None = None  # m; None: the hull's circumscribed radius
     min_clearance: float = 0.3  # m, the narrowest water the route may use to get out
+    rules: bool = False  # route by the harbour rules' lane and vessel clearance
+    lane_weight: float = 5.0  # with rules: extra cost per m in the wrong half
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not isinstance(self.rules, bool):
+            raise ConfigurationError(f"cost_to_go.rules must be true or false, got {self.rules!r}")
+        _finite("cost_to_go.lane_weight", self.lane_weight)
+        if self.lane_weight > 100:
+            raise ConfigurationError(
+                f"cost_to_go.lane_weight must be <= 100, got {self.lane_weight}"
+            )
         _finite("cost_to_go.delta", self.delta, 0.0, strict=True)
         _finite("cost_to_go.lookahead", self.lookahead, 0.0, strict=True)
         _finite("cost_to_go.terminal_factor", self.terminal_factor)
@@ -333,8 +350,13 @@ class CostToGo(CostTerm):
             inflate = self.inflate
             if inflate is None:
                 inflate = footprint_radius(scenario.vessel_length, scenario.vessel_beam)
+            factor = self._rules_factor(scenario, inflate) if self.rules else None
             cached = GeodesicMap(
-                scenario, self.resolution, inflate, min(self.min_clearance, inflate)
+                scenario,
+                self.resolution,
+                inflate,
+                min(self.min_clearance, inflate),
+                cell_factor=factor,
             )
             _GEODESIC_CACHE[self] = cached
         return cached
@@ -342,6 +364,31 @@ class CostToGo(CostTerm):
     def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
         x, y = float(inputs.state[0]), float(inputs.state[1])
         return {"waypoint": self.geodesic_map(inputs.scenario).waypoint(x, y, self.lookahead)}
+
+    def _rules_factor(self, scenario: Any, inflate: float) -> np.ndarray:
+        """Per-cell length factor of the rules' route on the clearance field's lattice."""
+        import shapely  # noqa: PLC0415
+
+        from asv.expert_rules import LaneCost, RulesPlanning  # noqa: PLC0415 - OMPL
+        from asv.planner import ClearanceField  # noqa: PLC0415
+        from asv.rules import DEFAULT_RULES, vessel_polygons  # noqa: PLC0415
+
+        lattice = ClearanceField(scenario, self.resolution)
+        n_rows, n_cols = lattice.values.shape
+        xx, yy = np.meshgrid(
+            lattice.x0 + np.arange(n_cols) * self.resolution,
+            lattice.y0 + np.arange(n_rows) * self.resolution,
+        )
+        planning = RulesPlanning(lane_weight=self.lane_weight, resolution_m=self.resolution)
+        factor = 1.0 + self.lane_weight * LaneCost(scenario, DEFAULT_RULES, planning).density(
+            xx, yy
+        )
+        vessels = vessel_polygons(scenario)
+        if vessels and DEFAULT_RULES.clearance.enabled:
+            near = shapely.distance(shapely.union_all(vessels), shapely.points(xx, yy))
+            keep = inflate + DEFAULT_RULES.clearance.vessels_m
+            factor = np.where(near < keep, 10.0 * factor, factor)
+        return factor
 
 
 #: The distance map of the scenario each cost_to_go term last saw (a frozen term cannot hold it).
@@ -498,6 +545,66 @@ class Clearance(CostTerm):
         return self._cost(s)
 
 
+@dataclass(frozen=True)
+class SlowZone(CostTerm):
+    """The harbour rules' speed limit in the slow zones (:func:`asv.rules.slow_zone`).
+
+    ``l = (hinge(sqrt(u^2 + v^2 + eps^2) - v_lim) / v_lim)^2`` with ``v_lim`` the rules' limit
+    times ``fraction`` where the vessel is within ``lookahead`` m of a slow zone at this
+    step (fixed over one solve), else a limit no vessel reaches (the term is then about 0).
+    ``hinge(z) = (z + sqrt(z^2 + eps^2)) / 2`` is a smooth ``max(z, 0)``.
+
+    Parameters: ``speed_limit`` (1), computed in :meth:`values` from the measured position.
+    """
+
+    name: ClassVar[str] = "slow_zone"
+    fraction: float = 0.85  # of the rules' limit: room for the prediction's error
+    lookahead: float = 0.5  # m: slow down this far before a zone
+    eps: float = 0.01  # m/s, smoothing
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _finite("slow_zone.fraction", self.fraction, 0.0, strict=True)
+        _finite("slow_zone.lookahead", self.lookahead)
+        _finite("slow_zone.eps", self.eps, 0.0, strict=True)
+
+    def parameters(self, context: BuildContext) -> tuple[Param, ...]:
+        return (Param("speed_limit", 1),)
+
+    def _cost(self, s: StageSymbols) -> Any:
+        limit = s.params["speed_limit"][0]
+        speed = ca.sqrt(s.x[3] ** 2 + s.x[4] ** 2 + self.eps**2)
+        z = speed - limit
+        hinge = 0.5 * (z + ca.sqrt(z * z + self.eps**2))
+        return (hinge / limit) ** 2
+
+    def stage(self, s: StageSymbols) -> Any:
+        return self._cost(s)
+
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        from asv.rules import DEFAULT_RULES  # noqa: PLC0415
+
+        zone = _slow_zone_of(inputs.scenario)
+        x, y = float(inputs.state[0]), float(inputs.state[1])
+        near = not zone.is_empty and zone.distance(Point(x, y)) <= self.lookahead
+        limit = DEFAULT_RULES.slow_zone.speed_mps * self.fraction if near else 10.0
+        return {"speed_limit": np.array([limit])}
+
+
+def _slow_zone_of(scenario: Any) -> Any:
+    """The default rules' slow zones of ``scenario`` (the last scenario's kept)."""
+    from asv.rules import DEFAULT_RULES, slow_zone  # noqa: PLC0415
+
+    cached = _SLOW_ZONE_CACHE.get("zone")
+    if cached is None or cached[0] is not scenario:
+        cached = (scenario, slow_zone(scenario, DEFAULT_RULES.slow_zone))
+        _SLOW_ZONE_CACHE["zone"] = cached
+    return cached[1]
+
+
+_SLOW_ZONE_CACHE: dict[str, Any] = {}
+
+
 #: Registered cost terms by name.
 TERMS: dict[str, type[CostTerm]] = {
     cls.name: cls
@@ -511,6 +618,7 @@ TERMS: dict[str, type[CostTerm]] = {
         Effort,
         Smoothness,
         Clearance,
+        SlowZone,
     )
 }
 

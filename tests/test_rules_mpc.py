@@ -1,0 +1,124 @@
+"""The harbour rules written down by hand for the NMPC (mpc-handcrafted-rules): the rules'
+route of ``cost_to_go`` and the ``slow_zone`` term."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+import pytest
+from shapely.geometry import LineString
+
+from asv.errors import ConfigurationError
+from asv.harbour import make_scenario
+from asv.planner import footprint_radius
+from asv.rules import DEFAULT_RULES, lane_applies, vessel_polygons
+from mpc.cost_to_go import GeodesicMap
+from mpc.costs import CostToGo, SlowZone, build_term
+from mpc.model import StepInputs
+
+# Paper seed 18 (goal: bay 3, north, x = 12.1) started at the west end in the south half: the
+# shortest way cuts diagonally through the north (wrong, eastbound) half; the lane keeps south
+# until the goal's release zone (x > 9.1). tests/test_rules.py flies the expert here.
+SCENARIO = dataclasses.replace(make_scenario(18), spawn=(0.5, -2.0, 0.0))
+
+
+def route(geodesic: GeodesicMap, x: float, y: float) -> np.ndarray:
+    """The whole shortest-path-tree route (P, 2) from (x, y) to the target."""
+    node = geodesic._start(x, y)
+    points = [geodesic._point(node)]
+    while node != geodesic._target_index:
+        node = int(geodesic._pred[node])
+        points.append(geodesic._point(node))
+    return np.array(points)
+
+
+def wrong_half_length(points: np.ndarray) -> float:
+    """Length (m) of the route in the eastbound wrong half where the lane applies."""
+    line = LineString(points)
+    s = np.linspace(0.0, line.length, 4001)
+    xy = np.array([line.interpolate(v).coords[0] for v in s])
+    bad = lane_applies(SCENARIO, xy[:, 0], xy[:, 1], np.ones(len(xy)), DEFAULT_RULES.lane)
+    return float(np.mean(bad & (xy[:, 1] > 0)) * line.length)
+
+
+def test_the_rules_route_keeps_the_lane_and_the_shortest_does_not():
+    shortest = CostToGo().geodesic_map(SCENARIO)
+    keeping = CostToGo(rules=True).geodesic_map(SCENARIO)
+    x, y = SCENARIO.spawn[:2]
+    assert wrong_half_length(route(shortest, x, y)) > 3.0
+    assert wrong_half_length(route(keeping, x, y)) < 0.3
+    # The lane costs length: the rules' weighted distance is at least the plain one.
+    assert keeping.distance_at(x, y) >= shortest.distance_at(x, y)
+
+
+def test_the_rules_route_keeps_the_clearance_from_vessels():
+    keeping = CostToGo(rules=True).geodesic_map(SCENARIO)
+    path = LineString(route(keeping, *SCENARIO.spawn[:2]))
+    radius = footprint_radius(SCENARIO.vessel_length, SCENARIO.vessel_beam)
+    nearest = min(path.distance(p) for p in vessel_polygons(SCENARIO))
+    # Lattice points a cell apart: within a cell of radius + 1 m.
+    assert nearest >= radius + DEFAULT_RULES.clearance.vessels_m - 0.1
+
+
+def test_bad_cell_factors_and_rules_options_are_refused():
+    with pytest.raises(ConfigurationError, match="cell_factor"):
+        GeodesicMap(SCENARIO, 0.1, 0.7, 0.3, cell_factor=np.ones((3, 3)))
+    geodesic = GeodesicMap(SCENARIO, 0.1, 0.7, 0.3)
+    with pytest.raises(ConfigurationError, match="factors >= 1"):
+        GeodesicMap(SCENARIO, 0.1, 0.7, 0.3, cell_factor=np.full(geodesic.distance.shape, 0.5))
+    with pytest.raises(ConfigurationError, match="lane_weight must be >= 0"):
+        build_term("cost_to_go", {"rules": True, "lane_weight": -5.0})
+    with pytest.raises(ConfigurationError, match="rules must be true or false"):
+        build_term("cost_to_go", {"rules": 1})
+
+
+def test_slow_zone_limit_near_a_zone_and_far_from_one():
+    term = SlowZone()
+    limit = DEFAULT_RULES.slow_zone.speed_mps * term.fraction
+
+    def limit_at(x, y):
+        inputs = StepInputs(t=0.0, state=np.array([x, y, 0, 0, 0, 0.0]), scenario=SCENARIO)
+        return float(term.values(inputs)["speed_limit"][0])
+
+    assert limit_at(*SCENARIO.target[:2]) == pytest.approx(limit)  # in the goal bay
+    assert limit_at(0.5, -2.0) == 10.0  # the spawn: 2.4 m from bay 4's hull and beyond
+    # Bay 4's hull ends at y = -4.4: the zone reaches y = -2.4, the term looks 0.5 m further.
+    assert limit_at(1.9, -1.95) == pytest.approx(limit)
+    assert limit_at(1.9, -1.8) == 10.0
+
+
+def test_slow_zone_cost_is_the_squared_excess_over_the_limit():
+    term = SlowZone()
+    x, limit = ca.SX.sym("x", 6), ca.SX.sym("limit", 1)
+    cost = ca.Function(
+        "cost", [x, limit], [term.stage(SimpleNamespace(x=x, params={"speed_limit": limit}))]
+    )
+
+    def at(u, v, lim=0.2):
+        return float(cost([0, 0, 0, u, v, 0], lim))
+
+    assert at(0.1, 0.0) < 1e-3  # under the limit: about nothing
+    assert at(0.3, 0.0) == pytest.approx(((0.3 - 0.2) / 0.2) ** 2, rel=0.02)
+    # Speed over ground in any direction: sway counts like surge.
+    assert at(0.0, 0.3) == pytest.approx(at(0.3, 0.0), rel=1e-6)
+    assert at(0.3 / math.sqrt(2), 0.3 / math.sqrt(2)) == pytest.approx(at(0.3, 0.0), rel=1e-3)
+
+
+@pytest.mark.slow
+def test_mpc_handcrafted_rules_keeps_lane_and_slow_zones_where_mpc_handcrafted_does_not():
+    from asv.controllers import build
+    from asv.metrics import rule_metrics
+    from asv.sim import PlantConfig, run_episode
+
+    measured = {}
+    for name in ("mpc-handcrafted", "mpc-handcrafted-rules"):
+        episode = run_episode(SCENARIO, build(name), PlantConfig(max_time=150))
+        assert episode.outcome == "docked", name
+        measured[name] = rule_metrics(SCENARIO, episode.t, episode.eta)
+    plain, rules = measured["mpc-handcrafted"], measured["mpc-handcrafted-rules"]
+    assert rules["lane_share"] >= 0.9 > plain["lane_share"]
+    assert rules["slow_zone_share"] >= 0.9 > plain["slow_zone_share"]
