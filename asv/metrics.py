@@ -435,3 +435,23 @@ def rule_metrics(scenario: Scenario, t: np.ndarray, eta: np.ndarray, rules=None)
             err = wrap_angle(eta[k, 2] - scenario.target[2])
             out["mouth_heading_err_deg"] = math.degrees(abs(float(err)))
     return out
+
+
+def rule_summary(measures) -> dict:
+    """The rule measures of many episodes in one: medians, and the least vessel clearance.
+
+    ``measures`` are :func:`rule_metrics` dicts (Nones skipped). Keys: ``lane_share_median``,
+    ``vessel_clearance_m_min``, ``slow_zone_speed_p95_mps_median``,
+    ``slow_zone_share_median``, ``mouth_heading_err_deg_median`` (None where no episode
+    measured it). ``asvdock bench`` (per controller) and ``asvdock evaluate`` (the test
+    demonstrations) both report these.
+    """
+    measures = list(measures)
+    gaps = [m["vessel_clearance_m"] for m in measures if m.get("vessel_clearance_m") is not None]
+    out = {}
+    for key in RULE_METRIC_KEYS:
+        if key == "vessel_clearance_m":
+            out["vessel_clearance_m_min"] = min(gaps) if gaps else None
+        else:
+            out[f"{key}_median"] = median_or_none(m.get(key) for m in measures)
+    return out

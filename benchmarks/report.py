@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from asv.metrics import RULE_METRIC_KEYS, rule_summary
 from benchmarks import metrics
 from benchmarks.config import BenchConfig, scenario_of
 from benchmarks.records import EXPERT, ORACLE, SCHEMA_VERSION, EpisodeRecord
@@ -261,11 +262,7 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
     ratio_values = [ratios[r.key] for r in docked if ratios.get(r.key) is not None]
     solve = _pooled(records, "solve_ms", fallback="step_ms")
     step = _pooled(records, "step_ms")
-    every_median = lambda attr: metrics.median_or_none(  # noqa: E731
-        getattr(r, attr) for r in records
-    )
     clearances = [r.min_clearance_m for r in records if r.min_clearance_m is not None]
-    vessel_gaps = [r.vessel_clearance_m for r in records if r.vessel_clearance_m is not None]
     stalls = [r.longest_stall_s for r in records if r.longest_stall_s is not None]
     # How far from the target a timed-out episode ended: a vessel stuck behind clutter, or
     # one still creeping in the last metre.
@@ -302,11 +299,7 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
         "timeout_pos_err_m_max": max(timeout_errs) if timeout_errs else None,
         # The harbour rules over every episode that measured them, docked or not: a rule
         # broken on the way to a collision is broken all the same.
-        "lane_share_median": every_median("lane_share"),
-        "vessel_clearance_m_min": min(vessel_gaps) if vessel_gaps else None,
-        "slow_zone_speed_p95_mps_median": every_median("slow_zone_speed_p95_mps"),
-        "slow_zone_share_median": every_median("slow_zone_share"),
-        "mouth_heading_err_deg_median": every_median("mouth_heading_err_deg"),
+        **rule_summary({k: getattr(r, k) for k in RULE_METRIC_KEYS} for r in records),
         "solve_ms_median": solve[0],
         "solve_ms_p95": solve[1],
         "solve_ms_max": solve[2],

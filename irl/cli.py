@@ -255,6 +255,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import torch
 
     from asv.dataset import load
+    from asv.metrics import rule_metrics, rule_summary
     from irl.counterfactual import evaluate_counterfactual
     from irl.model import load_model
     from irl.samples import samples_from_demos
@@ -310,6 +311,12 @@ def _evaluate(args: argparse.Namespace) -> int:
         )
     print(_counterfactual_table(table))
     print(_difference_table(table))
+    # What the data carries: how the test demonstrations keep the harbour rules (asv.rules).
+    rules = rule_summary(rule_metrics(d.scenario, d.t, d.eta) for d in test_demos)
+    print(
+        "test demonstrations' harbour rules: "
+        + ", ".join(f"{k} {'-' if v is None else f'{v:.3f}'}" for k, v in rules.items())
+    )
     write_json(
         args.json,
         {
@@ -320,6 +327,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             "n_test_demonstrations": len(test_demos),
             "n_test_samples": len(test),
             "rollouts": args.rollouts,
+            "demonstration_rules": rules,
         },
     )
     return 0

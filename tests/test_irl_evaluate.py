@@ -44,6 +44,14 @@ def test_evaluate_writes_the_table_and_each_models_difference_from_the_first(
             assert diff["mean"] == pytest.approx(table[name][score] - main_row[score], abs=1e-12)
             assert diff["low"] <= diff["mean"] <= diff["high"]
     assert result["n_test_demonstrations"] == 3
+    # The test demonstrations' harbour rules, as asv.metrics measures them one by one.
+    from asv.dataset import load
+    from asv.metrics import rule_metrics, rule_summary
+
+    demos = load(tiny, "test")
+    expected = rule_summary(rule_metrics(d.scenario, d.t, d.eta) for d in demos)
+    assert result["demonstration_rules"] == expected
+    assert "test demonstrations' harbour rules" in printed
 
 
 def test_a_single_test_demonstration_gives_differences_without_an_interval(tmp_path, capsys):

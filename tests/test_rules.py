@@ -302,3 +302,25 @@ def test_rules_expert_reference_keeps_the_slow_zones(lane_plans):
     assert capped.any()
     limit = expert.planning.slow_zone_fraction * DEFAULT_RULES.slow_zone.speed_mps
     assert speed[capped].max() <= limit + 0.01
+
+
+def test_rule_summary_takes_medians_and_the_least_clearance():
+    from asv.metrics import rule_summary
+
+    rows = [
+        {"lane_share": 1.0, "vessel_clearance_m": 2.0, "slow_zone_share": None},
+        {"lane_share": 0.0, "vessel_clearance_m": 0.5, "slow_zone_share": 0.5},
+        {"lane_share": 0.4, "vessel_clearance_m": None, "slow_zone_share": 1.0},
+    ]
+    summary = rule_summary(rows)
+    assert summary["lane_share_median"] == 0.4
+    assert summary["vessel_clearance_m_min"] == 0.5
+    assert summary["slow_zone_share_median"] == 0.75
+    assert summary["mouth_heading_err_deg_median"] is None
+    assert rule_summary([]) == {
+        "lane_share_median": None,
+        "vessel_clearance_m_min": None,
+        "slow_zone_speed_p95_mps_median": None,
+        "slow_zone_share_median": None,
+        "mouth_heading_err_deg_median": None,
+    }
