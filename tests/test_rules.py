@@ -324,3 +324,24 @@ def test_rule_summary_takes_medians_and_the_least_clearance():
         "slow_zone_share_median": None,
         "mouth_heading_err_deg_median": None,
     }
+
+
+def test_generate_records_who_flew_the_demonstrations(tmp_path):
+    import json
+
+    from asv.dataset import GenerationConfig, generate, load
+    from asv.errors import DatasetError
+    from asv.planner import PlannerConfig
+
+    config = GenerationConfig(
+        n_train=1, n_test=0, seed=3, expert="expert-rules", planner=PlannerConfig(iterations=300)
+    )
+    generate(tmp_path / "ds", config, workers=1, progress=False)
+    assert json.loads((tmp_path / "ds" / "manifest.json").read_text())["expert"] == "expert-rules"
+    (demo,) = load(tmp_path / "ds", "train")
+    assert demo.outcome == "docked"
+    # The set-up point is the rules' (1.5 m out), not the paper expert's 1.3 m.
+    mouth = abs(demo.scenario.config.waterway_width / 2)
+    assert abs(demo.path[-2][1]) == pytest.approx(mouth - DEFAULT_RULES.approach.setup_m)
+    with pytest.raises(DatasetError, match="unknown expert 'pilot'"):
+        GenerationConfig(expert="pilot")
