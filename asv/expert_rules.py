@@ -222,14 +222,41 @@ class RulesExpert(RrtStarPdExpert):
 
     def _plan(self, scenario: Scenario, checker: EdgeChecker) -> PlannedPath:
         try:
-            return plan_path(scenario, self.planner_config, checker, self._objective)
+            plan = plan_path(scenario, self.planner_config, checker, self._objective)
         except PlanningFailure:
             plain = getattr(self, "_plain_checker", None)
             if plain is None or plain is checker:
                 raise
-        # The clearance leaves no way (or blocks the final approach): the planner's margin.
-        self.rules_diagnostics = dataclasses.replace(self.rules_diagnostics, relaxed=True)
-        return plan_path(scenario, self.planner_config, plain, self._objective)
+            # The clearance leaves no way (or blocks the final approach): the planner's margin.
+            self.rules_diagnostics = dataclasses.replace(self.rules_diagnostics, relaxed=True)
+            checker = plain
+            plan = plan_path(scenario, self.planner_config, checker, self._objective)
+        return dataclasses.replace(plan, points=self._shortcut(plan.points, checker))
+
+    def _edge_cost(self, a: np.ndarray, b: np.ndarray) -> float:
+        """The objective's cost of the edge a-b (:class:`RulesObjective`'s motion cost), m."""
+        length = float(np.hypot(*(b - a)))
+        return length + self.planning.lane_weight * self._lane.integral(a[0], a[1], b[0], b[1])
+
+    def _shortcut(self, points: np.ndarray, checker: EdgeChecker) -> np.ndarray:
+        """Drop the RRT* path's vertices whose neighbours see each other at no higher cost.
+
+        Greedy, from the start: vertex k goes when the edge from k - 1 to k + 1 is valid and
+        costs no more than the two edges it replaces. Fewer, longer edges leave room for
+        wider corner arcs, which the reference flies faster. OMPL's PathSimplifier does not
+        do this here: its shortcuts ignored the lane cost (one path's cost rose 15 -> 55).
+        The final approach (the last two points) is kept as it is.
+        """
+        kept = [points[0]]
+        for k in range(1, len(points) - 2):
+            a, b, c = kept[-1], points[k], points[k + 1]
+            direct = self._edge_cost(a, c)
+            if direct <= self._edge_cost(a, b) + self._edge_cost(b, c) + 1e-9 and (
+                checker.edge_valid(a[0], a[1], c[0], c[1])
+            ):
+                continue
+            kept.append(b)
+        return np.array([*kept, *points[-2:]])
 
     def _speed_cap(self, points: np.ndarray) -> np.ndarray:
         """(K,) reference speed limit at ``points`` (K, 2): the slow zones', inf elsewhere."""

@@ -345,3 +345,19 @@ def test_generate_records_who_flew_the_demonstrations(tmp_path):
     assert abs(demo.path[-2][1]) == pytest.approx(mouth - DEFAULT_RULES.approach.setup_m)
     with pytest.raises(DatasetError, match="unknown expert 'pilot'"):
         GenerationConfig(expert="pilot")
+
+
+def test_shortcut_drops_vertices_only_where_the_cost_does_not_rise(lane_plans):
+    scenario, plans = lane_plans
+    expert = plans["rules"]
+    setup, target = expert.diagnostics.plan.points[-2], expert.diagnostics.plan.points[-1]
+    points = np.array([(0.5, -2.0), (3.0, -2.0), (6.0, -2.0), (9.5, -1.0), setup, target])
+    short = expert._shortcut(points, expert._checker)
+    # The collinear (3, -2) and the (6, -2) the straight way to (9.5, -1) saves go; (9.5, -1)
+    # stays: cutting from the start to the set-up point runs metres through the north half.
+    assert short.tolist() == [[0.5, -2.0], [9.5, -1.0], list(setup), list(target)]
+
+    def cost(p):
+        return sum(expert._edge_cost(p[k], p[k + 1]) for k in range(len(p) - 1))
+
+    assert cost(short) <= cost(points) + 1e-9
