@@ -43,11 +43,12 @@ from asv.rules import (
 from asv.vessel import CYBERSHIP_II, VesselParams
 
 #: The rules expert's reference limits: the paper's, with a cruise speed of 0.4 m/s where the
-#: path is straight (the paper's 0.3). Faster turns are out of reach: 0.2 rad/s on an arc
+#: path is straight (the paper's 0.3), setting off at once and turning to the path on the way
+#: (the paper's turns on the spot first). Faster turns are out of reach: 0.2 rad/s on an arc
 #: needs 1.4 times the sway force limit (Y_r r), and 0.05 m/s^2 of surge acceleration alone
 #: uses 65 % of the surge limit, so the thrust check scales such a profile down below the
 #: paper's (measured: 0.2 m/s cruise). The slow zones cap it further.
-RULES_REFERENCE = ReferenceConfig(max_speed=0.4)
+RULES_REFERENCE = ReferenceConfig(max_speed=0.4, turn_while_moving=True)
 
 
 @dataclass(frozen=True)
@@ -267,9 +268,21 @@ class RulesExpert(RrtStarPdExpert):
         return cap
 
     def _reference(self, points: np.ndarray, heading: float, checker: EdgeChecker) -> Reference:
-        return build_reference(
-            points, heading, self.model, checker, self.reference_config, speed_cap=self._speed_cap
-        )
+        """The faster of turning on the way and turning on the spot first.
+
+        Turning on the way saves the on-the-spot turn, but where the first metres are a tight
+        arc it asks for more sway force than the budget, and the thrust check then slows the
+        whole reference (measured: to 0.1 m/s, twice as long); turning first keeps the rest
+        fast. Both are built (a few tens of ms) and the shorter flown.
+        """
+        configs = [self.reference_config]
+        if self.reference_config.turn_while_moving:
+            configs.append(dataclasses.replace(self.reference_config, turn_while_moving=False))
+        references = [
+            build_reference(points, heading, self.model, checker, c, speed_cap=self._speed_cap)
+            for c in configs
+        ]
+        return min(references, key=lambda r: r.duration)
 
 
 @register("expert-rules")

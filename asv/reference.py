@@ -10,9 +10,9 @@ Steps, each a small pure function:
    ``sqrt(max_lateral_accel * radius)`` and ``max_yaw_rate * radius`` on arcs, acceleration
    limited forwards and backwards, zero at the start, at stops and at the end.
 3. **Heading.** The path tangent (bow first); turns on the spot at the start (from the spawn
-   heading) and at stops. The final edge runs along the bay axis into the bay, so the tangent
-   there is the docking heading. The heading is low-pass filtered in time so that the yaw rate
-   has no jumps where straight edges meet arcs.
+   heading; or on the way, ``turn_while_moving``) and at stops. The final edge runs along the
+   bay axis into the bay, so the tangent there is the docking heading. The heading is
+   low-pass filtered in time so that the yaw rate has no jumps where straight edges meet arcs.
 4. **Thrust check.** The feedforward force M nu_dot + C(nu) nu + D(nu) nu of the reference is
    computed; if it needs more than ``thrust_budget`` of any force limit, all limits are scaled
    down and the profile is rebuilt (time scaling), so the reference respects the thrust limits
@@ -51,9 +51,15 @@ class ReferenceConfig:
     thrust_budget: float = 0.6  # fraction of each force limit the feedforward may use
     sample_ds: float = 0.01  # m, arc-length sampling
     dt: float = 0.05  # s, time sampling of the reference
+    # False (the paper's expert): turn on the spot from the spawn heading to the path, then go.
+    # True: set off at once and turn to the path on the way, at the same yaw-rate profile (the
+    # hull is fully actuated: it crabs for the first metres; asv.expert_rules).
+    turn_while_moving: bool = False
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
+            if isinstance(value, bool):
+                continue
             if value <= 0:
                 raise ConfigurationError(f"ReferenceConfig.{name} must be positive, got {value}")
         if self.thrust_budget > 1:
@@ -290,7 +296,12 @@ def _timed_samples(start_heading, pieces, cfg, speed_cap=None):
 
     bounds = [0, *stops, len(pos) - 1]
     for i0, i1 in zip(bounds[:-1], bounds[1:], strict=True):
-        turn_to(tangent[i0], pos[i0])
+        lag = 0.0  # rad still to turn towards the path on the way (turn_while_moving)
+        if i0 == 0 and cfg.turn_while_moving:
+            lag = float(wrap_angle(tangent[i0] - heading))
+            heading = heading + lag
+        else:
+            turn_to(tangent[i0], pos[i0])
         seg = slice(i0, i1 + 1)
         s_seg = s[seg] - s[i0]
         _, duration = _arc_length_at(np.zeros(1), s_seg, v[seg], cfg.max_accel)
@@ -301,6 +312,9 @@ def _timed_samples(start_heading, pieces, cfg, speed_cap=None):
         ys.append(np.interp(s_t, s_seg, pos[seg, 1]))
         # The tangent of the last sample is the previous edge's: keep the piece's own heading.
         heads = heading + np.interp(s_t, s_seg[:-1], tangent[i0:i1] - tangent[i0])
+        if lag:  # the spawn heading, turned into the path at the on-the-spot turn's profile
+            turn_s = _turn_duration(lag, cfg)
+            heads = heads - lag * (1.0 - _turn_profile(lag, turn_s, tt, cfg))
         headings.append(heads)
         clock += duration
         heading = float(heads[-1])

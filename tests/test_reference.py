@@ -52,3 +52,26 @@ def test_two_stops_closer_than_sample_ds_give_a_short_finite_reference(gap):
     # The hop moves the vessel across the gap without a jump.
     assert np.max(np.linalg.norm(np.diff(ref.eta[:, :2], axis=0), axis=1)) < 0.3 * CFG.dt
     assert ref.eta[-1, :2] == pytest.approx([2.0, gap], abs=1e-9)
+
+
+def test_turning_on_the_way_sets_off_at_once():
+    # A straight 4 m run east from a spawn heading north (90 degrees to turn).
+    points = np.array([[0.0, 0.0], [4.0, 0.0]])
+    spot = build_reference(points, math.pi / 2, MODEL, config=CFG)
+    moving = build_reference(
+        points, math.pi / 2, MODEL, config=ReferenceConfig(turn_while_moving=True)
+    )
+    # On the spot the vessel stays put for the whole turn (after the second of rest); on the
+    # way it is moving before a quarter of that turn is over.
+    turn = turn_time(math.pi / 2)
+    still = spot.t[np.linalg.norm(spot.eta[:, :2] - spot.eta[0, :2], axis=1) < 1e-6]
+    assert still[-1] >= 1.0 + 0.9 * turn
+    started = moving.t[np.linalg.norm(moving.eta[:, :2] - moving.eta[0, :2], axis=1) > 1e-3]
+    assert started[0] < 1.0 + 0.25 * turn
+    for ref in (spot, moving):
+        assert ref.eta[0, 2] == pytest.approx(math.pi / 2, abs=1e-3)
+        assert ref.eta[-1, 2] == pytest.approx(0.0, abs=1e-3)
+        assert np.max(np.abs(ref.tau_ff) / MODEL.tau_max) <= CFG.thrust_budget + 1e-9
+    # Setting off sideways needs the sway force the budget has: here the thrust check slows
+    # the whole reference, so it is longer (expert-rules builds both and flies the shorter).
+    assert moving.config.max_speed < spot.config.max_speed

@@ -361,3 +361,24 @@ def test_shortcut_drops_vertices_only_where_the_cost_does_not_rise(lane_plans):
         return sum(expert._edge_cost(p[k], p[k + 1]) for k in range(len(p) - 1))
 
     assert cost(short) <= cost(points) + 1e-9
+
+
+def test_rules_expert_flies_the_shorter_of_turning_first_and_on_the_way(lane_plans):
+    from asv.reference import build_reference
+
+    scenario, plans = lane_plans
+    expert = plans["rules"]
+    assert expert.reference_config.turn_while_moving
+    points, heading = expert.diagnostics.plan.points, scenario.spawn[2]
+    durations = [
+        build_reference(
+            points,
+            heading,
+            expert.model,
+            expert._checker,
+            dataclasses.replace(expert.reference_config, turn_while_moving=way),
+            speed_cap=expert._speed_cap,
+        ).duration
+        for way in (True, False)
+    ]
+    assert expert.diagnostics.reference.duration == pytest.approx(min(durations))
