@@ -8,8 +8,8 @@ replanning) with each step of its plan changed by the harbour rules (:mod:`asv.r
   OMPL :class:`~ompl.base.OptimizationObjective`), and the checker keeps the rules' clearance
   from vessels on top of the planner's margin (:attr:`asv.planner.PlannerConfig.vessel_margin`).
   RRT* ends at the rules' set-up point on the bay axis. A spawn already inside the clearance
-  plans with the clearance it has; a harbour where the clearance leaves no way plans without
-  it (both recorded in :class:`RulesDiagnostics`).
+  plans with the clearance it has; a harbour where the clearance or the set-up point leaves no
+  way plans without them (both recorded in :class:`RulesDiagnostics`).
 * **Reference**: :data:`RULES_REFERENCE` (limited on arcs by lateral acceleration and yaw rate,
   scaled down by the thrust check as before) capped in the slow zones at
   ``slow_zone_fraction`` of their limit, so that the PD's tracking error stays under it.
@@ -164,7 +164,7 @@ class RulesDiagnostics:
     """What the rules changed in the last plan (besides :class:`asv.expert.ExpertDiagnostics`)."""
 
     vessel_margin_m: float = 0.0  # m kept from vessels on top of the planner's margin
-    relaxed: bool = False  # True: the clearance left no way, planned without it
+    relaxed: bool = False  # True: the clearance or set-up point left no way: planned without
 
 
 class RulesExpert(RrtStarPdExpert):
@@ -225,13 +225,18 @@ class RulesExpert(RrtStarPdExpert):
         try:
             plan = plan_path(scenario, self.planner_config, checker, self._objective)
         except PlanningFailure:
-            plain = getattr(self, "_plain_checker", None)
-            if plain is None or plain is checker:
+            # The clearance leaves no way, or clutter blocks the set-up point (the harbour
+            # families keep the paper's 1.3 m free, not the rules' 1.5 m): plan as the paper's
+            # expert would, with the rules' costs still in the objective.
+            relaxed = dataclasses.replace(
+                self.planner_config, approach_distance=PlannerConfig().approach_distance
+            )
+            plain = getattr(self, "_plain_checker", None) or checker
+            if plain is checker and relaxed == self.planner_config:
                 raise
-            # The clearance leaves no way (or blocks the final approach): the planner's margin.
             self.rules_diagnostics = dataclasses.replace(self.rules_diagnostics, relaxed=True)
             checker = plain
-            plan = plan_path(scenario, self.planner_config, checker, self._objective)
+            plan = plan_path(scenario, relaxed, checker, self._objective)
         return dataclasses.replace(plan, points=self._shortcut(plan.points, checker))
 
     def _edge_cost(self, a: np.ndarray, b: np.ndarray) -> float:

@@ -382,3 +382,17 @@ def test_rules_expert_flies_the_shorter_of_turning_first_and_on_the_way(lane_pla
         for way in (True, False)
     ]
     assert expert.diagnostics.reference.duration == pytest.approx(min(durations))
+
+
+def test_a_blocked_set_up_point_falls_back_to_the_papers_approach():
+    from asv.expert_rules import RulesExpert
+
+    # A buoy 2.4 m out from the goal bay's mouth, 0.9 m beyond the rules' set-up point (1.5 m
+    # out), too near it for the planner's radius; the paper's approach point (1.3 m) is free.
+    goal_x, mouth = SCENARIO.target[0], -SCENARIO.config.waterway_width / 2
+    buoy = Obstacle("buoy", shapely.Point(goal_x, mouth + 1.5 + 0.9).buffer(0.15))
+    scenario = dataclasses.replace(SCENARIO, obstacles=(*SCENARIO.obstacles, buoy))
+    expert = RulesExpert()
+    expert.reset(scenario)
+    assert expert.rules_diagnostics.relaxed
+    assert expert.diagnostics.plan.points[-2][1] == pytest.approx(mouth + 1.3)
