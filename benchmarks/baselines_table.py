@@ -59,9 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     for path in args.summary:
         summary = json.loads(Path(path).read_text())
-        family = summary.get("settings", {}).get("family", "?")
         scenarios = summary.get("settings", {}).get("scenarios", "?")
-        print(f"**{family} family, {scenarios} scenarios** ({path})\n")
+        print(f"**{scenarios} scenarios** ({path})\n")
         print(baselines_table(summary))
         print()
     return 0

@@ -21,7 +21,7 @@ def _row(docked, episodes, collision, timeout, ratio, p90, step, p95):
 
 
 SUMMARY = {
-    "settings": {"family": "paper", "scenarios": 50},
+    "settings": {"scenarios": 50},
     "rows": ["oracle", "bc", "mystery"],
     "controllers": {
         "oracle": _row(50, 50, 0, 0, 1.0, 1.0, 0.06, 0.08),
@@ -44,4 +44,4 @@ def test_the_command_prints_one_table_per_summary(tmp_path, capsys):
     path.write_text(json.dumps(SUMMARY))
     assert main([str(path), str(path)]) == 0
     printed = capsys.readouterr().out
-    assert printed.count("**paper family, 50 scenarios**") == 2
+    assert printed.count("**50 scenarios**") == 2

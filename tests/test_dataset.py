@@ -370,7 +370,7 @@ class EagerReplanner(RrtStarPdExpert):
 
 def record_replanning_eagerly(job):
     # Runs in the 'spawn' workers, which import this module by name: the patch stays there.
-    asv.dataset.RrtStarPdExpert = EagerReplanner
+    asv.dataset.EXPERTS["expert"] = EagerReplanner
     return real_record_one(job)
 
 

@@ -192,9 +192,10 @@ def test_the_installed_entry_points_are_pyprojects(group):
 
 
 def test_the_providers_are_the_modules_of_the_old_list_and_the_baselines():
-    assert controllers.provider_modules()[:4] == [
-        "irl.bc",  # by entry name: bc, expert, mpc, oracle
+    assert controllers.provider_modules()[:5] == [
+        "irl.bc",  # by entry name: bc, expert, expert-rules, mpc, oracle
         "asv.expert",
+        "asv.expert_rules",
         "mpc.providers",
         "benchmarks.oracle",
     ]

@@ -195,6 +195,7 @@ def test_registry_and_errors():
         "effort",
         "smoothness",
         "clearance",
+        "slow_zone",
     }
     assert isinstance(build_term("goal_pose", {"delta": 1.0}), GoalPose)
     with pytest.raises(ConfigurationError, match="unknown cost term 'goal'.*goal_pose"):
