@@ -119,22 +119,28 @@ class LaneCost:
 
     def integral(self, ax: float, ay: float, bx: float, by: float) -> float:
         """Length (m) of the segment a-b inside the boxes: the density's integral along it."""
+        # RRT*'s hot path (~10^6 calls a plan): a bounding-box test first, conditional
+        # expressions rather than min/max calls.
         dx, dy = bx - ax, by - ay
+        lo_x, hi_x = (ax, bx) if ax <= bx else (bx, ax)
+        lo_y, hi_y = (ay, by) if ay <= by else (by, ay)
         total = 0.0
         for x_lo, x_hi, y_lo, y_hi in self.boxes:
+            if hi_x < x_lo or lo_x > x_hi or hi_y < y_lo or lo_y > y_hi:
+                continue
             t0, t1 = 0.0, 1.0
-            for p, q_lo, q_hi in ((dx, x_lo - ax, x_hi - ax), (dy, y_lo - ay, y_hi - ay)):
-                if p == 0.0:
-                    if q_lo > 0.0 or q_hi < 0.0:  # parallel to the slab and outside it
-                        t1 = -1.0
-                        break
-                    continue
-                ta, tb = q_lo / p, q_hi / p
+            if dx != 0.0:
+                ta, tb = (x_lo - ax) / dx, (x_hi - ax) / dx
                 if ta > tb:
                     ta, tb = tb, ta
-                t0, t1 = max(t0, ta), min(t1, tb)
-                if t0 >= t1:
-                    break
+                t0 = ta if ta > t0 else t0
+                t1 = tb if tb < t1 else t1
+            if dy != 0.0:
+                ta, tb = (y_lo - ay) / dy, (y_hi - ay) / dy
+                if ta > tb:
+                    ta, tb = tb, ta
+                t0 = ta if ta > t0 else t0
+                t1 = tb if tb < t1 else t1
             if t1 > t0:
                 total += t1 - t0
         return total * math.hypot(dx, dy)
