@@ -31,7 +31,14 @@ from asv.controllers import register
 from asv.errors import ConfigurationError, PlanningFailure
 from asv.expert import RrtStarPdExpert
 from asv.harbour import Scenario
-from asv.planner import EdgeChecker, PlannedPath, PlannerConfig, make_edge_checker, plan_path
+from asv.planner import (
+    EdgeChecker,
+    PlannedPath,
+    PlannerConfig,
+    make_edge_checker,
+    plan_path,
+    pre_docking_point,
+)
 from asv.reference import Reference, ReferenceConfig, build_reference
 from asv.rules import (
     DEFAULT_RULES,
@@ -170,7 +177,9 @@ class RulesDiagnostics:
     """What the rules changed in the last plan (besides :class:`asv.expert.ExpertDiagnostics`)."""
 
     vessel_margin_m: float = 0.0  # m kept from vessels on top of the planner's margin
-    relaxed: bool = False  # True: the clearance or set-up point left no way: planned without
+    # The rules the last plan gave up because they left no way: () or some of "approach"
+    # (the set-up point), "clearance" (the vessel margin).
+    relaxed: tuple[str, ...] = ()
 
 
 class RulesExpert(RrtStarPdExpert):
@@ -220,30 +229,61 @@ class RulesExpert(RrtStarPdExpert):
             have -= checker.min_step + checker.field.lookup_error + 1e-3
             config = dataclasses.replace(config, vessel_margin=min(wanted, max(0.0, have)))
             checker = make_edge_checker(scenario, config)
+        # Where the clearance closes the only way (a buoy chain beside an alongside vessel),
+        # keep as much of it as the way allows: the largest of four steps down to none for
+        # which spawn and set-up point are connected through free water (a lattice test, far
+        # cheaper than an RRT* run that fails).
+        margin = config.vessel_margin
+        for step in (margin, 0.75 * margin, 0.5 * margin, 0.25 * margin):
+            candidate = make_edge_checker(scenario, dataclasses.replace(config, vessel_margin=step))
+            ends = self._approach_points(scenario)
+            if any(_connected(candidate, scenario.spawn[:2], end) for end in ends):
+                config, checker = dataclasses.replace(config, vessel_margin=step), candidate
+                break
+        else:
+            config, checker = dataclasses.replace(config, vessel_margin=0.0), plain
         self.rules_diagnostics = RulesDiagnostics(vessel_margin_m=config.vessel_margin)
         self._plain_checker = plain
         return checker
+
+    def _approach_points(self, scenario: Scenario) -> list[tuple[float, float]]:
+        """Where RRT* may end: the rules' set-up point, and the paper's approach point that
+        :meth:`_plan` falls back to when clutter blocks the set-up point."""
+        distances = {self.planner_config.approach_distance, PlannerConfig().approach_distance}
+        return [pre_docking_point(scenario, d) for d in sorted(distances, reverse=True)]
 
     def _objective(self, si: ob.SpaceInformation) -> RulesObjective:
         return RulesObjective(si, self._lane, self.planning.lane_weight)
 
     def _plan(self, scenario: Scenario, checker: EdgeChecker) -> PlannedPath:
-        try:
-            plan = plan_path(scenario, self.planner_config, checker, self._objective)
-        except PlanningFailure:
-            # The clearance leaves no way, or clutter blocks the set-up point (the harbour
-            # families keep the paper's 1.3 m free, not the rules' 1.5 m): plan as the paper's
-            # expert would, with the rules' costs still in the objective.
-            relaxed = dataclasses.replace(
-                self.planner_config, approach_distance=PlannerConfig().approach_distance
-            )
-            plain = getattr(self, "_plain_checker", None) or checker
-            if plain is checker and relaxed == self.planner_config:
-                raise
-            self.rules_diagnostics = dataclasses.replace(self.rules_diagnostics, relaxed=True)
-            checker = plain
-            plan = plan_path(scenario, relaxed, checker, self._objective)
-        return dataclasses.replace(plan, points=self._shortcut(plan.points, checker))
+        """RRT* with the rules; where they leave no way, with as few of them given up as can.
+
+        Clutter may block the set-up point (the harbour families keep the paper's 1.3 m
+        approach point free, not the rules' 1.5 m), and the clearance may close the only way.
+        The plan gives up the set-up point first, then the clearance, then both (recorded in
+        :attr:`RulesDiagnostics.relaxed`); the lane cost stays in the objective throughout.
+        """
+        paper_approach = dataclasses.replace(
+            self.planner_config, approach_distance=PlannerConfig().approach_distance
+        )
+        plain = getattr(self, "_plain_checker", None) or checker
+        attempts = [((), checker, self.planner_config)]
+        if paper_approach != self.planner_config:
+            attempts.append((("approach",), checker, paper_approach))
+        if plain is not checker:
+            attempts.append((("clearance",), plain, self.planner_config))
+            if paper_approach != self.planner_config:
+                attempts.append((("approach", "clearance"), plain, paper_approach))
+        for k, (relaxed, use, config) in enumerate(attempts):
+            try:
+                plan = plan_path(scenario, config, use, self._objective)
+            except PlanningFailure:
+                if k == len(attempts) - 1:
+                    raise
+                continue
+            self.rules_diagnostics = dataclasses.replace(self.rules_diagnostics, relaxed=relaxed)
+            return dataclasses.replace(plan, points=self._shortcut(plan.points, use))
+        raise AssertionError("unreachable: the last attempt raises")  # pragma: no cover
 
     def _edge_cost(self, a: np.ndarray, b: np.ndarray) -> float:
         """The objective's cost of the edge a-b (:class:`RulesObjective`'s motion cost), m."""
@@ -294,6 +334,26 @@ class RulesExpert(RrtStarPdExpert):
             for c in configs
         ]
         return min(references, key=lambda r: r.duration)
+
+
+def _connected(checker: EdgeChecker, a, b) -> bool:
+    """Whether the points a and b lie in one 8-connected region of the checker's free lattice
+    (the lattice points where :meth:`~asv.planner.EdgeChecker.point_valid` holds)."""
+    from scipy.ndimage import label  # noqa: PLC0415
+
+    field = checker.field
+    free = field.values - checker.required >= checker.min_step
+    regions, _ = label(free, structure=np.ones((3, 3), dtype=int))
+
+    def region(p) -> int:
+        i = int((p[1] - field.y0) / field.resolution + 0.5)
+        j = int((p[0] - field.x0) / field.resolution + 0.5)
+        if not (0 <= i < free.shape[0] and 0 <= j < free.shape[1]):
+            return 0
+        return int(regions[i, j])
+
+    ra, rb = region(a), region(b)
+    return ra != 0 and ra == rb
 
 
 @register("expert-rules")

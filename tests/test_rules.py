@@ -394,5 +394,26 @@ def test_a_blocked_set_up_point_falls_back_to_the_papers_approach():
     scenario = dataclasses.replace(SCENARIO, obstacles=(*SCENARIO.obstacles, buoy))
     expert = RulesExpert()
     expert.reset(scenario)
-    assert expert.rules_diagnostics.relaxed
+    # Only the set-up point is given up: the clearance from vessels stays.
+    assert expert.rules_diagnostics.relaxed == ("approach",)
+    assert expert.rules_diagnostics.vessel_margin_m > 0
     assert expert.diagnostics.plan.points[-2][1] == pytest.approx(mouth + 1.3)
+
+
+def test_where_the_clearance_closes_the_way_the_expert_keeps_what_it_can():
+    from asv.dataset import scenario_seed
+    from asv.expert_rules import RulesExpert
+    from asv.families import scenario_for
+
+    # Varied test scenario 8: buoys beside a vessel alongside the quay leave a passage
+    # narrower than the rule's 1 m; a quarter of the margin still goes through.
+    scenario = scenario_for("varied", scenario_seed(0, "test", 8), 8, None)
+    expert = RulesExpert()
+    expert.reset(scenario)
+    wanted = DEFAULT_RULES.clearance.vessels_m - expert.planner_config.safety_margin
+    margin = expert.rules_diagnostics.vessel_margin_m
+    assert 0.0 < margin < wanted and expert.rules_diagnostics.relaxed == ()
+    radius = footprint_radius(scenario.vessel_length, scenario.vessel_beam)
+    line = LineString(expert.diagnostics.plan.points)
+    nearest = min(line.distance(p) for p in vessel_polygons(scenario))
+    assert nearest >= radius + expert.planner_config.safety_margin + margin
