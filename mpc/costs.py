@@ -351,11 +351,17 @@ class CostToGo(CostTerm):
             if inflate is None:
                 inflate = footprint_radius(scenario.vessel_length, scenario.vessel_beam)
             factor = self._rules_factor(scenario, inflate) if self.rules else None
+            # Narrow water (less than the hull's radius) is what the vessel can hardly fly;
+            # the rules are preferences. It stays ten times dearer than the dearest
+            # rule-weighted water, or a short gap between buoys would beat a long stretch near
+            # a vessel (a route the NMPC could not follow: it stalled by the buoys).
+            tight = 10.0 if factor is None else 10.0 * float(np.max(factor))
             cached = GeodesicMap(
                 scenario,
                 self.resolution,
                 inflate,
                 min(self.min_clearance, inflate),
+                tight_cost=tight,
                 cell_factor=factor,
             )
             _GEODESIC_CACHE[self] = cached

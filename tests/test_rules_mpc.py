@@ -122,3 +122,21 @@ def test_mpc_handcrafted_rules_keeps_lane_and_slow_zones_where_mpc_handcrafted_d
     plain, rules = measured["mpc-handcrafted"], measured["mpc-handcrafted-rules"]
     assert rules["lane_share"] >= 0.9 > plain["lane_share"]
     assert rules["slow_zone_share"] >= 0.9 > plain["slow_zone_share"]
+
+
+def test_the_rules_route_takes_no_narrower_water_than_the_shortest():
+    from asv.dataset import scenario_seed
+    from asv.families import scenario_for
+
+    # Varied test scenario 8: a buoy chain beside a vessel alongside the quay. Weighting the
+    # lane and the vessels' water must not make a gap between buoys the cheaper way (with
+    # narrow water only 10 times dearer, it did, and the NMPC stalled by the buoys for 280 s).
+    scenario = scenario_for("varied", scenario_seed(0, "test", 8), 8, None)
+
+    def narrowest(geodesic):
+        points = route(geodesic, *scenario.spawn[:2])
+        return min(geodesic._clearance_at(x, y) for x, y in points[1:-1])
+
+    shortest = CostToGo().geodesic_map(scenario)
+    keeping = CostToGo(rules=True).geodesic_map(scenario)
+    assert narrowest(keeping) >= narrowest(shortest) - 1e-9
