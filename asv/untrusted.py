@@ -93,7 +93,7 @@ def read_text(path: str | Path, what: str, max_bytes: int = MAX_FILE_BYTES) -> s
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigurationError(
-            f"{path}: not a text file (byte {exc.start} is not UTF-8); a {what} is TOML text"
+            f"{path}: not a text file (byte {exc.start} is not UTF-8); a {what} is UTF-8 text"
         ) from None
 
 

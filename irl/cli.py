@@ -1,4 +1,4 @@
-"""``asvdock train``, ``asvdock evaluate`` and ``asvdock reward-figure``."""
+"""``asvdock train``, ``train-route``, ``evaluate`` and ``reward-figure``."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from asv.cli import (
     check_output_file,
     cpus_arg,
     int_range,
+    positive_float,
     positive_int,
     seed_arg,
     write_json,
@@ -77,6 +78,23 @@ def register(sub) -> None:
     tr.add_argument("--json", help="write the training summary here")
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(func=_train)
+
+    rt = sub.add_parser(
+        "train-route",
+        help="learn a route cost over the whole basin by MaxEnt IRL (irl.route; the NMPC's "
+        "cost_to_go learned_route)",
+    )
+    rt.add_argument("--data", required=True, help="dataset directory (asvdock generate)")
+    rt.add_argument("--out", required=True, help="route model file to write (.json)")
+    rt.add_argument(
+        "--resolution", type=positive_float, default=0.5, help="basin lattice, m (0.2 to 1)"
+    )
+    rt.add_argument("--l2", type=_l2_arg, default=1e-2, help="L2 weight on the features' weights")
+    rt.add_argument(
+        "--demos", type=positive_int, default=None, help="the first N training demonstrations"
+    )
+    rt.add_argument("--json", help="write the training report here")
+    rt.set_defaults(func=_train_route)
 
     ev = sub.add_parser("evaluate", help="NLL and Hausdorff distances on the test split")
     ev.add_argument("--data", required=True, help="dataset directory")
@@ -187,6 +205,64 @@ def _train(args: argparse.Namespace) -> int:
     write_json(
         args.json, {k: v for k, v in info.items() if k != "history"} | {"history": info["history"]}
     )
+    return 0
+
+
+def _l2_arg(text: str) -> float:
+    value = float(text) if text.strip() else math.nan
+    if not (math.isfinite(value) and 0.0 <= value <= 100.0):
+        raise argparse.ArgumentTypeError(f"must be a number from 0 to 100, got {text!r}")
+    return value
+
+
+def _train_route(args: argparse.Namespace) -> int:
+    check_output_file(args.out, "--out")
+    check_json_option(args.json)
+    from asv.dataset import load, load_manifest
+    from irl.route import (
+        RESOLUTION_RANGE,
+        RouteTrainConfig,
+        describe,
+        fit_pace,
+        route_nll,
+        save_route,
+    )
+    from irl.route import train_route as fit_route
+
+    lo, hi = RESOLUTION_RANGE
+    if not lo <= args.resolution <= hi:
+        raise ConfigurationError(f"--resolution must be from {lo} to {hi} m, got {args.resolution}")
+    manifest = load_manifest(args.data)
+    t0 = time.perf_counter()
+    train = load(args.data, "train")[: args.demos]
+    model, report = fit_route(train, RouteTrainConfig(resolution=args.resolution, l2=args.l2))
+    pace, pace_report = fit_pace([d for d in train if d.outcome == "docked"])
+    report["pace"] = pace_report
+    report.update(
+        {
+            "dataset": str(args.data),
+            "dataset_seed": manifest["seed"],
+            "expert": manifest.get("expert", "expert"),
+            "family": manifest.get("family"),
+            "train_seconds": round(time.perf_counter() - t0, 1),
+        }
+    )
+    test = load(args.data, "test")
+    if test:
+        nll, used, left_out = route_nll(model, test)
+        report.update(
+            {"test_nll_per_demo": round(nll, 4), "test_used": used, "test_left_out": left_out}
+        )
+    model = dataclasses.replace(model, trained_on=dict(report), pace=pace)
+    save_route(model, args.out)
+    print(
+        f"route: NLL/demo {report['nll_per_demo']:.3f} on {report['used']} training "
+        f"demonstrations ({report['left_out']} left out)"
+        + (f", {report['test_nll_per_demo']:.3f} on {report['test_used']} test" if test else "")
+        + f", {report['iterations']} L-BFGS iterations in {report['train_seconds']:.0f} s "
+        f"-> {args.out}\n{describe(model)}"
+    )
+    write_json(args.json, report)
     return 0
 
 

@@ -192,6 +192,18 @@ class GeodesicMap:
         """Path length (m) from the lattice point nearest (x, y); inf if not connected."""
         return float(self.distance[self._cell(x, y)])
 
+    def path(self, x: float, y: float) -> np.ndarray:
+        """The lattice path (P, 2), m, from the point nearest (x, y) to the target; the target
+        alone when (x, y) is not connected (see :meth:`waypoint`)."""
+        start = self._start(x, y)
+        points = []
+        node = start
+        while node is not None and node != self._target_index and node >= 0:
+            points.append(self._point(node))
+            node = int(self._pred[node])
+        points.append(self.target)
+        return np.array(points, dtype=float)
+
     def waypoint(self, x: float, y: float, lookahead: float) -> np.ndarray:
         """The point (2,) the vessel at (x, y) should head for, m.
 

@@ -298,6 +298,11 @@ class CostToGo(CostTerm):
     ``1 + lane_weight`` metres (the lane cost of the rules expert,
     :class:`asv.expert_rules.LaneCost`), and water less than the rules' vessel clearance
     beyond ``inflate`` from a moored, alongside or anchored hull costs ten times its length.
+
+    ``learned_route`` (a shipped route name, ``"route-rules"`` or ``"route-expert"``, or a
+    route model file: :mod:`irl.route`) routes by a cost learned from demonstrations over the
+    whole basin instead: a metre costs the learned cost per metre there over its least value
+    in the basin. It excludes ``rules``.
     """
 
     name: ClassVar[str] = "cost_to_go"
@@ -309,11 +314,24 @@ class CostToGo(CostTerm):
     min_clearance: float = 0.3  # m, the narrowest water the route may use to get out
     rules: bool = False  # route by the harbour rules' lane and vessel clearance
     lane_weight: float = 5.0  # with rules: extra cost per m in the wrong half
+    learned_route: str = ""  # a route model (irl.route): its learned cost instead of length
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if not isinstance(self.rules, bool):
             raise ConfigurationError(f"cost_to_go.rules must be true or false, got {self.rules!r}")
+        if not isinstance(self.learned_route, str):
+            raise ConfigurationError(
+                f"cost_to_go.learned_route must be a route name or file, got {self.learned_route!r}"
+            )
+        if self.learned_route:
+            if self.rules:
+                raise ConfigurationError(
+                    "cost_to_go: learned_route and rules = true exclude each other (one route)"
+                )
+            from irl.route import load_route  # noqa: PLC0415 - floor 2, only when asked for
+
+            load_route(self.learned_route)  # a bad file fails here, when the variant is read
         _finite("cost_to_go.lane_weight", self.lane_weight)
         if self.lane_weight > 100:
             raise ConfigurationError(
@@ -350,7 +368,11 @@ class CostToGo(CostTerm):
             inflate = self.inflate
             if inflate is None:
                 inflate = footprint_radius(scenario.vessel_length, scenario.vessel_beam)
-            factor = self._rules_factor(scenario, inflate) if self.rules else None
+            factor = None
+            if self.rules:
+                factor = self._rules_factor(scenario, inflate)
+            elif self.learned_route:
+                factor = self._learned_factor(scenario)
             # Narrow water (less than the hull's radius) is what the vessel can hardly fly;
             # the rules are preferences. It stays ten times dearer than the dearest
             # rule-weighted water, or a short gap between buoys would beat a long stretch near
@@ -370,6 +392,20 @@ class CostToGo(CostTerm):
     def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
         x, y = float(inputs.state[0]), float(inputs.state[1])
         return {"waypoint": self.geodesic_map(inputs.scenario).waypoint(x, y, self.lookahead)}
+
+    def _learned_factor(self, scenario: Any) -> np.ndarray:
+        """Per-cell length factor of the learned route: its cost per metre over the least."""
+        from asv.planner import ClearanceField  # noqa: PLC0415
+        from irl.route import load_route, route_features  # noqa: PLC0415
+
+        lattice = ClearanceField(scenario, self.resolution)
+        n_rows, n_cols = lattice.values.shape
+        xx, yy = np.meshgrid(
+            lattice.x0 + np.arange(n_cols) * self.resolution,
+            lattice.y0 + np.arange(n_rows) * self.resolution,
+        )
+        cost = load_route(self.learned_route).cost(route_features(scenario, xx, yy))
+        return cost / float(np.min(cost))
 
     def _rules_factor(self, scenario: Any, inflate: float) -> np.ndarray:
         """Per-cell length factor of the rules' route on the clearance field's lattice."""
@@ -560,6 +596,12 @@ class SlowZone(CostTerm):
     step (fixed over one solve), else a limit no vessel reaches (the term is then about 0).
     ``hinge(z) = (z + sqrt(z^2 + eps^2)) / 2`` is a smooth ``max(z, 0)``.
 
+    ``learned_pace`` (a route model with a pace, :mod:`irl.route`: ``"route-rules"``,
+    ``"route-expert"`` or a file) takes the limit from the pace learned from demonstrations
+    instead of the rules: ``fraction`` x the learned pace, the least of it at the vessel and
+    ``lookahead`` m ahead along its velocity, wherever that is below ``below`` x the learned
+    cruise (where the demonstrators slowed down); elsewhere no limit.
+
     Parameters: ``speed_limit`` (1), computed in :meth:`values` from the measured position.
     """
 
@@ -567,12 +609,26 @@ class SlowZone(CostTerm):
     fraction: float = 0.85  # of the rules' limit: room for the prediction's error
     lookahead: float = 0.5  # m: slow down this far before a zone
     eps: float = 0.01  # m/s, smoothing
+    learned_pace: str = ""  # a route model whose learned pace replaces the rules' limit
+    below: float = 0.8  # with learned_pace: a limit only where the pace is below this x cruise
 
     def __post_init__(self) -> None:
         super().__post_init__()
         _finite("slow_zone.fraction", self.fraction, 0.0, strict=True)
         _finite("slow_zone.lookahead", self.lookahead)
         _finite("slow_zone.eps", self.eps, 0.0, strict=True)
+        _finite("slow_zone.below", self.below, 0.0, strict=True)
+        if not isinstance(self.learned_pace, str):
+            raise ConfigurationError(
+                f"slow_zone.learned_pace must be a route name or file, got {self.learned_pace!r}"
+            )
+        if self.learned_pace:
+            from irl.route import load_route  # noqa: PLC0415 - floor 2, only when asked for
+
+            if load_route(self.learned_pace).pace is None:
+                raise ConfigurationError(
+                    f"slow_zone.learned_pace: {self.learned_pace} has no learned pace"
+                )
 
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
         return (Param("speed_limit", 1),)
@@ -590,11 +646,32 @@ class SlowZone(CostTerm):
     def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
         from asv.rules import DEFAULT_RULES  # noqa: PLC0415
 
+        if self.learned_pace:
+            return {"speed_limit": np.array([self._learned_limit(inputs)])}
         zone = _slow_zone_of(inputs.scenario)
         x, y = float(inputs.state[0]), float(inputs.state[1])
         near = not zone.is_empty and zone.distance(Point(x, y)) <= self.lookahead
         limit = DEFAULT_RULES.slow_zone.speed_mps * self.fraction if near else 10.0
         return {"speed_limit": np.array([limit])}
+
+    def _learned_limit(self, inputs: StepInputs) -> float:
+        from irl.route import load_route, pace_features  # noqa: PLC0415
+
+        model = _PACE_CACHE.get(self.learned_pace)
+        if model is None:
+            model = _PACE_CACHE[self.learned_pace] = load_route(self.learned_pace)
+        x, y, psi, u, v = (float(inputs.state[k]) for k in range(5))
+        speed = math.hypot(u, v)
+        # Ahead along the velocity (world frame), or along the bow when at rest.
+        heading = psi + math.atan2(v, u) if speed > 1e-3 else psi
+        xs = np.array([x, x + self.lookahead * math.cos(heading)])
+        ys = np.array([y, y + self.lookahead * math.sin(heading)])
+        pace = float(np.min(model.pace_limit(pace_features(inputs.scenario, xs, ys))))
+        return self.fraction * pace if pace < self.below * model.cruise else 10.0
+
+
+#: Route models by name, for the learned pace (a term is frozen and cannot hold one).
+_PACE_CACHE: dict[str, Any] = {}
 
 
 def _slow_zone_of(scenario: Any) -> Any:

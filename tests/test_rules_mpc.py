@@ -26,16 +26,6 @@ from mpc.model import StepInputs
 SCENARIO = dataclasses.replace(make_scenario(18), spawn=(0.5, -2.0, 0.0))
 
 
-def route(geodesic: GeodesicMap, x: float, y: float) -> np.ndarray:
-    """The whole shortest-path-tree route (P, 2) from (x, y) to the target."""
-    node = geodesic._start(x, y)
-    points = [geodesic._point(node)]
-    while node != geodesic._target_index:
-        node = int(geodesic._pred[node])
-        points.append(geodesic._point(node))
-    return np.array(points)
-
-
 def wrong_half_length(points: np.ndarray) -> float:
     """Length (m) of the route in the eastbound wrong half where the lane applies."""
     line = LineString(points)
@@ -49,19 +39,56 @@ def test_the_rules_route_keeps_the_lane_and_the_shortest_does_not():
     shortest = CostToGo().geodesic_map(SCENARIO)
     keeping = CostToGo(rules=True).geodesic_map(SCENARIO)
     x, y = SCENARIO.spawn[:2]
-    assert wrong_half_length(route(shortest, x, y)) > 3.0
-    assert wrong_half_length(route(keeping, x, y)) < 0.3
+    assert wrong_half_length(shortest.path(x, y)) > 3.0
+    assert wrong_half_length(keeping.path(x, y)) < 0.3
     # The lane costs length: the rules' weighted distance is at least the plain one.
     assert keeping.distance_at(x, y) >= shortest.distance_at(x, y)
 
 
 def test_the_rules_route_keeps_the_clearance_from_vessels():
     keeping = CostToGo(rules=True).geodesic_map(SCENARIO)
-    path = LineString(route(keeping, *SCENARIO.spawn[:2]))
+    path = LineString(keeping.path(*SCENARIO.spawn[:2]))
     radius = footprint_radius(SCENARIO.vessel_length, SCENARIO.vessel_beam)
     nearest = min(path.distance(p) for p in vessel_polygons(SCENARIO))
     # Lattice points a cell apart: within a cell of radius + 1 m.
     assert nearest >= radius + DEFAULT_RULES.clearance.vessels_m - 0.1
+
+
+def _route_file(tmp_path, half: str) -> str:
+    """A route model that charges a metre off one lane's centre line up to 10 /m more."""
+    from irl.route import ROUTE_FEATURES, RouteModel, save_route
+
+    weights = dict.fromkeys(ROUTE_FEATURES, 0.0) | {"length": 1.0, "near_obstacle": 2.0, half: 10.0}
+    model = RouteModel(tuple(weights.values()), 0.5)
+    return str(save_route(model, tmp_path / f"{half}.json"))
+
+
+def test_a_learned_route_keeps_the_lane_when_its_weight_says_so_and_not_when_flipped(tmp_path):
+    x, y = SCENARIO.spawn[:2]
+    keeping = CostToGo(learned_route=_route_file(tmp_path, "off_starboard_lane"))
+    flipped = CostToGo(learned_route=_route_file(tmp_path, "off_port_lane"))
+    keeping, flipped = keeping.geodesic_map(SCENARIO), flipped.geodesic_map(SCENARIO)
+    assert wrong_half_length(keeping.path(x, y)) < 0.3
+    assert wrong_half_length(flipped.path(x, y)) > 3.0
+
+
+def test_the_shipped_rules_route_keeps_the_lane_and_the_expert_route_does_not():
+    """route-rules was learned from expert-rules demonstrations, route-expert from the paper
+    expert's: the lane comes from the data (a flipped lane weight fails this test)."""
+    x, y = SCENARIO.spawn[:2]
+    rules = CostToGo(learned_route="route-rules").geodesic_map(SCENARIO)
+    expert = CostToGo(learned_route="route-expert").geodesic_map(SCENARIO)
+    assert wrong_half_length(rules.path(x, y)) < 0.5
+    assert wrong_half_length(expert.path(x, y)) > 2.0
+
+
+def test_bad_learned_route_options_are_refused(tmp_path):
+    with pytest.raises(ConfigurationError, match="exclude each other"):
+        build_term("cost_to_go", {"rules": True, "learned_route": "route-rules"})
+    with pytest.raises(ConfigurationError, match="route name or file"):
+        build_term("cost_to_go", {"learned_route": 3})
+    with pytest.raises(ConfigurationError, match="no such route model"):
+        build_term("cost_to_go", {"learned_route": str(tmp_path / "none.json")})
 
 
 def test_bad_cell_factors_and_rules_options_are_refused():
@@ -134,7 +161,7 @@ def test_the_rules_route_takes_no_narrower_water_than_the_shortest():
     scenario = scenario_for("varied", scenario_seed(0, "test", 8), 8, None)
 
     def narrowest(geodesic):
-        points = route(geodesic, *scenario.spawn[:2])
+        points = geodesic.path(*scenario.spawn[:2])
         return min(geodesic._clearance_at(x, y) for x, y in points[1:-1])
 
     shortest = CostToGo().geodesic_map(scenario)

@@ -25,7 +25,12 @@ REFERENCE = json.loads((Path(__file__).parent / "fixtures" / "variant_specs.json
 BASES = ("mpc-learned", "mpc-handcrafted")
 #: Variants written as overlays from the start, so with no complete copy to compare against
 #: (tests/test_mppi.py checks that they keep their base's problem).
-BORN_AS_OVERLAYS = ("mppi-handcrafted", "mppi-learned", "mpc-handcrafted-rules")
+BORN_AS_OVERLAYS = (
+    "mppi-handcrafted",
+    "mppi-learned",
+    "mpc-handcrafted-rules",
+    "mpc-learned-route",
+)
 
 
 def write(folder: Path, name: str, text: str) -> Path:
