@@ -9,8 +9,9 @@ For each demonstration of a dataset's split, three routes from its start to its 
   (:func:`irl.route.greedy_route`, the MaxEnt policy's likeliest move at every cell).
 
 Each is scored by its distance to the demonstrated path (the mean of both ways' mean
-closest-point distances, m) and by its lane share (of its length where the lane applies, the
-share in the starboard half, :func:`asv.rules.lane_applies`), beside the demonstration's own.
+closest-point distances, m; median over demonstrations) and by its lane share (of its length
+where the lane applies, the share in the starboard half, :func:`asv.rules.lane_applies`; mean
+over the demonstrations that meet the lane), beside the demonstration's own.
 
     python -m benchmarks.route_forms --data DIR --route irl/models/route-rules.json
 """
@@ -62,7 +63,7 @@ def lane_share(scenario, points: np.ndarray) -> float | None:
 
 
 def measure(data: str, route: str, split: str = "test", limit: int | None = None) -> dict:
-    """Per-form medians over the split's docked demonstrations."""
+    """Per form over the split's docked demonstrations: median distance, mean lane share."""
     model = load_route(route)
     geometric, learned = CostToGo(), CostToGo(learned_route=route)
     rows: dict[str, dict[str, list[float]]] = {
@@ -86,9 +87,17 @@ def measure(data: str, route: str, split: str = "test", limit: int | None = None
             share = lane_share(scenario, path)
             if share is not None:
                 rows[form]["lane_share"].append(share)
+    # The distance's median; the lane share's mean: most routes never meet the lane or keep it
+    # whole, so its median says 1.0 of nearly any route.
     return {
-        form: {key: round(statistics.median(v), 3) if v else None for key, v in cols.items()}
-        | {"n": len(cols["distance_m"])}
+        form: {
+            "distance_m": round(statistics.median(cols["distance_m"]), 3),
+            "lane_share": round(statistics.fmean(cols["lane_share"]), 3)
+            if cols["lane_share"]
+            else None,
+            "n": len(cols["distance_m"]),
+            "n_lane": len(cols["lane_share"]),
+        }
         for form, cols in rows.items()
     }
 
@@ -103,10 +112,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     table = measure(args.data, args.route, args.split, args.limit)
-    print("| route | median distance to the demonstration (m) | median lane share | n |")
-    print("| --- | ---: | ---: | ---: |")
+    print("| route | distance to the demonstration (m, median) | lane share (mean) | n | n lane |")
+    print("| --- | ---: | ---: | ---: | ---: |")
     for form, row in table.items():
-        print(f"| {form} | {row['distance_m']} | {row['lane_share']} | {row['n']} |")
+        print(
+            f"| {form} | {row['distance_m']} | {row['lane_share']} | {row['n']} | {row['n_lane']} |"
+        )
     print(f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:

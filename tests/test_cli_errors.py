@@ -57,6 +57,10 @@ CASES = [
     ),
     ("dock-max-time", "dock --seed 1 --controller expert --max-time 0", "--max-time"),
     ("missing-option", "train --data {data}", "--out"),
+    ("route-resolution", "train-route --data {data} --out {tmp}/r.json --resolution 5", "0.2"),
+    ("route-l2", "train-route --data {data} --out {tmp}/r.json --l2 nan", "--l2"),
+    ("route-out-dir", "train-route --data {data} --out {dir}", "is a directory"),
+    ("route-corrupt", "train-route --data {bad} --out {tmp}/r.json", "train.npz"),
     # A flipped byte in a split file.
     ("train-corrupt", "train --data {bad} --out {tmp}/m.pt", "train.npz"),
     ("evaluate-corrupt", "evaluate --data {bad}", "train.npz"),

@@ -260,3 +260,22 @@ def test_the_slow_zone_term_keeps_the_learned_pace_only_where_it_is_slow(tmp_pat
     with pytest.raises(ConfigurationError, match="no learned pace"):
         bare = route.save_route(RouteModel((0.0,) * 6, 0.5), tmp_path / "bare.json")
         SlowZone(learned_pace=str(bare))
+
+
+def test_train_route_writes_a_model_that_loads_and_routes(tmp_path):
+    """The command end to end on a two-demonstration dataset: a route file that loads, with its
+    pace, its report, and weights in bounds."""
+    from asv.cli import main
+    from asv.dataset import GenerationConfig, generate
+    from asv.planner import PlannerConfig
+
+    data = tmp_path / "ds"
+    config = GenerationConfig(n_train=2, n_test=1, seed=5, planner=PlannerConfig(iterations=300))
+    generate(data, config, workers=1, progress=False)
+    out, report = tmp_path / "r.json", tmp_path / "r.report.json"
+    assert main(["train-route", "--data", str(data), "--out", str(out), "--json", str(report)]) == 0
+    model = route.load_route(out)
+    assert model.pace is not None and all(0.0 <= w <= route.MAX_ROUTE_WEIGHT for w in model.weights)
+    written = json.loads(report.read_text())
+    assert written["used"] + written["left_out"] == 2 and written["test_used"] == 1
+    assert model.trained_on["expert"] == "expert"
