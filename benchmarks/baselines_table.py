@@ -22,6 +22,8 @@ TRAINING = {
     "mpc-learned": "reward model: 500 + 100 demos (355 s), 680 s",
     "mpc-handcrafted": "none",
     "mpc-handcrafted-rules": "none (the rules written by hand)",
+    "mpc-learned-route": "the reward model; route: 120 + 20 expert-rules demos (843 s), 62 s",
+    "mpc-learned-route-expert": "the reward model; route: 120 + 20 expert demos (262 s), 54 s",
     "mppi-learned": "the same reward model",
     "mppi-handcrafted": "none",
     "bc": "150 + 30 demos (190 s), 133 s",

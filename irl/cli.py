@@ -136,6 +136,12 @@ def register(sub) -> None:
         "shortest path that bends round clutter)",
     )
     fig.add_argument(
+        "--route",
+        default=None,
+        help="a route model (route-rules, route-expert or a file): add a row over the whole "
+        "basin with its cost, route and pace, and the harbour rules' lanes and slow zones",
+    )
+    fig.add_argument(
         "--case",
         default="all",
         choices=("front", "between", "inside", "bend", "all"),
@@ -466,6 +472,11 @@ def _figure(args: argparse.Namespace) -> int:
     check_json_option(args.json)
     from irl.figures import parse_state, reward_figure
 
+    if args.route is not None:
+        from irl.route import load_route
+
+        load_route(args.route)  # a bad route file fails before the network runs
+
     state = None if args.state is None else parse_state(args.state)
     summary = reward_figure(
         args.out,
@@ -474,6 +485,7 @@ def _figure(args: argparse.Namespace) -> int:
         state=state,
         model_path=args.model,
         family=args.family,
+        route=args.route,
     )
     print(f"wrote {args.out}")
     write_json(args.json, summary)

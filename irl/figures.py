@@ -204,6 +204,55 @@ def parse_state(text: str) -> np.ndarray:
     return np.array(values + [0.0] * (6 - len(values)))
 
 
+def _outline(ax, geometry, **style) -> None:
+    """Draw the boundary of a shapely (multi)polygon."""
+    for polygon in getattr(geometry, "geoms", [geometry]):
+        if not polygon.is_empty:
+            x, y = polygon.exterior.xy
+            ax.plot(x, y, **style)
+
+
+def _route_row(axes, scenario: Scenario, route: str) -> dict:
+    """The whole basin under a learned route (:mod:`irl.route`): its cost per metre with the
+    route from the spawn, and its pace; the lanes' centre lines dashed, the rules' slow zones
+    outlined (what the harbour-master keeps to, for comparison)."""
+    import shapely
+
+    from asv.planner import ClearanceField
+    from asv.rules import DEFAULT_RULES, slow_zone
+    from irl.route import load_route, pace_features, route_features
+    from mpc.costs import CostToGo
+
+    model = load_route(route)
+    lattice = ClearanceField(scenario, 0.1)
+    n_rows, n_cols = lattice.values.shape
+    xs = lattice.x0 + np.arange(n_cols) * 0.1
+    ys = lattice.y0 + np.arange(n_rows) * 0.1
+    xx, yy = np.meshgrid(xs, ys)
+    # Open water: the lattice counts the inside of a hull as its distance to the hull's edge.
+    water = (lattice.values > 0) & ~shapely.contains_xy(scenario.obstacle_union, xx, yy)
+    cost = np.where(water, model.cost(route_features(scenario, xx, yy)), np.nan)
+    path = CostToGo(learned_route=route).geodesic_map(scenario).path(*scenario.spawn[:2])
+    _panel(axes[0], cost, xs, ys, f"{route}: learned cost per metre and route", "viridis")
+    axes[0].plot(path[:, 0], path[:, 1], "w-", lw=1.5)
+    summary = {"route": route, "route_points": len(path)}
+    if model.pace is not None:
+        pace = np.where(water, model.pace_limit(pace_features(scenario, xx, yy)), np.nan)
+        _panel(axes[1], pace, xs, ys, f"learned pace (m/s), cruise {model.cruise:.2f}", "magma")
+        summary["pace_mps_min"] = float(np.nanmin(pace))
+    else:
+        axes[1].set_axis_off()
+    _panel(axes[2], np.where(water, 0.0, 1.0), xs, ys, "harbour rules: lanes, slow zones", "Greys")
+    zone = slow_zone(scenario, DEFAULT_RULES.slow_zone)
+    half = scenario.config.waterway_width / 2
+    for ax in axes:
+        _outline(ax, zone, color="tab:red", lw=0.8)
+        for lane_y in (-half / 2, half / 2):
+            ax.plot([xs[0], xs[-1]], [lane_y, lane_y], color="tab:cyan", ls="--", lw=0.8)
+        ax.plot(*scenario.spawn[:2], "c+", ms=10, mew=2)
+    return summary
+
+
 def reward_figure(
     out: str | Path,
     seed: int | None = None,
@@ -212,12 +261,15 @@ def reward_figure(
     model_path: str | None = None,
     model: RewardModel | None = None,
     family: str = "paper",
+    route: str | None = None,
 ) -> dict:
     """Draw environment / reward / SVF rows for the chosen states; returns a summary.
 
     ``state`` (a (6,) or (3,) array, or its text for :func:`parse_state`) replaces the cases.
     ``family`` is the harbour family of scenario ``seed`` (:mod:`asv.families`); ``case="all"``
-    draws its :data:`ALL_CASES`.
+    draws its :data:`ALL_CASES`. ``route`` (a route model, :mod:`irl.route`) adds a row over the
+    whole basin: the learned cost with its route from the spawn, the learned pace, and the
+    harbour rules' lane centre lines and slow zones.
     """
     if isinstance(state, str):
         state = parse_state(state)
@@ -233,8 +285,9 @@ def reward_figure(
         for name in ALL_CASES[family] if case == "all" else (case,):
             st, hist = case_state(scenario, name)
             rows.append((name, st, hist))
+    n_rows = len(rows) + (route is not None)
     fig, axes = plt.subplots(
-        len(rows), 3, figsize=(10, 3.2 * len(rows)), squeeze=False, constrained_layout=True
+        n_rows, 3, figsize=(10, 3.2 * n_rows), squeeze=False, constrained_layout=True
     )
     summary = {"family": family, "seed": seed, "cases": {}}
     for r, (name, st, hist) in enumerate(rows):
@@ -276,6 +329,8 @@ def reward_figure(
                 pred.svf[pred.svf.shape[0] // 2, pred.svf.shape[1] // 2] / pred.svf.sum()
             ),
         }
+    if route is not None:
+        summary["route"] = _route_row(axes[-1], scenario, route)
     fig.suptitle(
         f"{family} scenario seed {seed}: occupied bays {list(scenario.occupied)}, goal bay "
         f"{scenario.goal_bay}",

@@ -64,3 +64,17 @@ def test_the_varied_figure_draws_the_bend_front_and_inside(tmp_path, varied):
     assert summary["family"] == "varied" and summary["seed"] == varied.seed
     assert list(summary["cases"]) == ["bend", "front", "inside"]
     assert np.allclose(summary["cases"]["bend"]["state"], bend_state(varied)[0])
+
+
+def test_the_route_row_draws_the_learned_route_from_the_spawn_and_its_pace(tmp_path):
+    """One state and the route row: the route starts at the spawn and ends at the target, and
+    the pace's least value is the learned one near a hull (below the cruise)."""
+    from irl.route import load_route
+
+    summary = reward_figure(
+        tmp_path / "f.png", seed=0, state=np.array([2.0, 0.0, 0.0]), route="route-rules"
+    )
+    assert (tmp_path / "f.png").stat().st_size > 0
+    row = summary["route"]
+    assert row["route"] == "route-rules" and row["route_points"] > 10
+    assert row["pace_mps_min"] < 0.8 * load_route("route-rules").cruise
