@@ -257,7 +257,11 @@ def _generate(args: argparse.Namespace) -> int:
     check_dataset_dir(args.out)
     check_json_option(args.json)
     from asv.families import episode_time_limit
+    from asv.rules import load_rules
     from asv.sim import ForceNoise, PlantConfig
+
+    if args.rules is not None and args.expert != "expert-rules":
+        raise ConfigurationError("--rules needs --expert expert-rules (the expert that keeps them)")
 
     spec = harbour_option(args)
     family = args.family or "paper"
@@ -270,6 +274,7 @@ def _generate(args: argparse.Namespace) -> int:
         family=family,
         harbour_spec=spec,
         expert=args.expert,
+        **({} if args.rules is None else {"rules": load_rules(args.rules)}),
     )
     manifest = generate(args.out, config, workers=args.workers, progress=not args.no_progress)
     for split, info in manifest["splits"].items():
@@ -415,6 +420,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="expert",
         help="who flies the demonstrations: the paper's RRT*+PD expert (default) or the "
         "harbour-master expert that keeps the harbour rules (asv.expert_rules)",
+    )
+    gen.add_argument(
+        "--rules",
+        metavar="FILE",
+        help="a TOML file whose [rules] table sets the harbour rules expert-rules keeps (each "
+        "rule on or off, its thresholds; default: asv.rules.DEFAULT_RULES; docs/expert.md)",
     )
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")

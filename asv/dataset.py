@@ -60,6 +60,7 @@ from asv.harbour import HarbourConfig, Scenario, scenario_from_dict, scenario_to
 from asv.harbour_file import spec_to_dict
 from asv.parallel import WorkerDied, run_jobs
 from asv.planner import PlannerConfig
+from asv.rules import DEFAULT_RULES, HarbourRules, rules_to_table
 from asv.sim import Episode, PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II, VesselParams
 
@@ -132,10 +133,14 @@ class GenerationConfig:
     # Who flies the demonstrations: the paper's expert, or the harbour-master expert that
     # keeps the harbour rules (asv.expert_rules); EXPERTS names both.
     expert: str = "expert"
+    # The rules the harbour-master keeps (a [rules] table, asv.rules); expert-rules only.
+    rules: HarbourRules = DEFAULT_RULES
 
     def __post_init__(self) -> None:
         if self.expert not in EXPERTS:
             raise DatasetError(f"unknown expert {self.expert!r}; known: {', '.join(EXPERTS)}")
+        if self.rules != DEFAULT_RULES and self.expert != "expert-rules":
+            raise DatasetError("harbour rules are kept by --expert expert-rules only")
         if self.family not in DATASET_FAMILIES:
             raise DatasetError(
                 f"unknown harbour family {self.family!r}; known: {', '.join(DATASET_FAMILIES)}"
@@ -165,7 +170,8 @@ def scenario_seed(seed: int, split: str, index: int, attempt: int = 0) -> int:
 def _record_one(job: tuple[GenerationConfig, str, int]) -> tuple[dict, list[str]]:
     """Plan and fly demonstration ``index`` of ``split``; returns it and the failed outcomes."""
     config, split, index = job
-    expert = EXPERTS[config.expert](config.vessel, config.planner)
+    options = {"rules": config.rules} if config.expert == "expert-rules" else {}
+    expert = EXPERTS[config.expert](config.vessel, config.planner, **options)
     failures: list[str] = []
     for attempt in range(config.max_attempts):
         seed = scenario_seed(config.seed, split, index, attempt)
@@ -321,6 +327,7 @@ def generate(
         "harbour": dataclasses.asdict(config.harbour),
         "family": config.family,
         "expert": config.expert,
+        "rules": rules_to_table(config.rules) if config.expert == "expert-rules" else None,
         "harbour_file": None if config.harbour_spec is None else spec_to_dict(config.harbour_spec),
         "plant": dataclasses.asdict(config.plant),
         "workers": workers,

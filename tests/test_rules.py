@@ -417,3 +417,31 @@ def test_where_the_clearance_closes_the_way_the_expert_keeps_what_it_can():
     line = LineString(expert.diagnostics.plan.points)
     nearest = min(line.distance(p) for p in vessel_polygons(scenario))
     assert nearest >= radius + expert.planner_config.safety_margin + margin
+
+
+def test_generate_rules_file_sets_the_rules_the_expert_keeps(tmp_path, capsys):
+    """`generate --rules FILE`: a set-up point 2.5 m out instead of 1.5 m, recorded in the
+    manifest; with the paper expert it is refused in one line before any work."""
+    import json
+
+    from asv.cli import main
+
+    rules = tmp_path / "rules.toml"
+    rules.write_text("[rules.approach]\nsetup_m = 2.5\n[rules.lane]\nenabled = false\n")
+    out = tmp_path / "ds"
+    argv = ["generate", "--out", str(out), "--n-train", "1", "--n-test", "0", "--seed", "3"]
+    assert main([*argv, "--rules", str(rules)]) == 2
+    assert "--rules needs --expert expert-rules" in capsys.readouterr().err
+    assert main([*argv, "--expert", "expert-rules", "--rules", str(rules), "--no-progress"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["rules"]["approach"]["setup_m"] == 2.5
+    assert manifest["rules"]["lane"]["enabled"] is False
+    from asv.dataset import load
+
+    (demo,) = load(out, "train")
+    mouth = abs(demo.scenario.config.waterway_width / 2)
+    assert abs(demo.path[-2][1]) == pytest.approx(mouth - 2.5)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[rules.lane]\nrelease_m = -1\n")
+    assert main([*argv, "--expert", "expert-rules", "--rules", str(bad)]) == 2
+    assert "rules.lane.release_m" in capsys.readouterr().err
