@@ -67,7 +67,7 @@ def test_every_subcommand_has_a_readme_row():
 
 @pytest.mark.parametrize("command", sorted(readme_command_rows()))
 def test_readme_options_exist_in_the_parser(command):
-    options = set(re.findall(r"--[a-z][a-z-]*", readme_command_rows()[command]))
+    options = set(re.findall(r"--[a-z][a-z0-9-]*", readme_command_rows()[command]))
     known = set(subparsers()[command]._option_string_actions)
     assert options, f"no options listed for {command}"
     assert options <= known, f"README lists {sorted(options - known)} for asvdock {command}"
