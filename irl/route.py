@@ -116,6 +116,9 @@ MAX_ROUTE_WEIGHT = 1000.0
 MAX_PACE_WEIGHT = 20.0
 #: Coarsest and finest training lattices, m (a 30 m basin at 0.25 m is 14,400 cells).
 RESOLUTION_RANGE = (0.2, 1.0)
+#: Most cells of a basin lattice (a 250 m x 250 m basin at 0.5 m; the shipped families have
+#: under 3,000): the soft value's sweeps and the visitation's LU grow with it.
+MAX_BASIN_CELLS = 250_000
 #: Bound on route-model files, bytes (a model is well under 2 KiB).
 MAX_ROUTE_BYTES = 64 * 1024
 
@@ -164,11 +167,11 @@ def route_features(scenario: Scenario, xx: np.ndarray, yy: np.ndarray) -> np.nda
     half = scenario.config.waterway_width / 2
     direction = goal_direction(scenario, xx)
     quarter = half / 2
-    inside = np.abs(yy) < half
+    in_waterway = np.abs(yy) < half
 
     def off_lane(side: float) -> np.ndarray:
         lane_y = side * direction * quarter  # side -1: starboard (south going east)
-        return np.where(inside, np.minimum(np.abs(yy - lane_y) / quarter, 1.0), 1.0)
+        return np.where(in_waterway, np.minimum(np.abs(yy - lane_y) / quarter, 1.0), 1.0)
 
     tx = scenario.target[0]
     mouth = bay_mouth_y(scenario)
@@ -345,6 +348,13 @@ class BasinMDP:
         lo, hi = RESOLUTION_RANGE
         if not lo <= resolution <= hi:
             raise ConfigurationError(f"route resolution must be in [{lo}, {hi}] m")
+        x0, y0, x1, y1 = scenario.config.bounds
+        cells = (math.floor((x1 - x0) / resolution) + 1) * (math.floor((y1 - y0) / resolution) + 1)
+        if cells > MAX_BASIN_CELLS:
+            raise ConfigurationError(
+                f"the basin is {x1 - x0:g} m x {y1 - y0:g} m: {cells} cells of {resolution} m, "
+                f"more than a route lattice may have ({MAX_BASIN_CELLS}); use a coarser one"
+            )
         field_ = ClearanceField(scenario, resolution)
         n_rows, n_cols = field_.values.shape
         xx, yy = np.meshgrid(

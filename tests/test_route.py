@@ -279,3 +279,10 @@ def test_train_route_writes_a_model_that_loads_and_routes(tmp_path):
     written = json.loads(report.read_text())
     assert written["used"] + written["left_out"] == 2 and written["test_used"] == 1
     assert model.trained_on["expert"] == "expert"
+
+
+def test_a_basin_too_large_for_a_route_lattice_is_refused_before_it_is_built(monkeypatch):
+    scenario = make_scenario(3)
+    monkeypatch.setattr(route, "MAX_BASIN_CELLS", 100)
+    with pytest.raises(ConfigurationError, match="more than a route lattice may have"):
+        BasinMDP.build(scenario, 0.5)
