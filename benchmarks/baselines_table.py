@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from benchmarks.report import fmt_cell
+from benchmarks.report import RULE_COLUMNS, fmt_cell
 
 #: What each controller learned from, and what that cost (irl/models/README.md, docs/irl.md).
 TRAINING = {
@@ -55,15 +55,36 @@ def baselines_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def learning_table(summary: dict) -> str:
+    """What learning adds: per controller, docked, the time ratio to the oracle and every
+    harbour-rule measure (:data:`benchmarks.report.RULE_COLUMNS`), one markdown table."""
+    head = "| controller | docked | time ratio to the oracle (median / p90) | "
+    head += " | ".join(h for h, *_ in RULE_COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(RULE_COLUMNS) + 3)]
+    for name in summary["rows"]:
+        c = summary["controllers"][name]
+        ratio = (
+            f"{fmt_cell(c['time_ratio_to_oracle_median'], 2)} / "
+            f"{fmt_cell(c['time_ratio_to_oracle_p90'], 2)}"
+        )
+        cells = [f"`{name}`", f"{c['docked']}/{c['episodes']}", ratio]
+        cells += [fmt_cell(c.get(key), digits, pct) for _, key, digits, pct in RULE_COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("summary", nargs="+", help="summary.json of an asvdock bench run")
+    parser.add_argument(
+        "--rules", action="store_true", help="the harbour rules' table (what learning adds)"
+    )
     args = parser.parse_args(argv)
     for path in args.summary:
         summary = json.loads(Path(path).read_text())
         scenarios = summary.get("settings", {}).get("scenarios", "?")
         print(f"**{scenarios} scenarios** ({path})\n")
-        print(baselines_table(summary))
+        print(learning_table(summary) if args.rules else baselines_table(summary))
         print()
     return 0
 

@@ -45,3 +45,24 @@ def test_the_command_prints_one_table_per_summary(tmp_path, capsys):
     assert main([str(path), str(path)]) == 0
     printed = capsys.readouterr().out
     assert printed.count("**50 scenarios**") == 2
+
+
+def test_the_learning_table_shows_every_rule_measure_and_dashes_what_is_missing():
+    from benchmarks.baselines_table import learning_table
+
+    row = _row(20, 20, 0, 0, 1.564, 2.1, 40.0, 60.0) | {
+        "lane_share_median": 0.403,
+        "vessel_clearance_m_min": 0.61,
+        "slow_zone_speed_p95_mps_median": 0.2345,
+        "slow_zone_share_median": 0.81,
+        "mouth_heading_err_deg_median": 3.25,
+    }
+    summary = {"rows": ["mpc-learned-route", "oracle"]}
+    summary["controllers"] = {"mpc-learned-route": row, "oracle": _row(20, 20, 0, 0, 1, 1, 0, 0)}
+    lines = learning_table(summary).splitlines()
+    assert lines[0].count("|") == lines[1].count("|") == 9
+    assert (
+        lines[2]
+        == "| `mpc-learned-route` | 20/20 | 1.56 / 2.10 | 40 % | 0.61 | 0.234 | 81 % | 3.2 |"
+    )
+    assert lines[3] == "| `oracle` | 20/20 | 1.00 / 1.00 | - | - | - | - | - |"
