@@ -214,14 +214,13 @@ def _outline(ax, geometry, **style) -> None:
 
 def _route_row(axes, scenario: Scenario, route: str) -> dict:
     """The whole basin under a learned route (:mod:`irl.route`): its cost per metre with the
-    route from the spawn, and its pace; the lanes' centre lines dashed, the rules' slow zones
-    outlined (what the harbour-master keeps to, for comparison)."""
+    soft value's route from the spawn, and its pace; the lanes' centre lines dashed, the rules'
+    slow zones outlined (what the harbour-master keeps to, for comparison)."""
     import shapely
 
     from asv.planner import ClearanceField
     from asv.rules import DEFAULT_RULES, slow_zone
-    from irl.route import load_route, pace_features, route_features
-    from mpc.costs import CostToGo
+    from irl.route import BasinMDP, greedy_route, load_route, pace_features, route_features
 
     model = load_route(route)
     lattice = ClearanceField(scenario, 0.1)
@@ -232,8 +231,12 @@ def _route_row(axes, scenario: Scenario, route: str) -> dict:
     # Open water: the lattice counts the inside of a hull as its distance to the hull's edge.
     water = (lattice.values > 0) & ~shapely.contains_xy(scenario.obstacle_union, xx, yy)
     cost = np.where(water, model.cost(route_features(scenario, xx, yy)), np.nan)
-    path = CostToGo(learned_route=route).geodesic_map(scenario).path(*scenario.spawn[:2])
-    _panel(axes[0], cost, xs, ys, f"{route}: learned cost per metre and route", "viridis")
+    # The soft value's own route on the training lattice (the NMPC follows the least-cost
+    # path on its finer one, mpc.costs.CostToGo, a floor above this module).
+    mdp = BasinMDP.build(scenario, model.resolution)
+    start = mdp.cell(*scenario.spawn[:2])
+    path = greedy_route(mdp, model.cost(mdp.features), start)
+    _panel(axes[0], cost, xs, ys, f"{route}: learned cost per metre, soft route", "viridis")
     axes[0].plot(path[:, 0], path[:, 1], "w-", lw=1.5)
     summary = {"route": route, "route_points": len(path)}
     if model.pace is not None:
