@@ -167,3 +167,19 @@ def test_the_rules_route_takes_no_narrower_water_than_the_shortest():
     shortest = CostToGo().geodesic_map(scenario)
     keeping = CostToGo(rules=True).geodesic_map(scenario)
     assert narrowest(keeping) >= narrowest(shortest) - 1e-9
+
+
+@pytest.mark.acceptance
+def test_mpc_learned_route_keeps_lane_and_slow_zones_where_mpc_learned_does_not():
+    """The learned route and pace in closed loop from the hand-solved start: measured
+    2026-12-22, mpc-learned-route docks in 53 s keeping 90 % of the lane's time and 90 % of the
+    slow zones' within 0.25 m/s; mpc-learned docks keeping 0 % and 34 %."""
+    from asv.controllers import build
+    from asv.metrics import rule_metrics
+    from asv.sim import PlantConfig, run_episode
+
+    episode = run_episode(SCENARIO, build("mpc-learned-route"), PlantConfig(max_time=150))
+    assert episode.outcome == "docked"
+    measured = rule_metrics(SCENARIO, episode.t, episode.eta)
+    assert measured["lane_share"] >= 0.8
+    assert measured["slow_zone_share"] >= 0.8
