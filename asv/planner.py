@@ -152,6 +152,14 @@ class ClearanceField:
         self._n_rows, self._n_cols = self.values.shape
         self.lookup_error = resolution * math.sqrt(0.5)  # half a cell diagonal
 
+    def lattice_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The lattice points' coordinates ``(xx, yy)``, each (H, W), m (``values``' grid)."""
+        n_rows, n_cols = self.values.shape
+        return np.meshgrid(
+            self.x0 + np.arange(n_cols) * self.resolution,
+            self.y0 + np.arange(n_rows) * self.resolution,
+        )
+
     def __call__(self, x: float, y: float) -> float:
         """Clearance at (x, y) from the nearest lattice point; 0 outside the lattice."""
         i = int((y - self.y0) / self.resolution + 0.5)

@@ -8,8 +8,8 @@ For each demonstration of a dataset's split, three routes from its start to its 
 * ``soft``: the soft value's own route on the coarse training lattice
   (:func:`irl.route.greedy_route`, the MaxEnt policy's likeliest move at every cell).
 
-Each is scored by its distance to the demonstrated path (the mean of both ways' mean
-closest-point distances, m; median over demonstrations) and by its lane share (of its length
+Each is scored by its distance to the demonstrated path (modified Hausdorff, m, both resampled
+every 5 cm; median over demonstrations) and by its lane share (of its length
 where the lane applies, the share in the starboard half, :func:`asv.rules.lane_applies`; mean
 over the demonstrations that meet the lane), beside the demonstration's own.
 
@@ -26,9 +26,11 @@ import time
 
 import numpy as np
 import shapely
+import torch
 
 from asv.dataset import load
 from asv.rules import DEFAULT_RULES, goal_direction, in_starboard_half, lane_applies
+from irl.metrics import modified_hausdorff
 from irl.route import BasinMDP, greedy_route, load_route
 from mpc.costs import CostToGo
 
@@ -44,12 +46,10 @@ def _resample(points: np.ndarray, step: float = 0.05) -> np.ndarray:
 
 
 def path_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean of both ways' mean closest-point distances between the paths a and b (m)."""
-    line_a, line_b = shapely.LineString(a), shapely.LineString(b)
-    pa, pb = shapely.points(_resample(a)), shapely.points(_resample(b))
-    return 0.5 * float(
-        np.mean(shapely.distance(line_b, pa)) + np.mean(shapely.distance(line_a, pb))
-    )
+    """Modified Hausdorff distance (m) between the paths a and b, each resampled every 5 cm
+    (:func:`irl.metrics.modified_hausdorff`, the measure ``asvdock evaluate`` reports)."""
+    pa, pb = (torch.as_tensor(_resample(p), dtype=torch.float64) for p in (a, b))
+    return float(modified_hausdorff(pa, pb))
 
 
 def lane_share(scenario, points: np.ndarray) -> float | None:

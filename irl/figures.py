@@ -224,10 +224,8 @@ def _route_row(axes, scenario: Scenario, route: str) -> dict:
 
     model = load_route(route)
     lattice = ClearanceField(scenario, 0.1)
-    n_rows, n_cols = lattice.values.shape
-    xs = lattice.x0 + np.arange(n_cols) * 0.1
-    ys = lattice.y0 + np.arange(n_rows) * 0.1
-    xx, yy = np.meshgrid(xs, ys)
+    xx, yy = lattice.lattice_points()
+    xs, ys = xx[0], yy[:, 0]
     # Open water: the lattice counts the inside of a hull as its distance to the hull's edge.
     water = (lattice.values > 0) & ~shapely.contains_xy(scenario.obstacle_union, xx, yy)
     cost = np.where(water, model.cost(route_features(scenario, xx, yy)), np.nan)

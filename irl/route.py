@@ -46,6 +46,7 @@ and checked, never executed.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Sequence
@@ -356,14 +357,16 @@ class BasinMDP:
                 f"more than a route lattice may have ({MAX_BASIN_CELLS}); use a coarser one"
             )
         field_ = ClearanceField(scenario, resolution)
-        n_rows, n_cols = field_.values.shape
-        xx, yy = np.meshgrid(
-            field_.x0 + np.arange(n_cols) * resolution, field_.y0 + np.arange(n_rows) * resolution
-        )
+        xx, yy = field_.lattice_points()
         free = field_.values >= min_clearance
         goal = cls._index(field_.x0, field_.y0, resolution, free.shape, *scenario.target[:2])
         free[goal] = True
         return cls(field_.x0, field_.y0, resolution, free, route_features(scenario, xx, yy), goal)
+
+    @functools.cached_property
+    def edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The valid moves (:func:`_edges`), built once: every soft value of a fit needs them."""
+        return _edges(self)
 
     @staticmethod
     def _index(x0, y0, r, shape, x, y) -> tuple[int, int]:
@@ -439,7 +442,7 @@ def _solve(mdp: BasinMDP, cost: np.ndarray, max_iterations: int = 20_000) -> _So
     n_rows, n_cols = cost.shape
     n = n_rows * n_cols
     goal = mdp.goal[0] * n_cols + mdp.goal[1]
-    src, dst, length = _edges(mdp)
+    src, dst, length = mdp.edges
     weight = length * cost.reshape(-1)[dst]
     # The hard least cost D(s) to the goal (Dijkstra on the reversed moves), then the soft
     # value as V = -D + log Y: Y solves the desirability equation rescaled by exp(D), whose

@@ -329,9 +329,7 @@ class CostToGo(CostTerm):
                 raise ConfigurationError(
                     "cost_to_go: learned_route and rules = true exclude each other (one route)"
                 )
-            from irl.route import load_route  # noqa: PLC0415 - floor 2, only when asked for
-
-            load_route(self.learned_route)  # a bad file fails here, when the variant is read
+            _route_model(self.learned_route)  # a bad file fails here, when the variant is read
         _finite("cost_to_go.lane_weight", self.lane_weight)
         if self.lane_weight > 100:
             raise ConfigurationError(
@@ -396,15 +394,10 @@ class CostToGo(CostTerm):
     def _learned_factor(self, scenario: Any) -> np.ndarray:
         """Per-cell length factor of the learned route: its cost per metre over the least."""
         from asv.planner import ClearanceField  # noqa: PLC0415
-        from irl.route import load_route, route_features  # noqa: PLC0415
+        from irl.route import route_features  # noqa: PLC0415
 
-        lattice = ClearanceField(scenario, self.resolution)
-        n_rows, n_cols = lattice.values.shape
-        xx, yy = np.meshgrid(
-            lattice.x0 + np.arange(n_cols) * self.resolution,
-            lattice.y0 + np.arange(n_rows) * self.resolution,
-        )
-        cost = load_route(self.learned_route).cost(route_features(scenario, xx, yy))
+        xx, yy = ClearanceField(scenario, self.resolution).lattice_points()
+        cost = _route_model(self.learned_route).cost(route_features(scenario, xx, yy))
         return cost / float(np.min(cost))
 
     def _rules_factor(self, scenario: Any, inflate: float) -> np.ndarray:
@@ -415,12 +408,7 @@ class CostToGo(CostTerm):
         from asv.planner import ClearanceField  # noqa: PLC0415
         from asv.rules import DEFAULT_RULES, vessel_polygons  # noqa: PLC0415
 
-        lattice = ClearanceField(scenario, self.resolution)
-        n_rows, n_cols = lattice.values.shape
-        xx, yy = np.meshgrid(
-            lattice.x0 + np.arange(n_cols) * self.resolution,
-            lattice.y0 + np.arange(n_rows) * self.resolution,
-        )
+        xx, yy = ClearanceField(scenario, self.resolution).lattice_points()
         planning = RulesPlanning(lane_weight=self.lane_weight, resolution_m=self.resolution)
         factor = 1.0 + self.lane_weight * LaneCost(scenario, DEFAULT_RULES, planning).density(
             xx, yy
@@ -623,9 +611,7 @@ class SlowZone(CostTerm):
                 f"slow_zone.learned_pace must be a route name or file, got {self.learned_pace!r}"
             )
         if self.learned_pace:
-            from irl.route import load_route  # noqa: PLC0415 - floor 2, only when asked for
-
-            if load_route(self.learned_pace).pace is None:
+            if _route_model(self.learned_pace).pace is None:
                 raise ConfigurationError(
                     f"slow_zone.learned_pace: {self.learned_pace} has no learned pace"
                 )
@@ -655,11 +641,9 @@ class SlowZone(CostTerm):
         return {"speed_limit": np.array([limit])}
 
     def _learned_limit(self, inputs: StepInputs) -> float:
-        from irl.route import load_route, pace_features  # noqa: PLC0415
+        from irl.route import pace_features  # noqa: PLC0415
 
-        model = _PACE_CACHE.get(self.learned_pace)
-        if model is None:
-            model = _PACE_CACHE[self.learned_pace] = load_route(self.learned_pace)
+        model = _route_model(self.learned_pace)
         x, y, psi, u, v = (float(inputs.state[k]) for k in range(5))
         speed = math.hypot(u, v)
         # Ahead along the velocity (world frame), or along the bow when at rest.
@@ -670,8 +654,18 @@ class SlowZone(CostTerm):
         return self.fraction * pace if pace < self.below * model.cruise else 10.0
 
 
-#: Route models by name, for the learned pace (a term is frozen and cannot hold one).
-_PACE_CACHE: dict[str, Any] = {}
+def _route_model(name: str) -> Any:
+    """The route model ``name`` (:func:`irl.route.load_route`), read once per process: the
+    learned route and pace terms are frozen and cannot hold it, and the pace asks every step."""
+    model = _ROUTE_MODELS.get(name)
+    if model is None:
+        from irl.route import load_route  # noqa: PLC0415 - floor 2, only when asked for
+
+        model = _ROUTE_MODELS[name] = load_route(name)
+    return model
+
+
+_ROUTE_MODELS: dict[str, Any] = {}
 
 
 def _slow_zone_of(scenario: Any) -> Any:
