@@ -240,9 +240,11 @@ def _check_weights(weights, names, what: str, low: float, high: float) -> tuple[
         for w in weights
     )
     if not ok:
+        # A file may hold thousands of values: name the count then, not the values.
+        got = repr(weights) if len(weights) <= len(names) else f"{len(weights)} values"
         raise ConfigurationError(
             f"a {what} needs {len(names)} finite weights from {low:g} to {high:g} "
-            f"({', '.join(names)}), got {weights!r}"
+            f"({', '.join(names)}), got {got}"
         )
     return tuple(float(w) for w in weights)
 

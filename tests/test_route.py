@@ -200,6 +200,7 @@ def test_route_model_files_round_trip_and_refuse_what_is_not_one(tmp_path):
     refused({**good, "weights": [1e9, 0, 0, 0, 0, 0]}, "finite weights")
     refused({**good, "weights": [-1, 0, 0, 0, 0, 0]}, "finite weights")
     refused({**good, "weights": [1, 0, 0, 0]}, "finite weights")
+    refused({**good, "weights": [0.0] * 5000}, "got 5000 values")
     refused({**good, "pace": {"features": ["constant"], "weights": [0.0]}}, "pace must be")
     refused({**good, "pace": {**good["pace"], "weights": [99.0] * 7}}, "finite weights")
     refused({**good, "weights": "1,2"}, "must be a list")
