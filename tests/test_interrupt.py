@@ -146,6 +146,8 @@ STUCK = textwrap.dedent(
     import sys, time
     import asv.dataset
 
+    announced = []
+
     def hold(depth):
         # Each level catches what escapes the level below and goes back into it: a
         # KeyboardInterrupt that lands inside an except clause (between bytecodes) is caught
@@ -156,12 +158,16 @@ STUCK = textwrap.dedent(
                 if depth:
                     hold(depth - 1)
                 else:
+                    # "ready" once all 21 try blocks are entered: printed before them, a
+                    # loaded machine could deliver the first Ctrl-C outside them all.
+                    if not announced:
+                        announced.append(True)
+                        print("ready", flush=True)
                     time.sleep(10)
             except KeyboardInterrupt:
                 pass
 
     def stuck(*args, **kwargs):
-        print("ready", flush=True)
         # Swallows every interrupt, as a library can: only a second Ctrl-C ends it.
         hold(20)
 
