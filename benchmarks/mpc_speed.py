@@ -258,11 +258,11 @@ def suboptimality(model: str, scenarios: list, every: int = 5) -> dict:
     from mpc.controller import make_controller  # noqa: PLC0415
 
     ctl = make_controller("mpc-learned-rt", model=model)
-    ctl.reference_every = every
+    ctl.strategy.reference_every = every  # the RTI strategy logs IPOPT beside it
     log = []
     for scenario in scenarios:
         run_episode(scenario, ctl)
-        log.extend(ctl.reference_log)
+        log.extend(ctl.strategy.reference_log)
     rti = np.array([r["rti_cost"] for r in log])
     ref = np.array([r["ipopt_cost"] for r in log])
     # Relative to the cost's own scale at that state (costs cross zero: the learned terms).

@@ -473,10 +473,12 @@ class SolverConfig:
     With ``name = "mppi"`` (:mod:`mpc.mppi`) the same NLP is minimised by sampling (MPPI,
     ``pytorch-mppi``): its ``mppi.*`` options only; the other fields here are not used.
 
-    With ``name = "rti"`` (:mod:`mpc.rti`) the problem is the stage-wise OCP of
-    :mod:`mpc.ocp`, one SQP iteration per control step, with IPOPT (the other options above)
-    as the first solve of an episode and the fallback; ``feasibility_tol`` is then the
-    largest constraint violation of an accepted RTI iterate.
+    With ``name = "rti"`` (:mod:`mpc.rti`, :class:`mpc.strategy.RealTimeIteration`) the
+    problem is the stage-wise OCP (:class:`mpc.transcription.StageWise`), one SQP iteration
+    per control step, with IPOPT (the other options above) as the first solve of an episode
+    and the fallback; ``feasibility_tol`` is then the largest constraint violation of an
+    accepted RTI iterate. The solver strategy is the only difference: one controller
+    (:class:`mpc.controller.NmpcController`) serves every ``name``.
     """
 
     name: str = "ipopt"

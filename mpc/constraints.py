@@ -43,7 +43,7 @@ import numpy as np
 import shapely
 
 from asv.errors import ConfigurationError
-from mpc.model import BuildContext, Param, StageSymbols, StepInputs
+from mpc.problem import BuildContext, Param, StageSymbols, StepInputs
 
 __all__ = [
     "CollisionAvoidance",

@@ -11,10 +11,13 @@ Each control step (:meth:`NmpcController.act`):
    state and the force commanded at the previous step, and the prediction model is given its
    estimate of the world current and the body force bias (offset-free NMPC); a non-finite
    measurement is not used by the filter;
-3. one solve of the NLP built once at construction (:func:`mpc.model.build_nlp`, solved by
-   :class:`mpc.solver.NlpSolver`), warm-started from the previous primal and dual solution
-   shifted by one control period;
-4. the first control of the plan. Only the solve itself may fail quietly: a failed solve
+3. the solver strategy's feedback (:mod:`mpc.strategy`, chosen by ``solver.name``) on the
+   problem built once at construction (:func:`mpc.problem.build_nlp` over the strategy's
+   transcription): one IPOPT (or other ``nlpsol``, or MPPI) solve warm-started from the
+   previous primal and dual solution shifted by one control period, or the real-time
+   iteration's QP prepared at the end of the previous step;
+4. the first control of the plan, then the strategy's preparation of the next step (nothing
+   for a full solve). Only the solve itself may fail quietly: a failed solve
    (solver status, an error from inside the solver call, a non-finite result) or a state that
    cannot be solved from (NaN or infinite) uses the previous plan's control for this instant
    if the plan still covers it, else a saturated braking force against the current velocity;
@@ -52,20 +55,14 @@ from mpc.constraints import (
     obstacle_boxes,
     separating_halfplanes,
 )
-from mpc.model import (
-    NDIST,
-    NU,
-    NX,
-    BuildContext,
-    PredictionModel,
-    StepInputs,
-    build_nlp,
-    shift_rows,
-)
+from mpc.map_schedule import StagedFieldSource
 from mpc.observer import DisturbanceObserver
+from mpc.prediction import NDIST, NU, NX, PredictionModel
+from mpc.problem import BuildContext, StepInputs, build_nlp, shift_rows
 from mpc.registry import VARIANTS
-from mpc.reward_field import FieldMaps, RewardFieldSource, resolve_reward_model
-from mpc.solver import STATUS_FAILED, STATUS_MAX_ITER, STATUS_OK, NlpSolver, SolveResult
+from mpc.reward_field import MAP_KINDS, FieldMaps, RewardFieldSource, resolve_reward_model
+from mpc.solver import STATUS_FAILED, STATUS_MAX_ITER, STATUS_OK, SolveResult
+from mpc.strategy import strategy_for
 
 __all__ = [
     "FALLBACK_BRAKE",
@@ -127,7 +124,10 @@ class NmpcController:
     Notes
     -----
     The NLP is built once here; :meth:`set_weight` changes a weight without rebuilding;
-    another set of terms is another controller.
+    another set of terms is another controller. The solver is an option of the spec
+    (``solver.name``), not a subclass: :attr:`strategy` (:mod:`mpc.strategy`) solves each
+    step through the members below its "for the solver strategies" line (:attr:`plan`,
+    :meth:`solve_from_plan`, :meth:`parameters`, :meth:`bounds`, ...).
     """
 
     def __init__(
@@ -148,10 +148,15 @@ class NmpcController:
         t0 = time.perf_counter()
         self.terms = {t.key: t.build() for t in spec.terms}
         self._weights = np.array([t.weight for t in spec.terms], dtype=float)
-        needs_maps = any(term.maps for term in self.terms.values())
-        self.needs_value = any("value" in term.maps for term in self.terms.values())
+        #: The map kinds the terms declare (``maps``): the pipeline computes these, and
+        #: their ``<kind>_coeffs`` / ``<kind>_centre`` parameters are filled for any term.
+        self.map_kinds = _declared_maps(self.terms)
+        needs_maps = bool(self.map_kinds)
+        self.needs_value = "value" in self.map_kinds
         self.reward_model = resolve_reward_model(model, spec) if needs_maps else None
         self.fields = RewardFieldSource(self.reward_model, cfg) if needs_maps else None
+        if self.fields is not None and cfg.map_every is not None:  # fields at a lower rate
+            self.fields = StagedFieldSource(self.fields, cfg.map_every)
 
         self.model = PredictionModel(vessel, cfg.dt, cfg.substeps)
         offsets, radius = hull_discs(vessel.length, vessel.beam, cfg.constraints.n_discs)
@@ -171,7 +176,12 @@ class NmpcController:
             if cfg.observer.enabled
             else None
         )
-        self.nlp, self.solver = self._build_problem()
+        strategy = strategy_for(cfg.solver.name)
+        self.nlp = build_nlp(
+            self.model, self.context, self.terms, self.constraints, strategy.transcription()
+        )
+        self.strategy = strategy(self.nlp, self.model, self.context, self.constraints, cfg)
+        self.solver = self.strategy.solver  # the full solve (IPOPT or MPPI)
         self.build_seconds = time.perf_counter() - t0
 
         lay = self.nlp.layout
@@ -189,6 +199,7 @@ class NmpcController:
             for k in range(1, cfg.horizon + 1):
                 self._lbx0[lay.s_index(k)] = 0.0
         self._x_idx = np.stack([lay.x_index(k) for k in range(cfg.horizon + 1)])
+        self._tau_prev_idx = lay.tau_prev_index(0)  # empty unless the force is a state
         self._tau_max = tau_max
         self._scenario: Scenario | None = None
         self.failures = 0
@@ -215,6 +226,9 @@ class NmpcController:
         self.map_snapshots: list[tuple[float, FieldMaps]] = []
         self._next_snapshot = 0.0
         self._diag = {}
+        if isinstance(self.fields, StagedFieldSource):
+            self.fields.reset()
+        self.strategy.reset()
 
     @property
     def planned_path(self) -> None:
@@ -270,7 +284,7 @@ class NmpcController:
             self._plan.age += 1
         self._observe(state)
         if np.all(np.isfinite(state)):
-            result = self._solve(float(t), state, timing)
+            result = self.strategy.feedback(self, float(t), state, timing)
         else:  # no NLP can start from it (and no map can be drawn around it)
             result = SolveResult(STATUS_FAILED, f"non-finite state {state.tolist()}")
 
@@ -298,9 +312,9 @@ class NmpcController:
                 )
             tau, fallback = self._fallback(state)
         self._tau_prev = tau.copy()
-        step_s = time.perf_counter() - t_start
+        strategy_diag = self.strategy.prepare(self, float(t) + self.config.control_period)
         self._diag = {
-            "step_ms": 1e3 * step_s,
+            "step_ms": 1e3 * (time.perf_counter() - t_start),
             "step_cpu_ms": 1e3 * (time.process_time() - cpu_start),
             "solve_ms": 1e3 * result.seconds,
             "features_ms": 1e3 * timing["features"],
@@ -326,6 +340,7 @@ class NmpcController:
                     "bias_n": float(d[4]),
                 }
             )
+        self._diag.update(strategy_diag)
         return tau
 
     @property
@@ -350,38 +365,55 @@ class NmpcController:
         self.observer.update(self._tau_prev, state)
         self._disturbance = self.observer.prediction_disturbance()
 
-    def _build_problem(self) -> tuple[Any, Any]:
-        """The NLP and its solver (a subclass may transcribe the problem differently): IPOPT
-        and the other ``nlpsol`` plugins, or MPPI (:class:`mpc.mppi.MppiSolver`), which
-        answers the same ``solve`` call by sampling."""
-        nlp = build_nlp(self.model, self.context, self.terms, self.constraints)
-        if self.config.solver.name == "mppi":
-            from mpc.mppi import MppiSolver  # noqa: PLC0415 - imports torch
-
-            slacks = tuple((c.name, c.n_slack(self.context)) for c in self.constraints)
-            return nlp, MppiSolver(nlp, self.model, self.config.solver, slacks)
-        return nlp, NlpSolver(nlp, self.config.solver)
+    # ----------------------------------------------------------- for the solver strategies
+    @property
+    def plan(self) -> _Plan | None:
+        """The last successful solution (decision vector, multipliers, age), or None."""
+        return self._plan
 
     @property
-    def _frac(self) -> float:
+    def tau_prev(self) -> np.ndarray:
+        """The force (3,) commanded at the last step, N, N, N m."""
+        return self._tau_prev
+
+    @property
+    def scenario(self) -> Scenario | None:
+        return self._scenario
+
+    @property
+    def history(self) -> HistoryWindow:
+        """The measured positions the maps are drawn with."""
+        return self._history
+
+    @property
+    def x_rows(self) -> np.ndarray:
+        """Indices (N+1, 6) of x_0..x_N in the decision vector."""
+        return self._x_idx
+
+    @property
+    def steps_per_period(self) -> float:
+        """Prediction steps per control period (the warm-start shift of one step)."""
         return self.config.control_period / self.config.dt
 
-    def _solve(self, t: float, state: np.ndarray, timing: dict) -> SolveResult:
-        """Warm start, parameters and bounds for ``state`` (finite), then one solve."""
+    def shift_matrix(self, age: int) -> np.ndarray:
+        """The warm-start shift of a plan ``age`` control periods old."""
+        if age == 1:
+            return self._shift
+        return self.nlp.layout.shift_matrix(age * self.steps_per_period)
+
+    def solve_from_plan(
+        self, solver: Any, t: float, state: np.ndarray, timing: dict
+    ) -> SolveResult:
+        """Warm start, parameters and bounds for ``state`` (finite), then one full solve by
+        ``solver`` (``solve(w0, p, lbx, ubx, lam_x0, lam_g0, warm)``: IPOPT or MPPI)."""
         plan = self._plan
         # Warm start: the last plan shifted by the time since it was computed.
         x_init = state.copy()
         if plan is not None:
-            shift = (
-                self._shift
-                if plan.age == 1
-                else self.nlp.layout.shift_matrix(
-                    plan.age * self.config.control_period / self.config.dt
-                )
-            )
+            shift = self.shift_matrix(plan.age)
             w0 = shift @ plan.w
             lam_x0 = shift @ plan.lam_x
-            lam_g0 = shift_rows(self.nlp.g_blocks, plan.lam_g, plan.age * self._frac)
+            lam_g0 = shift_rows(self.nlp.g_blocks, plan.lam_g, plan.age * self.steps_per_period)
             # Keep psi continuous with the plan (the plant wraps it to (-pi, pi]).
             psi_plan = w0[self._x_idx[0, 2]]
             x_init[2] += 2 * math.pi * round((psi_plan - x_init[2]) / (2 * math.pi))
@@ -393,11 +425,29 @@ class NmpcController:
             lam_g0 = np.zeros(len(self.nlp.lbg))
         w0[self._x_idx[0]] = x_init
         inputs = StepInputs(t=t, state=x_init, scenario=self._scenario)
-        p = self._parameters(inputs, w0[self._x_idx], timing)
-        lbx, ubx = self._bounds(inputs)
-        return self.solver.solve(w0, p, lbx, ubx, lam_x0, lam_g0, warm=plan is not None)
+        p = self.parameters(inputs, w0[self._x_idx], timing)
+        lbx, ubx = self.bounds(inputs)
+        return solver.solve(w0, p, lbx, ubx, lam_x0, lam_g0, warm=plan is not None)
 
-    def _parameters(self, inputs: StepInputs, reference: np.ndarray, timing: dict) -> np.ndarray:
+    def parameters(
+        self,
+        inputs: StepInputs,
+        reference: np.ndarray,
+        timing: dict,
+        history: HistoryWindow | None = None,
+    ) -> np.ndarray:
+        """The NLP's parameter vector for ``inputs``.
+
+        Parameters
+        ----------
+        inputs : StepInputs
+        reference : ndarray (N+1, 6)
+            The states the half-planes are drawn along (the warm start).
+        timing : dict
+            Gets the map pipeline's part times (s).
+        history : HistoryWindow, optional
+            The positions the maps are drawn with (default: the measured ones).
+        """
         names = self.nlp.params.slices
         state = inputs.state
         values: dict[str, np.ndarray] = {
@@ -417,14 +467,13 @@ class NmpcController:
             planes = separating_halfplanes(boxes, centres, clearance)  # (N, discs, K, 3)
             values["halfplanes"] = planes.reshape(-1)
         if self.fields is not None:
-            hist = self._history.positions()
+            hist = (self._history if history is None else history).positions()
             maps = self.fields.compute(self._scenario, state, hist, self.needs_value)
             timing.update(maps.seconds)
             self._maps = maps
-            for kind in ("reward", "value"):
-                if f"{kind}_coeffs" in names:
-                    values[f"{kind}_coeffs"] = getattr(maps, f"{kind}_coeffs")
-                    values[f"{kind}_centre"] = np.asarray(maps.centre)
+            for kind in self.map_kinds:
+                values[f"{kind}_coeffs"] = getattr(maps, f"{kind}_coeffs")
+                values[f"{kind}_centre"] = np.asarray(maps.centre)
             if self.record_maps_every is not None and inputs.t >= self._next_snapshot - 1e-9:
                 self.map_snapshots.append((inputs.t, maps))
                 self._next_snapshot = inputs.t + self.record_maps_every
@@ -432,20 +481,24 @@ class NmpcController:
             values.update(owner.values(inputs))
         return self.nlp.params.pack(values)
 
-    def _bounds(self, inputs: StepInputs) -> tuple[np.ndarray, np.ndarray]:
+    def bounds(self, inputs: StepInputs) -> tuple[np.ndarray, np.ndarray]:
+        """Variable bounds (size,) for ``inputs``: thrust, the constraints' own, ``x_0`` fixed
+        to the state and, where it is a variable, the previous force to the last command."""
         lbx, ubx = self._lbx0.copy(), self._ubx0.copy()
         lbs, ubs = lbx[self._x_idx], ubx[self._x_idx]  # (N+1, 6) copies
         for c in self.constraints:
             c.variable_bounds(inputs, lbs, ubs)
         lbs[0] = ubs[0] = inputs.state
         lbx[self._x_idx], ubx[self._x_idx] = lbs, ubs
+        if self._tau_prev_idx.size:
+            lbx[self._tau_prev_idx] = ubx[self._tau_prev_idx] = self._tau_prev
         return lbx, ubx
 
     def _fallback(self, state: np.ndarray) -> tuple[np.ndarray, int]:
         """The previous plan's control for now if it still covers now, else braking."""
         plan = self._plan
         if plan is not None:
-            k = int(math.floor(plan.age * self._frac + 1e-9))
+            k = int(math.floor(plan.age * self.steps_per_period + 1e-9))
             if k < len(plan.us):
                 return np.clip(plan.us[k], -self._tau_max, self._tau_max), FALLBACK_PLAN
         gain = np.asarray(self.config.braking_gain)
@@ -457,6 +510,25 @@ class NmpcController:
             -self._tau_max,
             self._tau_max,
         ), FALLBACK_BRAKE
+
+
+def _declared_maps(terms: dict[str, Any]) -> tuple[str, ...]:
+    """The map kinds the terms read, in :data:`mpc.reward_field.MAP_KINDS` order.
+
+    Raises
+    ------
+    ConfigurationError
+        A term declares a kind that the map pipeline does not compute.
+    """
+    declared = {kind: label for label, term in terms.items() for kind in term.maps}
+    unknown = sorted(set(declared) - set(MAP_KINDS))
+    if unknown:
+        label = declared[unknown[0]]
+        raise ConfigurationError(
+            f"cost term {label!r} reads map(s) {unknown}; the map pipeline computes "
+            f"{list(MAP_KINDS)}"
+        )
+    return tuple(kind for kind in MAP_KINDS if kind in declared)
 
 
 def _constraints(cfg: ConstraintConfig) -> list[Any]:
@@ -517,8 +589,4 @@ def make_controller(
         raise ConfigurationError(
             f"unknown controller option(s) {unknown}; known: {sorted(allowed)}"
         )
-    if spec.mpc.solver.name == "rti":
-        from mpc.rti_controller import RtiController  # noqa: PLC0415 - it imports this module
-
-        return RtiController(spec, model=model, vessel=vessel, **options)
     return NmpcController(spec, model=model, vessel=vessel, **options)

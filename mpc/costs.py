@@ -1,7 +1,7 @@
 """Cost terms of the NMPC: each an object that contributes stage and terminal expressions.
 
 A term (rockit's ``add_objective``, do-mpc's stage/terminal terms) declares the run-time
-parameters it needs (:class:`mpc.model.Param`), returns an *unweighted* stage expression
+parameters it needs (:class:`mpc.problem.Param`), returns an *unweighted* stage expression
 ``l(x_k, u_k, u_{k-1})`` and/or a terminal expression ``V_f(x_N)``, and never sees the solver.
 The NMPC (:mod:`mpc.controller`) multiplies each term by its own weight, which is a solver
 parameter, and sums:
@@ -36,7 +36,7 @@ from shapely.geometry import Point
 from asv.errors import ConfigurationError
 from mpc.constraints import disc_centres_expr, halfplane_param, halfplane_rows
 from mpc.field import field_expr, outside_penalty_expr
-from mpc.model import BuildContext, Param, StageSymbols, StepInputs
+from mpc.problem import BuildContext, Param, StageSymbols, StepInputs
 
 __all__ = [
     "TERMS",
@@ -118,7 +118,7 @@ class CostTerm:
             )
 
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
-        """Run-time parameters this term needs (see :class:`mpc.model.StepInputs`)."""
+        """Run-time parameters this term needs (see :class:`mpc.problem.StepInputs`)."""
         return ()
 
     def stage(self, s: StageSymbols) -> Any:

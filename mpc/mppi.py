@@ -40,7 +40,8 @@ import numpy as np
 
 from asv.errors import ConfigurationError
 from mpc.config import SolverConfig
-from mpc.model import NX, NlpProblem, PredictionModel
+from mpc.prediction import NX, PredictionModel
+from mpc.problem import NlpProblem
 from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult
 
 __all__ = ["MPPI_DEFAULTS", "MppiSolver"]
@@ -58,12 +59,12 @@ MPPI_DEFAULTS: dict[str, Any] = {
 
 
 class MppiSolver:
-    """Sampling solver of an :class:`~mpc.model.NlpProblem` (see the module docstring).
+    """Sampling solver of an :class:`~mpc.problem.NlpProblem` (see the module docstring).
 
     Parameters
     ----------
     nlp : NlpProblem
-        The NMPC's problem, built by :func:`mpc.model.build_nlp`.
+        The NMPC's problem, built by :func:`mpc.problem.build_nlp`.
     model : PredictionModel
         The prediction model whose step function ``F`` rolls the samples out; its ``dt`` is
         the problem's stage length.

@@ -31,7 +31,12 @@ from asv.harbour import Scenario
 from mpc.config import ControllerSpec, MpcConfig
 from mpc.field import FieldGrid, coeffs_to_vector, fit_coefficients, grid_centre
 
-__all__ = ["FieldMaps", "RewardFieldSource", "resolve_reward_model"]
+__all__ = ["MAP_KINDS", "FieldMaps", "RewardFieldSource", "resolve_reward_model"]
+
+
+#: The maps the pipeline computes, by the name a cost term declares in ``maps``: each gives
+#: the term the parameters ``<kind>_coeffs`` and ``<kind>_centre`` (see :mod:`mpc.costs`).
+MAP_KINDS: tuple[str, ...] = ("reward", "value")
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Real-time iteration (SQP-RTI) for the stage-wise OCP of :mod:`mpc.ocp`.
+"""Real-time iteration (SQP-RTI) for the stage-wise OCP (:class:`mpc.transcription.StageWise`).
 
 One SQP iteration per control period, split in two (Diehl's real-time iteration):
 
@@ -27,11 +27,23 @@ import numpy as np
 
 from asv.errors import ConfigurationError
 from mpc.config import QP_SOLVERS
-from mpc.model import NlpProblem
-from mpc.ocp import NZ, path_rows_per_stage
+from mpc.problem import NlpProblem
 from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult
+from mpc.transcription import NZ
 
-__all__ = ["PreparedQp", "RtiSolver"]
+__all__ = ["PreparedQp", "RtiSolver", "path_rows_per_stage"]
+
+
+def path_rows_per_stage(problem: NlpProblem) -> list[int]:
+    """Rows of each stage k = 0..N besides its gap (HPIPM's ``ng``)."""
+    n = problem.layout.horizon
+    ng = [0] * (n + 1)
+    for kind, stages in problem.g_blocks:
+        if kind == "defect":
+            continue
+        for k, start, stop in stages:
+            ng[k] += stop - start
+    return ng
 
 
 @dataclass(frozen=True)
@@ -50,12 +62,12 @@ class PreparedQp:
 
 
 class RtiSolver:
-    """QP data functions and the QP solver of one stage-wise OCP (:func:`mpc.ocp.build_ocp`).
+    """QP data functions and the QP solver of one stage-wise OCP.
 
     Parameters
     ----------
     problem : NlpProblem
-        With an :class:`mpc.ocp.AugmentedLayout`.
+        Built on the stage-wise transcription (:class:`mpc.transcription.StageWiseLayout`).
     qp_solver : str
         ``"hpipm"``.
     hessian_floor : float
@@ -95,7 +107,7 @@ class RtiSolver:
         r, c = np.asarray(r), np.asarray(c)
         if np.any(r // m != c // m):
             raise ConfigurationError(
-                "the OCP's Hessian couples two stages: build it with mpc.ocp.build_ocp"
+                "the OCP's Hessian couples two stages: build it on mpc.transcription.StageWise"
             )
         self._h_lower = (r // m) * m * m + (r % m) * m + (c % m)
         self._h_upper = (r // m) * m * m + (c % m) * m + (r % m)

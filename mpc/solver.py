@@ -35,7 +35,7 @@ import numpy as np
 
 from asv.errors import ConfigurationError
 from mpc.config import SolverConfig, check_jit_flags
-from mpc.model import NlpProblem
+from mpc.problem import NlpProblem
 
 __all__ = [
     "STATUS_FAILED",

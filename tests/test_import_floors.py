@@ -38,10 +38,9 @@ KNOWN_UPWARD = {
     ("asv.envs.docking", "irl.model"),  # the env loads its reward checkpoint itself
     ("asv.transitions", "irl.features"),  # feature maps: to move to floor 1
 }
-#: Circles within mpc that issue 19 has yet to remove: RtiController subclasses
-#: NmpcController, and make_controller picks the subclass (one NmpcController with the solver
-#: strategy as an option removes both edges).
-KNOWN_CYCLES = {("mpc.controller", "mpc.rti_controller")}
+#: Circles that are allowed: none (the solver strategies of mpc.strategy name the controller
+#: for type checking only).
+KNOWN_CYCLES: set[tuple[str, str]] = set()
 
 
 def _module_name(path: Path) -> str:

@@ -25,7 +25,7 @@ from mpc.constraints import (
     obstacle_boxes,
     separating_halfplanes,
 )
-from mpc.model import StepInputs
+from mpc.problem import StepInputs
 
 L, B = CYBERSHIP_II.length, CYBERSHIP_II.beam
 RNG = np.random.default_rng(3)

@@ -18,7 +18,7 @@ from mpc.config import TermSpec
 from mpc.controller import VARIANTS, make_controller
 from mpc.cost_to_go import GeodesicMap
 from mpc.costs import CostToGo
-from mpc.model import StepInputs
+from mpc.problem import StepInputs
 
 METRICATION = 1.0 / np.cos(np.pi / 8)  # worst ratio of an 8-connected path to a straight line
 

@@ -25,7 +25,7 @@ from mpc.costs import (
     gate_value,
 )
 from mpc.field import FieldGrid, coeffs_to_vector, field_numpy, fit_coefficients
-from mpc.model import BuildContext, StageSymbols, StepInputs
+from mpc.problem import BuildContext, StageSymbols, StepInputs
 
 TAU_MAX = (2.0, 1.5, 1.5)
 OFFSETS, RADIUS = (-0.4, 0.0, 0.4), 0.25

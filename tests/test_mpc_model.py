@@ -1,5 +1,6 @@
-"""Tests of mpc.model: the prediction model against the simulator's step, the shooting layout
-and its warm-start shift, and the assembled NLP's weights."""
+"""Tests of mpc.prediction, mpc.transcription and mpc.problem: the prediction model against the
+simulator's step, the shooting layout and its warm-start shift, and the assembled NLP's
+weights."""
 
 from __future__ import annotations
 
@@ -11,17 +12,9 @@ import pytest
 
 from asv.errors import ConfigurationError
 from asv.vessel import CYBERSHIP_II, VesselModel, wrap_angle
-from mpc.model import (
-    NU,
-    NX,
-    BuildContext,
-    PredictionModel,
-    ShootingLayout,
-    StageSymbols,
-    build_nlp,
-    shift_rows,
-    transcribe,
-)
+from mpc.prediction import NU, NX, PredictionModel
+from mpc.problem import BuildContext, StageSymbols, build_nlp, shift_rows
+from mpc.transcription import MultipleShooting, ShootingLayout
 
 RNG = np.random.default_rng(7)
 
@@ -128,10 +121,10 @@ def test_shift_rows_by_block():
 def test_defects_vanish_on_a_rollout():
     model = PredictionModel(CYBERSHIP_II, 0.2)
     lay = ShootingLayout(horizon=5)
-    tr = transcribe(model, lay)
+    tr = MultipleShooting().transcribe(model, lay, {})
     us = RNG.uniform(-1, 1, (5, NU))
     xs = model.rollout(random_states(1)[0], us)
-    defects = ca.Function("d", [tr.w], [tr.defects])(lay.pack(xs, us))
+    defects = ca.Function("d", [tr.w], [ca.vertcat(*tr.gaps)])(lay.pack(xs, us))
     np.testing.assert_allclose(np.asarray(defects).ravel(), 0.0, atol=1e-12)
 
 

@@ -16,8 +16,9 @@ from asv.vessel import CYBERSHIP_II, VesselModel
 from mpc.config import ObserverConfig, SolverConfig, load_spec, spec_to_toml
 from mpc.controller import VARIANTS, make_controller
 from mpc.costs import Effort, GoalPose
-from mpc.model import NDIST, BuildContext, PredictionModel, build_nlp
 from mpc.observer import DisturbanceObserver
+from mpc.prediction import NDIST, PredictionModel
+from mpc.problem import BuildContext, build_nlp
 from mpc.solver import NlpSolver
 
 CURRENT = np.array([0.08, -0.06])  # m/s, world frame

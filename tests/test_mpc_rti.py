@@ -1,6 +1,7 @@
-"""Tests of the real-time NMPC: the stage-wise OCP (mpc.ocp) against today's transcription,
-the RTI step (mpc.rti) against IPOPT, the preparation/feedback split of the controller
-(mpc.rti_controller) and the low-rate fields (mpc.map_schedule)."""
+"""Tests of the real-time NMPC: the stage-wise transcription (mpc.transcription.StageWise)
+against multiple shooting, the RTI step (mpc.rti) against IPOPT, the preparation/feedback
+split of the real-time strategy (mpc.strategy.RealTimeIteration) and the low-rate fields
+(mpc.map_schedule)."""
 
 from __future__ import annotations
 
@@ -20,11 +21,18 @@ from mpc.config import ConstraintConfig, MpcConfig, SolverConfig, TermSpec
 from mpc.constraints import CollisionAvoidance, RateLimits, SpeedLimits, hull_discs
 from mpc.controller import make_controller
 from mpc.map_schedule import StagedFieldSource
-from mpc.model import NU, NX, BuildContext, PredictionModel, StepInputs, build_nlp
-from mpc.ocp import AugmentedLayout, build_ocp
+from mpc.prediction import NU, NX, PredictionModel
+from mpc.problem import BuildContext, StepInputs, build_nlp
 from mpc.registry import VARIANTS
 from mpc.rti import RtiSolver
 from mpc.solver import NlpSolver
+from mpc.strategy import RealTimeIteration
+from mpc.transcription import StageWise, StageWiseLayout
+
+
+def build_ocp(model, ctx, terms, constraints):
+    """The stage-wise problem of these terms and constraints."""
+    return build_nlp(model, ctx, terms, constraints, StageWise())
 
 RNG = np.random.default_rng(11)
 TAU_MAX = np.asarray(CYBERSHIP_II.tau_max, dtype=float)
@@ -110,8 +118,8 @@ def test_augmented_transcription_has_todays_cost_and_dynamics():
                 np.testing.assert_allclose(gb[b0:b1], ga[a0:a1], atol=1e-12)
 
 
-def test_augmented_layout_packs_shifts_and_refuses_slacks():
-    lay = AugmentedLayout(4)
+def test_stage_wise_layout_packs_shifts_and_refuses_slacks():
+    lay = StageWiseLayout(4)
     xs, us = RNG.normal(size=(5, NX)), RNG.normal(size=(4, NU))
     w = lay.pack(xs, us, tau_prev=np.array([1.0, 2.0, 3.0]))
     back_x, back_u, ss = lay.unpack(w)
@@ -210,7 +218,9 @@ def rt_controller(**mpc_changes):
         constraints=dataclasses.replace(spec.mpc.constraints, collision="hard", n_boxes=3),
         **mpc_changes,
     )
-    return make_controller(dataclasses.replace(spec, name="rt-handcrafted", mpc=mpc))
+    ctl = make_controller(dataclasses.replace(spec, name="rt-handcrafted", mpc=mpc))
+    assert isinstance(ctl.strategy, RealTimeIteration)  # an option, not another class
+    return ctl
 
 
 @pytest.fixture(scope="module")
@@ -230,13 +240,13 @@ def warm_controller():
 def test_converged_rti_iterates_equal_ipopts_solution(warm_controller):
     """On the nonlinear OCP, RTI steps repeated at one state converge to IPOPT's optimum."""
     ctl, scenario, state = warm_controller
-    prep = ctl._prepared.qp
+    prep = ctl.strategy._prepared.qp
     x0 = state.copy()
     x0[2] += 2 * math.pi * round((prep.w_bar[ctl._x_idx[0, 2]] - x0[2]) / (2 * math.pi))
-    lbx, ubx = ctl._bounds(StepInputs(t=0.5, state=x0, scenario=scenario))
+    lbx, ubx = ctl.bounds(StepInputs(t=0.5, state=x0, scenario=scenario))
     w, lam = prep.w_bar, prep.lam_g
     for _ in range(12):
-        res = ctl.rti.feedback(ctl.rti.prepare(w, lam, prep.p), lbx, ubx)
+        res = ctl.strategy.rti.feedback(ctl.strategy.rti.prepare(w, lam, prep.p), lbx, ubx)
         assert not res.failed, res.message
         w, lam = res.w, res.lam_g
     zeros = np.zeros(ctl.nlp.layout.size)
@@ -245,7 +255,7 @@ def test_converged_rti_iterates_equal_ipopts_solution(warm_controller):
     np.testing.assert_allclose(w, ref.w, atol=1e-4)  # QP tolerance 1e-6 on the residuals
     assert res.cost == pytest.approx(ref.cost, rel=1e-7, abs=1e-9)
     # A single step from the shifted plan is close already (what the controller applies).
-    one = ctl.rti.feedback(prep, lbx, ubx)
+    one = ctl.strategy.rti.feedback(prep, lbx, ubx)
     u0 = ctl.nlp.layout.u_index(0)
     assert np.max(np.abs(one.w[u0] - ref.w[u0]) / TAU_MAX) < 0.05
 
@@ -254,14 +264,14 @@ def test_feedback_uses_the_prepared_qp_and_the_measured_state_only(warm_controll
     """act() = feedback on the QP prepared at the end of the previous step (no
     re-linearisation), with the measured state, not the prediction, as x_0."""
     ctl, scenario, state = warm_controller
-    prepared = ctl._prepared
+    prepared = ctl.strategy._prepared
     frozen = {k: np.array(v, copy=True) for k, v in vars(prepared.qp).items()
               if isinstance(v, np.ndarray)}  # fmt: skip
     measured = state + np.array([0.03, -0.02, 0.01, 0.01, 0.0, 0.0])  # not the prediction
     x0 = measured.copy()
     x0[2] += 2 * math.pi * round((prepared.qp.w_bar[ctl._x_idx[0, 2]] - x0[2]) / (2 * math.pi))
-    lbx, ubx = ctl._bounds(StepInputs(t=0.5, state=x0, scenario=scenario))
-    expected = ctl.rti.feedback(prepared.qp, lbx, ubx)
+    lbx, ubx = ctl.bounds(StepInputs(t=0.5, state=x0, scenario=scenario))
+    expected = ctl.strategy.rti.feedback(prepared.qp, lbx, ubx)
     for key, value in frozen.items():  # feedback changes nothing it was prepared with
         np.testing.assert_array_equal(getattr(prepared.qp, key), value)
     previous = ctl._tau_prev.copy()
@@ -274,20 +284,20 @@ def test_feedback_uses_the_prepared_qp_and_the_measured_state_only(warm_controll
     np.testing.assert_allclose(tau, np.clip(expected.w[u0], -TAU_MAX, TAU_MAX), atol=1e-12)
     np.testing.assert_allclose(ctl.last_plan[0], x0, atol=1e-9)
     # The next step is prepared from the new plan: shifted, first force the command.
-    assert ctl._prepared is not prepared
-    np.testing.assert_array_equal(ctl._prepared.qp.w_bar[ctl._tau_prev_idx], tau)
+    assert ctl.strategy._prepared is not prepared
+    np.testing.assert_array_equal(ctl.strategy._prepared.qp.w_bar[ctl._tau_prev_idx], tau)
 
 
 def test_reference_log_compares_rti_steps_with_ipopt_on_the_same_states():
     ctl = rt_controller()
-    ctl.reference_every = 2
+    ctl.strategy.reference_every = 2
     scenario = make_scenario(scenario_seed(0, "test", 3))
     ctl.reset(scenario)
     state = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
     model = PredictionModel(CYBERSHIP_II, 0.1, 2)
     for k in range(9):
         state = model.step(state, ctl.act(0.1 * k, state))
-    log = ctl.reference_log
+    log = ctl.strategy.reference_log
     assert len(log) == 4  # RTI steps 0, 2, 4, 6 of the 8 after the first (IPOPT) step
     for entry in log:
         # One RTI step is close to IPOPT's solution (to tol 1e-4) of the same problem; it may
@@ -303,7 +313,7 @@ def test_a_failed_rti_step_falls_back_to_ipopt():
     ctl.reset(scenario)
     state = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
     ctl.act(0.0, state)
-    ctl.rti.max_violation = -1.0  # every RTI iterate now counts as infeasible
+    ctl.strategy.rti.max_violation = -1.0  # every RTI iterate now counts as infeasible
     tau = ctl.act(0.1, state)
     d = ctl.step_diagnostics()
     assert d["rti"] == 0.0 and d["ipopt_fallbacks"] == 1.0 and d["fallback"] == 0.0

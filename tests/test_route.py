@@ -242,7 +242,7 @@ def test_fit_pace_recovers_a_known_upper_speed():
 
 def test_the_slow_zone_term_keeps_the_learned_pace_only_where_it_is_slow(tmp_path):
     from mpc.costs import SlowZone
-    from mpc.model import StepInputs
+    from mpc.problem import StepInputs
 
     scenario = make_scenario(3)
     pace = (math.log(0.4), -1.5, 0.0, 0.0, 0.0, 0.0, 0.0)  # 0.4 m/s, 0.09 m/s at a hull

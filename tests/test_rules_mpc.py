@@ -18,7 +18,7 @@ from asv.planner import footprint_radius
 from asv.rules import DEFAULT_RULES, lane_applies, vessel_polygons
 from mpc.cost_to_go import GeodesicMap
 from mpc.costs import CostToGo, SlowZone, build_term
-from mpc.model import StepInputs
+from mpc.problem import StepInputs
 
 # Paper seed 18 (goal: bay 3, north, x = 12.1) started at the west end in the south half: the
 # shortest way cuts diagonally through the north (wrong, eastbound) half; the lane keeps south
