@@ -301,16 +301,14 @@ def add_family_options(parser: argparse.ArgumentParser, families: tuple[str, ...
 
 #: ``--model`` values that name a model instead of a file
 #: (:func:`mpc.reward_field.resolve_reward_model`).
-MODEL_KEYWORDS = ("default", "handcrafted", "random")
-
-
 def check_model_option(model: str | None) -> None:
-    """Read and check ``--model FILE`` now, whether or not a controller will read it (a bad
-    file is then one line before any work, not a row error or a silently unused option)."""
-    if model is not None and model not in MODEL_KEYWORDS:
-        from irl.model import load_model  # noqa: PLC0415 - torch, only when given
+    """Read and check ``--model`` now (a keyword or a checkpoint), whether or not a controller
+    will read it (a bad file is then one line before any work, not a row error or a silently
+    unused option). Made by irl's announced factory (:mod:`asv.reward_models`)."""
+    if model is not None:
+        from asv.reward_models import load_reward_model  # noqa: PLC0415 - torch, when given
 
-        load_model(model)
+        load_reward_model(model)
 
 
 def harbour_option(args: argparse.Namespace):

@@ -1,7 +1,7 @@
 """The past-position window that the learned model's feature maps see (issue 19, point 2).
 
 The reward network's trajectory-history channel is drawn from the vessel's positions over the
-last ``history_s`` seconds (:attr:`irl.features.GridSpec.history_s`, 5 s), sampled once per
+last ``history_s`` seconds (:attr:`asv.features.GridSpec.history_s`, 5 s), sampled once per
 control period ``dt``: ``round(history_s / dt)`` past positions and the current one. The NMPC
 (:mod:`mpc.controller`, and its real-time variant's predicted step), the Gymnasium env
 (:mod:`asv.envs.docking`), the policy adapters (:mod:`asv.envs.adapters`), the IRL transitions

@@ -16,6 +16,7 @@ import numpy as np
 
 from asv.envs.docking import RewardWeights, flat_observation, shaped_reward
 from asv.errors import ConfigurationError, DatasetError
+from asv.features import GridSpec, feature_maps
 from asv.history import HistoryWindow
 from asv.vessel import CYBERSHIP_II, VesselParams
 
@@ -169,8 +170,6 @@ def to_transitions(
 
 def _maps(scenario, states: np.ndarray, dt: float) -> np.ndarray:
     """Feature maps (N+1, 9, H, W) along a demonstration, with the env's history window."""
-    from irl.features import GridSpec, feature_maps
-
     grid = GridSpec()
     history = HistoryWindow(grid.history_s, dt)
     out = []

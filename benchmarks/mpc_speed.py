@@ -12,7 +12,7 @@ episodes (``asv.sim.run_episode``, calm water) from the spawn of the first ``--s
 test-split scenarios for ``--seconds`` each, so every solve is warm-started as in use, and
 reports the median and 95th percentile (ms) of:
 
-* ``features``: the feature maps (:func:`irl.features.feature_maps`);
+* ``features``: the feature maps (:func:`asv.features.feature_maps`);
 * ``network``: the reward network;
 * ``value``: the soft value ``V_K`` (:func:`mpc.controller.soft_value_last`);
 * ``fit``: map normalisation and the two B-spline fits;

@@ -4,7 +4,7 @@ The baseline a learning-for-control reader asks for first: a policy fitted to th
 forces by regression, with no cost, no model and no planning. To be a fair baseline it sees
 what the reward model sees of the harbour, not just the target: the environment, goal
 proximity and goal region channels of the vessel-centred 4 m feature grid
-(:func:`irl.features.feature_maps`), pooled 2 x 2 to 20 x 20 cells, plus the target offset, the
+(:func:`asv.features.feature_maps`), pooled 2 x 2 to 20 x 20 cells, plus the target offset, the
 heading and the body velocities. A small CNN maps them to the normalised force in (-1, 1)^3
 (times the thrust limits: always within them).
 
@@ -31,10 +31,10 @@ import torch
 from asv.atomic import atomic_write, check_output_file
 from asv.controllers import register
 from asv.errors import ConfigurationError
+from asv.features import GridSpec, feature_maps
 from asv.harbour import Scenario
 from asv.vessel import CYBERSHIP_II
 from irl.checkpoints import checkpoint_option, load_checked_state, read_checkpoint, run_command
-from irl.features import GridSpec, feature_maps
 
 __all__ = [
     "BC_VERSION",

@@ -41,11 +41,11 @@ import numpy as np
 import torch
 
 from asv.errors import ConfigurationError
-from irl.features import rotate_velocity
+from asv.features import rotate_velocity
 from irl.mdp import expected_svf, pad_paths, soft_value_iteration
 from irl.samples import SampleSet
 
-#: Feature channels of the world-frame velocity (vx, vy), as made by irl.features.feature_maps.
+#: Feature channels of the world-frame velocity (vx, vy), as made by asv.features.feature_maps.
 VX, VY = 4, 5
 __all__ = [
     "CounterfactualConfig",

@@ -27,8 +27,7 @@ import torch.nn.functional as F
 
 from asv.atomic import atomic_write
 from asv.errors import ConfigurationError
-from asv.harbour import Scenario
-from irl.features import (
+from asv.features import (
     CHANNEL_NAMES,
     FeatureNormaliser,
     GridSpec,
@@ -36,6 +35,7 @@ from irl.features import (
     encode_kinematics,
     feature_maps,
 )
+from asv.harbour import Scenario
 from irl.mdp import expected_svf, soft_value_iteration
 from irl.network import NetworkConfig, build_network
 
@@ -136,7 +136,7 @@ class LearnedRewardModel(RewardModel):
     """A trained reward network with its feature normalisation.
 
     ``kinematic_frame`` says how the network sees the velocity channels
-    (:func:`irl.features.encode_kinematics`; ``"world"``, the raw channels, for checkpoints
+    (:func:`asv.features.encode_kinematics`; ``"world"``, the raw channels, for checkpoints
     written before the option existed); the normaliser's statistics are those of the encoded
     features.
     """
@@ -219,6 +219,38 @@ def save_checkpoint(path: str | Path, model: LearnedRewardModel) -> None:
         "info": _plain(model.info),
     }
     atomic_write(path, lambda f: torch.save(payload, f))
+
+
+def reward_model(spec: str | Path | RewardModel | None = None) -> RewardModel:
+    """The reward model ``spec`` names: irl's one factory, for every caller.
+
+    Parameters
+    ----------
+    spec : RewardModel, str, Path or None
+        A reward model (returned as it is); None or ``"default"``: the shipped checkpoint
+        (:func:`load_model`); ``"handcrafted"``: :class:`HandcraftedRewardModel` on the
+        default grid, horizon 60; ``"random"``: an untrained network (seed 0, identity
+        normalisation: plumbing and speed only); anything else: a checkpoint path.
+
+    Raises
+    ------
+    ConfigurationError
+        Not a reward model, keyword or readable checkpoint (see :func:`load_model`).
+    """
+    if spec is not None and not isinstance(spec, str | Path):
+        if not hasattr(spec, "reward_maps"):
+            raise ConfigurationError(f"model must be a reward model or a path, got {spec!r}")
+        return spec
+    key = "default" if spec is None else str(spec)
+    if key == "default":
+        return load_model(None)
+    if key == "handcrafted":
+        return HandcraftedRewardModel(GridSpec(), horizon=60)
+    if key == "random":
+        torch.manual_seed(0)
+        net = build_network(NetworkConfig())
+        return LearnedRewardModel(net, FeatureNormaliser((0.0,) * 9, (1.0,) * 9), GridSpec(), 60)
+    return load_model(key)
 
 
 def default_model_path() -> Path:

@@ -1,9 +1,9 @@
 """Training samples: feature stacks and future cell chains cut from expert trajectories.
 
 A sample is taken every ``every_s`` seconds of a demonstration. Its features are the stack of
-:func:`irl.features.feature_maps` at that state (with the past ``history_s`` seconds of
+:func:`asv.features.feature_maps` at that state (with the past ``history_s`` seconds of
 positions), and its target is the demonstration's *future* path from that state until it
-leaves the grid, as a gap-free chain of cells (:func:`irl.features.chain_cells`). When the
+leaves the grid, as a gap-free chain of cells (:func:`asv.features.chain_cells`). When the
 trajectory ends on the grid, the vessel is docked and stays: ``dock_stay`` stay moves are
 appended, so the learned reward makes staying in the bay the likely thing to do there. Chains
 longer than ``max_horizon`` moves are cut.
@@ -17,8 +17,8 @@ import numpy as np
 
 from asv.dataset import Demonstration
 from asv.errors import ConfigurationError
+from asv.features import GridSpec, chain_cells, feature_maps
 from asv.history import HistoryWindow
-from irl.features import GridSpec, chain_cells, feature_maps
 
 
 @dataclass(frozen=True)

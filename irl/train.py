@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from asv.errors import ConfigurationError
-from irl.features import (
+from asv.features import (
     FeatureNormaliser,
     GridSpec,
     check_kinematic_frame,
@@ -63,7 +63,7 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     drop_env_p: float = 0.3  # Zhang's augmentation: environment channels replaced by constants
-    # How the network sees the velocity (irl.features.encode_kinematics), stored in the model.
+    # How the network sees the velocity (asv.features.encode_kinematics), stored in the model.
     kinematic_frame: str = "world"
     # Velocity augmentations against "keep going" (the target stays the expert's own path):
     # the velocity of a sample rotated by a uniform random angle, or set to zero (at rest).

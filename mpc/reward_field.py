@@ -3,7 +3,7 @@
 Each step (:meth:`RewardFieldSource.compute`):
 
 1. features of the current state (and the last 5 s of positions) on the vessel-centred grid
-   (:mod:`irl.features`), the reward network's map ``R`` and, when a term needs it, the soft
+   (:mod:`asv.features`), the reward network's map ``R`` and, when a term needs it, the soft
    value map ``V_K`` (:func:`irl.mdp.soft_value_last`);
 2. both maps normalised, ``(M - M(vessel cell)) / spread(M)`` (:func:`_normalise`), so that
    the fields are 0 at the vessel and of order 1 across the map whatever the network's scale,
@@ -21,12 +21,10 @@ from __future__ import annotations
 import time
 from collections.abc import Generator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from asv.errors import ConfigurationError
 from asv.harbour import Scenario
 from mpc.config import ControllerSpec, MpcConfig
 from mpc.field import FieldGrid, coeffs_to_vector, fit_coefficients, grid_centre
@@ -143,32 +141,8 @@ class RewardFieldSource:
 
 
 def resolve_reward_model(model: Any, spec: ControllerSpec) -> Any:
-    """The reward model a controller uses: an instance, a keyword or a checkpoint path.
+    """The reward model a controller uses: ``model`` (an instance, a keyword or a checkpoint
+    path, made by :func:`irl.model.reward_model`), or the spec's ``reward_model`` when None."""
+    from irl.model import reward_model  # noqa: PLC0415 - torch, only for map terms
 
-    ``model`` may be a reward model object (anything with ``predict``/``reward_maps``), None
-    (the spec's ``reward_model``), ``"default"`` (the shipped checkpoint, :func:`irl.model.
-    load_model`), ``"handcrafted"`` (:class:`irl.model.HandcraftedRewardModel`, horizon 60),
-    ``"random"`` (an untrained network, seed 0, identity normalisation: plumbing and speed
-    only) or a path to a checkpoint.
-    """
-    from irl.features import FeatureNormaliser, GridSpec  # noqa: PLC0415 - torch-heavy
-    from irl.model import HandcraftedRewardModel, LearnedRewardModel, load_model  # noqa: PLC0415
-
-    if model is not None and not isinstance(model, str | Path):
-        if not hasattr(model, "reward_maps"):
-            raise ConfigurationError(f"model must be a reward model or a path, got {model!r}")
-        return model
-    key = str(model) if model is not None else spec.reward_model
-    if key == "default":
-        return load_model(None)
-    if key == "handcrafted":
-        return HandcraftedRewardModel(GridSpec(), horizon=60)
-    if key == "random":
-        import torch  # noqa: PLC0415
-
-        from irl.network import NetworkConfig, build_network  # noqa: PLC0415
-
-        torch.manual_seed(0)
-        net = build_network(NetworkConfig())
-        return LearnedRewardModel(net, FeatureNormaliser((0.0,) * 9, (1.0,) * 9), GridSpec(), 60)
-    return load_model(key)
+    return reward_model(spec.reward_model if model is None else model)

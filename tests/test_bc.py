@@ -11,6 +11,7 @@ import torch
 from asv import controllers
 from asv.dataset import scenario_seed
 from asv.errors import ConfigurationError
+from asv.features import GridSpec, feature_maps
 from asv.harbour import make_scenario
 from asv.vessel import CYBERSHIP_II
 from irl.bc import (
@@ -22,7 +23,6 @@ from irl.bc import (
     save_policy,
     train_policy,
 )
-from irl.features import GridSpec, feature_maps
 
 TAU_MAX = np.array(CYBERSHIP_II.tau_max)
 

@@ -148,7 +148,10 @@ def test_a_worker_that_dies_costs_one_error_row_and_the_run_goes_on(tmp_path, mo
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("disturbance", ["gusts", "current"])
+# gusts in make test-acceptance (CI runs it): the two together are make test's longest file.
+@pytest.mark.parametrize(
+    "disturbance", [pytest.param("gusts", marks=pytest.mark.acceptance), "current"]
+)
 def test_disturbed_rows_match_an_independent_run_for_one_and_two_workers(tmp_path, disturbance):
     """The disturbance is a function of the scenario alone: the expert's rows agree with
     run_episode on a plant built here, for 1 and for 2 worker processes."""

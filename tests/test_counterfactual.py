@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from asv.errors import ConfigurationError
+from asv.features import GridSpec
 from irl.counterfactual import (
     CounterfactualConfig,
     counterfactual_turns,
@@ -25,7 +26,6 @@ from irl.counterfactual import (
     rotate_velocity,
     turn_angles,
 )
-from irl.features import GridSpec
 from irl.model import RewardModel
 from irl.samples import SampleSet
 

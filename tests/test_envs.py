@@ -278,6 +278,49 @@ def test_learned_reward_is_the_models_reward_at_the_vessel_cell():
     assert reward == pytest.approx(expected, rel=1e-5)
 
 
+class _PlaneReward:
+    """A reward model of floor 1's shape: the reward is the world x of each cell (m)."""
+
+    def __init__(self):
+        from asv.features import GridSpec, feature_maps
+
+        self.grid, self._features, self.calls = GridSpec(), feature_maps, 0
+
+    def features(self, scenario, state, history):
+        self._centre = np.asarray(state[:2], dtype=float)
+        return self._features(scenario, state, history, self.grid)
+
+    def reward_maps(self, features):
+        self.calls += 1
+        xs, _ = self.grid.cell_centres(self._centre)
+        return np.broadcast_to(xs[None, None, :], (len(features), self.grid.size, xs.size))
+
+
+def test_an_injected_reward_model_gives_the_learned_reward_and_nothing_is_loaded(monkeypatch):
+    import asv.envs.docking as docking
+
+    def refuse(spec):
+        raise AssertionError(f"the env loaded a reward model ({spec!r}) although given one")
+
+    monkeypatch.setattr(docking, "load_reward_model", refuse)
+    model = _PlaneReward()
+    env = DockingEnv(reward="learned", model=model)
+    env.reset(options={"scenario_seed": 0})
+    obs, reward, *_ = env.step(np.zeros(3))
+    state = _state_of(obs)
+    # The centre cell of a grid of even size lies half a cell east of the vessel.
+    cell_x = state[0] + 0.5 * model.grid.resolution
+    assert model.calls == 1
+    assert reward == pytest.approx(cell_x - RewardWeights().time, abs=1e-9)
+
+
+def test_a_reward_model_is_given_once_and_must_have_what_the_env_uses():
+    with pytest.raises(ConfigurationError, match="not both"):
+        DockingEnv(reward="learned", model=_PlaneReward(), reward_model="other.pt")
+    with pytest.raises(ConfigurationError, match="reward_maps"):
+        DockingEnv(reward="learned", model=object())
+
+
 # --------------------------------------------------------------------------- vector envs
 def test_sync_vector_env_runs():
     envs = gym.vector.SyncVectorEnv([lambda: DockingEnv(max_time=1.0) for _ in range(2)])

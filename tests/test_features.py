@@ -1,4 +1,4 @@
-"""Tests of irl.features against cells, distances and coverages computed by hand or with shapely.
+"""Tests of asv.features against cells, distances and coverages computed by hand or with shapely.
 
 The harbour geometry used here is written again from the ``HarbourConfig`` defaults (bays 3 m
 wide and deep, piers 0.4 m wide, an 8 m waterway, 0.3 m walls): the north row's piers are
@@ -24,8 +24,7 @@ import shapely
 from shapely.geometry import LineString, box
 
 from asv.errors import ConfigurationError
-from asv.harbour import make_scenario
-from irl.features import (
+from asv.features import (
     CHANNEL_NAMES,
     N_ENV_CHANNELS,
     N_KIN_CHANNELS,
@@ -35,6 +34,7 @@ from irl.features import (
     feature_maps,
     trajectory_samples,
 )
+from asv.harbour import make_scenario
 
 GRID = GridSpec()  # 40 x 40 cells of 0.1 m
 RES = 0.1
@@ -631,7 +631,7 @@ class TestKinematicFrames:
         [(2.0, 2.0, 0.3, 0.4, 0.1), (8.0, 1.0, -2.0, 0.2, -0.15), (5.3, 2.5, 1.0, 0.3, 0.0)],
     )
     def test_goal_frame_is_along_and_left_of_the_target_direction(self, scenario, x, y, psi, u, v):
-        from irl.features import encode_kinematics, goal_directions
+        from asv.features import encode_kinematics, goal_directions
 
         maps = feature_maps(scenario, state_at(x, y, psi, u, v, 0.05), None, GRID)[None]
         to_goal = np.array(TARGET_1) - (x, y)
@@ -646,7 +646,7 @@ class TestKinematicFrames:
         np.testing.assert_array_equal(out[:, [0, 1, 2, 3, 6, 7, 8]], maps[:, [0, 1, 2, 3, 6, 7, 8]])
 
     def test_speed_frame_and_world_frame(self, scenario):
-        from irl.features import encode_kinematics
+        from asv.features import encode_kinematics
 
         maps = feature_maps(scenario, state_at(2.0, 2.0, 0.5, 0.3, -0.4, 0.1), None, GRID)[None]
         out = encode_kinematics(maps, GRID, "speed")
@@ -656,7 +656,7 @@ class TestKinematicFrames:
         assert encode_kinematics(maps, GRID, "world") is maps
 
     def test_unknown_frame(self):
-        from irl.features import encode_kinematics
+        from asv.features import encode_kinematics
 
         with pytest.raises(ConfigurationError, match="world, goal, speed"):
             encode_kinematics(np.zeros((1, 9, 40, 40), np.float32), GRID, "body")

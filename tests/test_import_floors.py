@@ -29,17 +29,12 @@ from asv.errors import ConfigurationError
 ROOT = Path(__file__).resolve().parents[1]
 FLOORS = {"asv": 1, "irl": 2, "mpc": 3, "benchmarks": 4}
 
-#: Upward imports that issue 19 has yet to remove (importer, imported): the features move
-#: down to floor 1, and the env and the CLI's --model check take a reward callable / a check
-#: of floor 2 injected instead of loading a checkpoint themselves.
-KNOWN_UPWARD = {
-    ("asv.cli", "irl.model"),  # check_model_option loads --model to check it
-    ("asv.envs.adapters", "irl.features"),  # feature maps: to move to floor 1
-    ("asv.envs.docking", "irl.model"),  # the env loads its reward checkpoint itself
-    ("asv.transitions", "irl.features"),  # feature maps: to move to floor 1
-}
-#: Circles that are allowed: none (the solver strategies of mpc.strategy name the controller
-#: for type checking only).
+#: Upward imports that are allowed (importer, imported): none. The features live on floor 1;
+#: the env and the CLI's --model check get reward models from irl's factory through an entry
+#: point (asv.reward_models), or injected.
+KNOWN_UPWARD: set[tuple[str, str]] = set()
+#: Circles that are allowed: none (the solver strategies of mpc.strategy see the controller
+#: through a protocol of their own, mpc.strategy.StepProblem).
 KNOWN_CYCLES: set[tuple[str, str]] = set()
 
 

@@ -17,11 +17,11 @@ import shapely
 from asv import controllers
 from asv.dataset import scenario_seed
 from asv.errors import ConfigurationError, SolverFailure
+from asv.features import GridSpec
 from asv.harbour import make_scenario
 from asv.sim import PlantConfig, run_episode
 from asv.vessel import CYBERSHIP_II
 from irl import mdp
-from irl.features import GridSpec
 from irl.model import HandcraftedRewardModel
 from mpc import controller as controller_module
 from mpc.config import (

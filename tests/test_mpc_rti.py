@@ -34,6 +34,7 @@ def build_ocp(model, ctx, terms, constraints):
     """The stage-wise problem of these terms and constraints."""
     return build_nlp(model, ctx, terms, constraints, StageWise())
 
+
 RNG = np.random.default_rng(11)
 TAU_MAX = np.asarray(CYBERSHIP_II.tau_max, dtype=float)
 

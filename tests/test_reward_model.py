@@ -17,8 +17,8 @@ import pytest
 import torch
 
 from asv.errors import ConfigurationError
+from asv.features import CHANNEL_NAMES, FeatureNormaliser, GridSpec, feature_maps
 from asv.harbour import make_scenario
-from irl.features import CHANNEL_NAMES, FeatureNormaliser, GridSpec, feature_maps
 from irl.model import (
     CHECKPOINT_VERSION,
     HandcraftedRewardModel,
@@ -34,7 +34,7 @@ GRID = GridSpec()
 SMALL_NET = NetworkConfig(stage1_widths=(8, 8, 8, 4), stage2_widths=(8,))
 
 PREDICT_SVF_BUG = (
-    "irl/model.py:92: GridSpec.world_to_cell returns cells[:, ::-1] (irl/features.py:95), a "
+    "irl/model.py:92: GridSpec.world_to_cell returns cells[:, ::-1] (asv/features.py:95), a "
     "negative-stride view, and torch.as_tensor rejects it (ValueError: 'At least one stride "
     "in the given numpy array is negative'), so predict() with the default with_svf=True "
     "always fails. Fix: return np.ascontiguousarray(cells[:, ::-1]) from world_to_cell (or "

@@ -136,6 +136,7 @@ def test_slow_zone_cost_is_the_squared_excess_over_the_limit():
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # make test's longest test (about 30 s alone): CI runs it
 def test_mpc_handcrafted_rules_keeps_lane_and_slow_zones_where_mpc_handcrafted_does_not():
     from asv.controllers import build
     from asv.metrics import rule_metrics

@@ -14,8 +14,8 @@ import pytest
 
 from asv.dataset import Demonstration
 from asv.errors import ConfigurationError
+from asv.features import GridSpec, feature_maps
 from asv.harbour import make_scenario
-from irl.features import GridSpec, feature_maps
 from irl.samples import (
     SampleConfig,
     SampleSet,

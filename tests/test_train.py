@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from irl.features import GridSpec
+from asv.features import GridSpec
 from irl.mdp import valid_action_mask
 from irl.model import HandcraftedRewardModel, load_model, save_checkpoint
 from irl.network import NetworkConfig

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from asv import features
 from asv.envs.docking import flat_observation, split_observation
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario
@@ -122,9 +123,7 @@ class PolicyController:
         self.dt = float(dt)
         self._grid = None
         if feature_maps:
-            from irl.features import GridSpec
-
-            self._grid = GridSpec()
+            self._grid = features.GridSpec()
         self.scenario: Scenario | None = None
 
     def reset(self, scenario: Scenario) -> None:
@@ -142,15 +141,13 @@ class PolicyController:
         clean = np.nan_to_num(state, nan=0.0, posinf=0.0, neginf=0.0)
         obs: Any = flat_observation(clean, self.scenario.target)
         if self.feature_maps:
-            from irl.features import feature_maps
-
             if np.all(np.isfinite(state)):
                 self._history.push(state)
             hist = self._history.positions() if len(self._history) else None
             obs = {
                 "state": obs[:6],
                 "target": obs[6:],
-                "maps": feature_maps(self.scenario, clean, hist, self._grid),
+                "maps": features.feature_maps(self.scenario, clean, hist, self._grid),
             }
         action = np.asarray(self.policy(obs), dtype=float).reshape(3)
         action = np.clip(np.nan_to_num(action, nan=0.0), -1.0, 1.0)

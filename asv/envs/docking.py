@@ -8,7 +8,7 @@ Observation (``feature_maps=False``, the default): a ``Box`` of shape (9,), floa
 ``[x, y, psi, u, v, r, x_t, y_t, psi_t]``: the plant state (m, m, rad wrapped to (-pi, pi],
 m/s, m/s, rad/s) and the docking target pose. With ``feature_maps=True`` a ``Dict`` of
 ``state`` (6,), ``target`` (3,) and ``maps`` (9, 40, 40) float32, the vessel-centred feature
-maps the reward model sees (:func:`irl.features.feature_maps`, with the last 5 s of positions).
+maps the reward model sees (:func:`asv.features.feature_maps`, with the last 5 s of positions).
 
 Action: a ``Box`` [-1, 1]^3, float32: the generalised force normalised by the thrust limits,
 ``tau = action * tau_max`` (N, N, N m); out-of-range values are clipped, non-finite ones raise.
@@ -37,6 +37,7 @@ from asv.errors import ConfigurationError, ScenarioError
 from asv.families import FAMILIES, VARIED, HarbourSpec, episode_time_limit, scenario_for
 from asv.harbour import HarbourConfig, Scenario
 from asv.history import HistoryWindow
+from asv.reward_models import check_reward_model, load_reward_model
 from asv.sim import Disturbance, Plant, PlantConfig
 from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 
@@ -309,6 +310,11 @@ class DockingEnv(gym.Env):
         ``rgb_array``: :meth:`render` returns an (H, W, 3) uint8 image of the scenario and the
         trajectory so far (the figures of :mod:`asv.plotting`); ``human``: the same figure,
         redrawn every step (a window only with an interactive matplotlib backend).
+    model : reward model, optional
+        The reward model of ``reward="learned"`` and of ``feature_maps`` (anything with
+        ``grid``, ``features`` and ``reward_maps``: :class:`asv.reward_models.MapRewardModel`),
+        injected; without it the env gets the one ``reward_model`` names from irl's announced
+        factory (:func:`asv.reward_models.load_reward_model`). Not both.
     **overrides
         Fields of :class:`EnvConfig` (``gymnasium.make("asv-docking/Dock-v0", reward=...)``).
 
@@ -344,7 +350,11 @@ class DockingEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(
-        self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides
+        self,
+        config: EnvConfig | None = None,
+        render_mode: str | None = None,
+        model: Any = None,
+        **overrides,
     ) -> None:
         super().__init__()
         config = config or EnvConfig()
@@ -369,8 +379,15 @@ class DockingEnv(gym.Env):
         state_high = np.array([np.inf, np.inf, np.pi, np.inf, np.inf, np.inf])
         target_low, target_high = np.array([x0, y0, -np.pi]), np.array([x1, y1, np.pi])
         self._model = None
-        if config.feature_maps or config.reward == "learned":
-            self._model = self._load_reward_model()
+        if model is not None:  # injected: the env loads nothing
+            if config.reward_model is not None:
+                raise ConfigurationError(
+                    f"give the reward model once: model= or reward_model "
+                    f"({config.reward_model!r}), not both"
+                )
+            self._model = check_reward_model(model)
+        elif config.feature_maps or config.reward == "learned":
+            self._model = load_reward_model(config.reward_model)
         if config.feature_maps:
             size = self._model.grid.size
             self.observation_space = spaces.Dict(
@@ -534,18 +551,13 @@ class DockingEnv(gym.Env):
         return self._maps_cache
 
     def _learned_reward(self, state: np.ndarray) -> float:
-        import torch
+        import torch  # a network's maps need no gradient here
 
         with torch.no_grad():
-            reward = self._model.reward_maps(self._maps(state)[None])[0].numpy()
+            reward = np.asarray(self._model.reward_maps(self._maps(state)[None])[0])
         centre = state[:2]
         row, col = self._model.grid.world_to_cell(centre, centre)[0]
         return float(reward[row, col])
-
-    def _load_reward_model(self):
-        from irl.model import load_model
-
-        return load_model(self.config.reward_model)
 
     def _info(self, applied: np.ndarray) -> dict:
         pos_err, heading_err = self.scenario.target_errors(self.plant.state[:3])
