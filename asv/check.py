@@ -159,7 +159,28 @@ def check_controller(
     """
     scenario = scenario or make_scenario(0)
     limit = bound_factor * np.asarray(vessel.tau_max, dtype=float)
+    name, factory, instance = _resolve(controller_or_factory)
+    check = _Checker(name, limit, bound_factor, max_step_seconds)
 
+    # act() before reset(), on a controller that has never been reset.
+    check.act_before_reset(factory() if factory is not None else instance, scenario)
+
+    ctrl = factory() if factory is not None else instance
+    if not isinstance(controller_or_factory, str):
+        check.name = _name_of(ctrl)
+    check.deterministic(ctrl, scenario, steps, dt, atol)
+    check.odd_states(ctrl, scenario, dt, odd)
+    return CheckReport(
+        controller=check.name,
+        checks=tuple(check.passed),
+        states=check.calls,
+        max_abs_force=tuple(float(v) for v in check.seen),
+        max_step_seconds=check.slowest,
+    )
+
+
+def _resolve(controller_or_factory: object) -> tuple[str, Callable[[], object] | None, object]:
+    """(name, factory or None, instance or None) of what :func:`check_controller` was given."""
     if isinstance(controller_or_factory, str):
         from asv import controllers
 
@@ -168,67 +189,85 @@ def check_controller(
         def factory():
             return controllers.build(name)
 
-    elif isinstance(controller_or_factory, type) or (
+        return name, factory, None
+    if isinstance(controller_or_factory, type) or (
         callable(controller_or_factory) and not hasattr(controller_or_factory, "act")
     ):
         factory = controller_or_factory
         name = str(getattr(factory, "name", None) or getattr(factory, "__name__", repr(factory)))
-    else:
-        instance = controller_or_factory
-        factory = None
-        name = _name_of(instance)
+        return name, factory, None
+    return _name_of(controller_or_factory), None, controller_or_factory
 
-    passed: list[str] = []
-    seen = np.zeros(3)
-    slowest = 0.0
-    calls = 0
 
-    def fail(check: str, detail: str):
-        raise ControllerCheckError(name, check, detail)
+class _Checker:
+    """The checks of :func:`check_controller`, one method per phase, and what they found:
+    the checks passed, the largest force seen (3,), the slowest ``act`` (s), the calls."""
 
-    def call_act(ctrl, t: float, state: np.ndarray, label: str) -> np.ndarray:
-        nonlocal slowest, calls
+    def __init__(
+        self, name: str, limit: np.ndarray, bound_factor: float, max_step_seconds: float
+    ) -> None:
+        self.name = name
+        self.limit = limit
+        self.bound_factor = bound_factor
+        self.max_step_seconds = max_step_seconds
+        self.passed: list[str] = []
+        self.seen = np.zeros(3)
+        self.slowest = 0.0
+        self.calls = 0
+
+    def fail(self, check: str, detail: str):
+        raise ControllerCheckError(self.name, check, detail)
+
+    # ------------------------------------------------------------------------ one call
+    def call_act(self, ctrl, t: float, state: np.ndarray, label: str) -> np.ndarray:
         t0 = time.perf_counter()
         try:
             raw = ctrl.act(t, state.copy())
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # noqa: BLE001 - the check reports any exception
-            fail("act_raises", f"{type(exc).__name__}: {exc} on {label} state {state}")
+            self.fail("act_raises", f"{type(exc).__name__}: {exc} on {label} state {state}")
         elapsed = time.perf_counter() - t0
-        calls += 1
-        slowest = max(slowest, elapsed)
-        if elapsed > max_step_seconds:
-            fail("max_seconds", f"act took {elapsed:.1f} s > {max_step_seconds} s on {label}")
-        return validate(raw, state, label)
+        self.calls += 1
+        self.slowest = max(self.slowest, elapsed)
+        if elapsed > self.max_step_seconds:
+            self.fail(
+                "max_seconds", f"act took {elapsed:.1f} s > {self.max_step_seconds} s on {label}"
+            )
+        return self.validate(raw, state, label)
 
-    def validate(raw, state, label, check: str | None = None) -> np.ndarray:
+    def validate(self, raw, state, label, check: str | None = None) -> np.ndarray:
         try:
             tau = np.asarray(raw, dtype=float)
         except (TypeError, ValueError) as exc:
-            fail(check or "act_shape", f"act returned {raw!r}, not numbers ({exc}) on {label}")
+            self.fail(check or "act_shape", f"act returned {raw!r}, not numbers ({exc}) on {label}")
         if tau.shape != (3,):
-            fail(check or "act_shape", f"act returned shape {tau.shape}, expected (3,), on {label}")
-        if not np.all(np.isfinite(tau)):
-            fail(check or "act_bounded", f"non-finite force {tau} on {label} state {state}")
-        if np.any(np.abs(tau) > limit + 1e-9):
-            fail(
-                check or "act_bounded",
-                f"force {tau} exceeds {bound_factor} * tau_max = {limit} on {label} state {state}",
+            self.fail(
+                check or "act_shape", f"act returned shape {tau.shape}, expected (3,), on {label}"
             )
-        np.maximum(seen, np.abs(tau), out=seen)
+        if not np.all(np.isfinite(tau)):
+            self.fail(check or "act_bounded", f"non-finite force {tau} on {label} state {state}")
+        if np.any(np.abs(tau) > self.limit + 1e-9):
+            self.fail(
+                check or "act_bounded",
+                f"force {tau} exceeds {self.bound_factor} * tau_max = {self.limit} on {label} "
+                f"state {state}",
+            )
+        np.maximum(self.seen, np.abs(tau), out=self.seen)
         return tau
 
-    def check_diagnostics(ctrl, label: str) -> None:
+    def diagnostics(self, ctrl, label: str) -> None:
         get = getattr(ctrl, "step_diagnostics", None)
         if get is None:
             return
         try:
             diag = get()
         except Exception as exc:  # noqa: BLE001
-            fail("step_diagnostics", f"raised {type(exc).__name__}: {exc} after {label}")
+            self.fail("step_diagnostics", f"raised {type(exc).__name__}: {exc} after {label}")
         if not isinstance(diag, dict):
-            fail("step_diagnostics", f"returned {type(diag).__name__}, not a dict, after {label}")
+            self.fail(
+                "step_diagnostics", f"returned {type(diag).__name__}, not a dict, after {label}"
+            )
         for key, value in diag.items():
             ok = isinstance(key, str)
             try:
@@ -238,81 +277,80 @@ def check_controller(
             else:
                 ok = ok and (math.isfinite(number) or math.isnan(number))
             if not ok:
-                fail("step_diagnostics", f"entry {key!r}: {value!r} is not a finite-or-NaN float")
+                self.fail(
+                    "step_diagnostics", f"entry {key!r}: {value!r} is not a finite-or-NaN float"
+                )
 
-    # act() before reset(), on a controller that has never been reset.
-    fresh = factory() if factory is not None else instance
-    try:
-        raw = fresh.act(0.0, nominal_states(scenario, 1)[0])
-    except KeyboardInterrupt:
-        raise
-    except Exception:  # noqa: BLE001, S110 - raising is an allowed answer here
-        pass
-    else:
-        validate(raw, nominal_states(scenario, 1)[0], "act before reset", "act_before_reset")
-    passed.append("act_before_reset")
-
-    ctrl = factory() if factory is not None else instance
-    if not isinstance(controller_or_factory, str):
-        name = _name_of(ctrl)
-
-    def run_pass() -> list[np.ndarray]:
+    def reset(self, ctrl, scenario: Scenario) -> None:
         try:
             ctrl.reset(scenario)
         except Exception as exc:  # noqa: BLE001
-            fail("reset", f"reset raised {type(exc).__name__}: {exc}")
-        forces = []
-        for k, state in enumerate(nominal_states(scenario, steps)):
-            forces.append(call_act(ctrl, k * dt, state, f"nominal step {k}"))
-            check_diagnostics(ctrl, f"nominal step {k}")
-        return forces
+            self.fail("reset", f"reset raised {type(exc).__name__}: {exc}")
 
-    first = run_pass()
-    passed += ["reset", "act_raises", "act_shape"]
-    second = run_pass()
-    for k, (a, b) in enumerate(zip(first, second, strict=True)):
-        if not np.allclose(a, b, rtol=0.0, atol=atol):
-            fail("deterministic", f"step {k}: {a} after the first reset, {b} after the second")
-    passed.append("deterministic")
-
-    # Odd states in two episodes (a reset costs a plan or a solver set-up, so only two):
-    # first all of them one after the other before any nominal step (no plan, no history: the
-    # non-finite ones first, which leave an optimiser without a solution), then each after a
-    # nominal step, with a nominal step after each (an odd state must not poison the next).
-    chosen = odd_states(scenario)
-    names = list(chosen) if odd is None else list(odd)
-    unknown = sorted(set(names) - set(chosen))
-    if unknown:
-        raise ControllerCheckError(name, "odd", f"unknown odd states {unknown}; known {chosen}")
-    nominal = nominal_states(scenario, 2)
-
-    def reset() -> None:
+    # -------------------------------------------------------------------------- phases
+    def act_before_reset(self, fresh, scenario: Scenario) -> None:
+        """act() on a controller never reset: raising is an allowed answer, a force must be
+        valid."""
+        state = nominal_states(scenario, 1)[0]
         try:
-            ctrl.reset(scenario)
-        except Exception as exc:  # noqa: BLE001
-            fail("reset", f"reset raised {type(exc).__name__}: {exc}")
+            raw = fresh.act(0.0, state)
+        except KeyboardInterrupt:
+            raise
+        except Exception:  # noqa: BLE001, S110 - raising is an allowed answer here
+            pass
+        else:
+            self.validate(raw, state, "act before reset", "act_before_reset")
+        self.passed.append("act_before_reset")
 
-    reset()
-    t = 0.0
-    for label in names:
-        where = f"{label} before any nominal step"
-        call_act(ctrl, t, chosen[label], where)
-        check_diagnostics(ctrl, where)
-        t += dt
-    call_act(ctrl, t, nominal[0], "nominal step after the odd states")
-    reset()
-    t = 0.0
-    for label in names:
-        call_act(ctrl, t, nominal[0], f"nominal step before {label}")
-        call_act(ctrl, t + dt, chosen[label], label)
-        check_diagnostics(ctrl, label)
-        call_act(ctrl, t + 2 * dt, nominal[1], f"nominal step after {label}")
-        t += 3 * dt
-    passed += ["act_bounded", "step_diagnostics", "max_seconds"]
-    return CheckReport(
-        controller=name,
-        checks=tuple(passed),
-        states=calls,
-        max_abs_force=tuple(float(v) for v in seen),
-        max_step_seconds=slowest,
-    )
+    def deterministic(self, ctrl, scenario: Scenario, steps: int, dt: float, atol: float) -> None:
+        """Two passes over the nominal states, each after a reset, give the same forces."""
+
+        def run_pass() -> list[np.ndarray]:
+            self.reset(ctrl, scenario)
+            forces = []
+            for k, state in enumerate(nominal_states(scenario, steps)):
+                forces.append(self.call_act(ctrl, k * dt, state, f"nominal step {k}"))
+                self.diagnostics(ctrl, f"nominal step {k}")
+            return forces
+
+        first = run_pass()
+        self.passed += ["reset", "act_raises", "act_shape"]
+        second = run_pass()
+        for k, (a, b) in enumerate(zip(first, second, strict=True)):
+            if not np.allclose(a, b, rtol=0.0, atol=atol):
+                self.fail(
+                    "deterministic", f"step {k}: {a} after the first reset, {b} after the second"
+                )
+        self.passed.append("deterministic")
+
+    def odd_states(self, ctrl, scenario: Scenario, dt: float, odd: Sequence[str] | None) -> None:
+        """Odd states in two episodes (a reset costs a plan or a solver set-up, so only two):
+        first all of them one after the other before any nominal step (no plan, no history:
+        the non-finite ones first, which leave an optimiser without a solution), then each
+        after a nominal step, with a nominal step after each (an odd state must not poison
+        the next)."""
+        chosen = odd_states(scenario)
+        names = list(chosen) if odd is None else list(odd)
+        unknown = sorted(set(names) - set(chosen))
+        if unknown:
+            raise ControllerCheckError(
+                self.name, "odd", f"unknown odd states {unknown}; known {chosen}"
+            )
+        nominal = nominal_states(scenario, 2)
+        self.reset(ctrl, scenario)
+        t = 0.0
+        for label in names:
+            where = f"{label} before any nominal step"
+            self.call_act(ctrl, t, chosen[label], where)
+            self.diagnostics(ctrl, where)
+            t += dt
+        self.call_act(ctrl, t, nominal[0], "nominal step after the odd states")
+        self.reset(ctrl, scenario)
+        t = 0.0
+        for label in names:
+            self.call_act(ctrl, t, nominal[0], f"nominal step before {label}")
+            self.call_act(ctrl, t + dt, chosen[label], label)
+            self.diagnostics(ctrl, label)
+            self.call_act(ctrl, t + 2 * dt, nominal[1], f"nominal step after {label}")
+            t += 3 * dt
+        self.passed += ["act_bounded", "step_diagnostics", "max_seconds"]

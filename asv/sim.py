@@ -26,7 +26,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -488,9 +488,8 @@ def run_episode(
     ``vessel`` is the nominal vessel; the plant's own is scaled as ``plant`` says.
     """
     sim = Plant(plant, vessel)
-    dt = sim.config.dt
     state = sim.reset(scenario)
-    states, taus, cmds, diags, step_times = [state.copy()], [], [], [], []
+    record = _Record(states=[state.copy()])
     outcome, message, path = "timeout", "", None
 
     t0 = time.perf_counter()
@@ -503,76 +502,110 @@ def run_episode(
     reset_seconds = time.perf_counter() - t0
     if outcome == "timeout":
         path = getattr(controller, "planned_path", None)
+        outcome, message = _fly(controller, sim, record)
+    return record.episode(sim, outcome, message, path, reset_seconds)
+
+
+class _EpisodeEnd(Exception):
+    """An outcome reached inside a step (``outcome``, ``message``)."""
+
+    def __init__(self, outcome: str, message: str = "") -> None:
+        super().__init__(outcome, message)
+        self.outcome, self.message = outcome, message
+
+
+@dataclass
+class _Record:
+    """What an episode records step by step (true states, forces, diagnostics, times)."""
+
+    states: list = field(default_factory=list)
+    taus: list = field(default_factory=list)
+    cmds: list = field(default_factory=list)
+    diags: list = field(default_factory=list)
+    step_times: list = field(default_factory=list)
+
+    def episode(
+        self, sim: Plant, outcome: str, message: str, path: Any, reset_seconds: float
+    ) -> Episode:
+        dt = sim.config.dt
+        states_arr = np.array(self.states)
+        states_arr[:, 2] = wrap_angle(states_arr[:, 2])
+        n = len(states_arr)
+        # What the plant injected into the steps that were taken, and the windows begun then.
+        windows = sim.noise_windows[sim.noise_windows[:, 0] < (n - 1) * dt]
+        windows = np.minimum(windows, (n - 1) * dt)
+        keys = sorted({key for d in self.diags for key in d})
+        diagnostics = {
+            key: np.array([float(d.get(key, np.nan)) for d in self.diags], dtype=float)
+            for key in keys
+        }
+        return Episode(
+            t=np.arange(n) * dt,
+            eta=states_arr[:, :3],
+            nu=states_arr[:, 3:],
+            tau=np.array(self.taus).reshape(-1, 3),
+            tau_cmd=np.array(self.cmds).reshape(-1, 3),
+            outcome=outcome,
+            path=None if path is None else np.asarray(path, dtype=float),
+            diagnostics=diagnostics,
+            message=message,
+            reset_seconds=reset_seconds,
+            step_seconds=np.array(self.step_times),
+            tau_injected=sim.injected[: n - 1].copy(),
+            noise_windows=windows,
+        )
+
+
+def _fly(controller: Controller, sim: Plant, record: _Record) -> tuple[str, str]:
+    """Step ``controller`` on ``sim`` until an outcome; (outcome, message)."""
+    dt = sim.config.dt
+    try:
         for k in range(sim.n_steps):
             t = k * dt
             if sim.in_collision():
-                outcome = "collision"
-                break
+                return "collision", ""
             if sim.is_docked():
-                outcome = "docked"
-                break
-            s0 = time.perf_counter()
-            try:
-                cmd = np.asarray(controller.act(t, sim.measure()), dtype=float).reshape(3)
-            except SolverFailure as exc:
-                outcome, message = "solver_failure", f"act at t={t:.2f}: {exc}"
-                break
-            except Exception as exc:  # noqa: BLE001
-                outcome, message = (
-                    "controller_error",
-                    f"act at t={t:.2f}: {type(exc).__name__}: {exc}",
-                )
-                break
-            elapsed = time.perf_counter() - s0
-            if not np.all(np.isfinite(cmd)):
-                outcome, message = "invalid_state", f"non-finite force {cmd} at t={t:.2f}"
-                break
-            get_diag = getattr(controller, "step_diagnostics", None)
-            try:
-                diags.append(dict(get_diag()) if get_diag else {})
-            except Exception as exc:  # noqa: BLE001
-                outcome = "controller_error"
-                message = f"step_diagnostics at t={t:.2f}: {type(exc).__name__}: {exc}"
-                break
-            step_times.append(elapsed)
+                return "docked", ""
+            cmd, diag, elapsed = _act(controller, t, sim.measure())
+            record.diags.append(diag)
+            record.step_times.append(elapsed)
             applied = sim.step(cmd)
-            cmds.append(cmd)
-            taus.append(applied)
-            states.append(sim.state.copy())
+            record.cmds.append(cmd)
+            record.taus.append(applied)
+            record.states.append(sim.state.copy())
             if not np.all(np.isfinite(sim.state)):
-                outcome, message = "invalid_state", f"non-finite state at t={t + dt:.2f}"
-                break
-        else:
-            # The loop ran out: check the final state once more before calling it a timeout.
-            if sim.in_collision():
-                outcome = "collision"
-            elif sim.is_docked():
-                outcome = "docked"
-    states_arr = np.array(states)
-    states_arr[:, 2] = wrap_angle(states_arr[:, 2])
-    n = len(states_arr)
-    # What the plant injected into the steps that were taken, and the windows begun by then.
-    windows = sim.noise_windows[sim.noise_windows[:, 0] < (n - 1) * dt]
-    windows = np.minimum(windows, (n - 1) * dt)
-    keys = sorted({key for d in diags for key in d})
-    diagnostics = {
-        key: np.array([float(d.get(key, np.nan)) for d in diags], dtype=float) for key in keys
-    }
-    return Episode(
-        t=np.arange(n) * dt,
-        eta=states_arr[:, :3],
-        nu=states_arr[:, 3:],
-        tau=np.array(taus).reshape(-1, 3),
-        tau_cmd=np.array(cmds).reshape(-1, 3),
-        outcome=outcome,
-        path=None if path is None else np.asarray(path, dtype=float),
-        diagnostics=diagnostics,
-        message=message,
-        reset_seconds=reset_seconds,
-        step_seconds=np.array(step_times),
-        tau_injected=sim.injected[: n - 1].copy(),
-        noise_windows=windows,
-    )
+                return "invalid_state", f"non-finite state at t={t + dt:.2f}"
+    except _EpisodeEnd as end:
+        return end.outcome, end.message
+    # The loop ran out: check the final state once more before calling it a timeout.
+    if sim.in_collision():
+        return "collision", ""
+    if sim.is_docked():
+        return "docked", ""
+    return "timeout", ""
+
+
+def _act(controller: Controller, t: float, measured: np.ndarray) -> tuple[np.ndarray, dict, float]:
+    """One ``act`` and its diagnostics: (force (3,), diagnostics, seconds); a controller that
+    fails raises :class:`_EpisodeEnd` with its outcome."""
+    s0 = time.perf_counter()
+    try:
+        cmd = np.asarray(controller.act(t, measured), dtype=float).reshape(3)
+    except SolverFailure as exc:
+        raise _EpisodeEnd("solver_failure", f"act at t={t:.2f}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001
+        message = f"act at t={t:.2f}: {type(exc).__name__}: {exc}"
+        raise _EpisodeEnd("controller_error", message) from None
+    elapsed = time.perf_counter() - s0
+    if not np.all(np.isfinite(cmd)):
+        raise _EpisodeEnd("invalid_state", f"non-finite force {cmd} at t={t:.2f}")
+    get_diag = getattr(controller, "step_diagnostics", None)
+    try:
+        diag = dict(get_diag()) if get_diag else {}
+    except Exception as exc:  # noqa: BLE001
+        message = f"step_diagnostics at t={t:.2f}: {type(exc).__name__}: {exc}"
+        raise _EpisodeEnd("controller_error", message) from None
+    return cmd, diag, elapsed
 
 
 # The conformance checker lives in its own module; it is part of the simulator's API.

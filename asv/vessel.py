@@ -435,19 +435,41 @@ class VesselModel:
         F = self._rk4_cache.get(key)
         if F is None:
             x, tau, cur, ext = self._symbols()
-            h = key[0] / key[1]
-            xk = x
-            for _ in range(key[1]):
-                k1 = self.xdot_expr(xk, tau, cur, ext)
-                k2 = self.xdot_expr(xk + 0.5 * h * k1, tau, cur, ext)
-                k3 = self.xdot_expr(xk + 0.5 * h * k2, tau, cur, ext)
-                k4 = self.xdot_expr(xk + h * k3, tau, cur, ext)
-                xk = xk + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            xk = self.rk4_expr(x, tau, key[0] / key[1], key[1], cur, ext)
             F = ca.Function(
                 "F", [x, tau, cur, ext], [xk], ["x", "tau", "current", "tau_ext"], ["x_next"]
             )
             self._rk4_cache[key] = F
         return F
+
+    def rk4_expr(
+        self, x: Any, tau: Any, step: Any, substeps: int, current: Any = None, tau_ext: Any = None
+    ) -> Any:
+        """``substeps`` explicit RK4 steps of length ``step`` each, symbolically: the one RK4
+        of the project (:meth:`rk4_step_function`, the oracle's variable-time OCP).
+
+        Parameters
+        ----------
+        x, tau, current, tau_ext : casadi expressions
+            As in :meth:`xdot_expr`; the input is held over the steps.
+        step : float or casadi expression
+            Length of one sub-step, s (a decision variable in a free-time problem).
+        substeps : int
+            Number of sub-steps (>= 1).
+
+        Returns
+        -------
+        casadi expression (6, 1)
+            The state after ``substeps * step`` seconds (psi not wrapped).
+        """
+        xk = x
+        for _ in range(int(substeps)):
+            k1 = self.xdot_expr(xk, tau, current, tau_ext)
+            k2 = self.xdot_expr(xk + 0.5 * step * k1, tau, current, tau_ext)
+            k3 = self.xdot_expr(xk + 0.5 * step * k2, tau, current, tau_ext)
+            k4 = self.xdot_expr(xk + step * k3, tau, current, tau_ext)
+            xk = xk + (step / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return xk
 
     def step(
         self,

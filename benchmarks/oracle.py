@@ -306,17 +306,10 @@ def hull_vertices_body(length: float, beam: float) -> np.ndarray:
     return coords.copy()
 
 
-def _rk4(f: ca.Function, x, tau, h, current, substeps: int):
-    """``substeps`` RK4 steps of length h / substeps of ``f(x, tau, current, 0)``."""
-    ext = ca.DM.zeros(3)
-    dt = h / substeps
-    for _ in range(substeps):
-        k1 = f(x, tau, current, ext)
-        k2 = f(x + 0.5 * dt * k1, tau, current, ext)
-        k3 = f(x + 0.5 * dt * k2, tau, current, ext)
-        k4 = f(x + dt * k3, tau, current, ext)
-        x = x + (dt / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x
+def _rk4(model: VesselModel, x, tau, h, current, substeps: int):
+    """``substeps`` RK4 steps of length h / substeps (``h`` a decision variable), no external
+    force: the vessel model's own RK4 (:meth:`asv.vessel.VesselModel.rk4_expr`)."""
+    return model.rk4_expr(x, tau, h / substeps, substeps, current, ca.DM.zeros(3))
 
 
 @dataclass(frozen=True)
@@ -335,7 +328,6 @@ def _transcription(
     Scenario data enter as bounds (start, goal, boxes) and parameters (current, half-planes).
     """
     model = VesselModel(vessel)
-    f = model.continuous_function()
     n = sum(phase_nodes)
     phase_of = np.repeat(np.arange(len(phase_nodes)), phase_nodes)  # interval -> phase
     tau_max = ca.DM(model.tau_max)
@@ -350,7 +342,7 @@ def _transcription(
     for k in range(n):
         h = T[phase_of[k]] / phase_nodes[phase_of[k]]
         tau = U[:, k] * tau_max
-        dyn.append(X[:, k + 1] - _rk4(f, X[:, k], tau, h, current, config.substeps))
+        dyn.append(X[:, k + 1] - _rk4(model, X[:, k], tau, h, current, config.substeps))
         effort += h * ca.sumsqr(U[:, k])
     for k in range(n + 1):
         x, y, psi = X[0, k], X[1, k], X[2, k]
@@ -552,9 +544,9 @@ def solve_min_time(
 @functools.lru_cache(maxsize=4)
 def _partial_step(vessel: VesselParams, substeps: int) -> ca.Function:
     """G(x, tau, h, current) -> x after h seconds: the OCP's integrator with a variable step."""
-    f = VesselModel(vessel).continuous_function()
+    model = VesselModel(vessel)
     x, tau, h, cur = ca.SX.sym("x", 6), ca.SX.sym("tau", 3), ca.SX.sym("h"), ca.SX.sym("c", 2)
-    return ca.Function("G", [x, tau, h, cur], [_rk4(f, x, tau, h, cur, substeps)])
+    return ca.Function("G", [x, tau, h, cur], [_rk4(model, x, tau, h, cur, substeps)])
 
 
 def solution_reference(

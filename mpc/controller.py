@@ -313,9 +313,19 @@ class NmpcController:
             tau, fallback = self._fallback(state)
         self._tau_prev = tau.copy()
         strategy_diag = self.strategy.prepare(self, float(t) + self.config.control_period)
-        self._diag = {
-            "step_ms": 1e3 * (time.perf_counter() - t_start),
-            "step_cpu_ms": 1e3 * (time.process_time() - cpu_start),
+        self._diag = self._diagnostics(result, timing, fallback, slack, tau_ratio)
+        self._diag["step_ms"] = 1e3 * (time.perf_counter() - t_start)
+        self._diag["step_cpu_ms"] = 1e3 * (time.process_time() - cpu_start)
+        self._diag.update(strategy_diag)
+        return tau
+
+    def _diagnostics(
+        self, result: SolveResult, timing: dict, fallback: int, slack: float, tau_ratio: float
+    ) -> dict[str, float]:
+        """This step's diagnostics (``step_ms`` and ``step_cpu_ms`` are set by ``act``)."""
+        diag = {
+            "step_ms": 0.0,
+            "step_cpu_ms": 0.0,
             "solve_ms": 1e3 * result.seconds,
             "features_ms": 1e3 * timing["features"],
             "network_ms": 1e3 * timing["network"],
@@ -331,7 +341,7 @@ class NmpcController:
         }
         if self.observer is not None:
             d = self._disturbance
-            self._diag.update(
+            diag.update(
                 {
                     "current_x": float(d[0]),
                     "current_y": float(d[1]),
@@ -340,8 +350,7 @@ class NmpcController:
                     "bias_n": float(d[4]),
                 }
             )
-        self._diag.update(strategy_diag)
-        return tau
+        return diag
 
     @property
     def disturbance(self) -> np.ndarray:
