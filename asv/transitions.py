@@ -96,76 +96,91 @@ def to_transitions(
         raise ConfigurationError(f"action must be 'commanded' or 'applied', got {action!r}")
     weights = weights or RewardWeights()
     tau_max = np.asarray(vessel.tau_max, dtype=float)
-    obs, acts, next_obs, infos, rewards = [], [], [], [], []
-    dones, terms, truncs, ids = [], [], [], []
-    maps_all: list[np.ndarray] = []
-    for i, demo in enumerate(demos):
-        states = np.hstack([np.asarray(demo.eta, float), np.asarray(demo.nu, float)])
-        tau = np.asarray(demo.tau, dtype=float).reshape(-1, 3)
-        commanded = getattr(demo, "tau_cmd", None)
-        if action == "commanded" and commanded is not None:
-            commanded = np.asarray(commanded, dtype=float).reshape(-1, 3)
-            if commanded.shape != tau.shape:
-                raise DatasetError(
-                    f"demonstration {i}: tau_cmd {commanded.shape} and tau {tau.shape} differ"
-                )
-            tau = commanded
-        n = len(tau)
-        if len(states) != n + 1:
-            raise DatasetError(
-                f"demonstration {i}: {len(states)} states need {len(states) - 1} forces, got {n}"
-            )
-        if n == 0:
-            continue
-        sc = demo.scenario
-        flat = np.array([flat_observation(s, sc.target) for s in states])
-        a = np.clip(tau / tau_max, -1.0, 1.0)
-        obs.append(flat[:-1])
-        next_obs.append(flat[1:])
-        acts.append(a)
-        last = np.zeros(n, dtype=bool)
-        last[-1] = True
-        dones.append(last)
-        terms.append(last & (demo.outcome in TERMINAL_OUTCOMES))
-        truncs.append(last & (demo.outcome == "timeout"))
-        ids.append(np.full(n, i, dtype=np.int64))
-        outcome = [""] * n
-        outcome[-1] = demo.outcome if demo.outcome in (*TERMINAL_OUTCOMES, "timeout") else ""
-        rewards.append(
-            np.array(
-                [
-                    shaped_reward(sc, states[k], states[k + 1], a[k], outcome[k], weights)
-                    for k in range(n)
-                ]
-            )
-        )
-        infos.extend({"t": k * dt, "episode": i, "outcome": outcome[k]} for k in range(n))
-        if feature_maps:
-            maps_all.append(_maps(sc, states, dt))
-    if not acts:
+    parts = [
+        _demo_transitions(i, demo, action, tau_max, weights, dt, feature_maps)
+        for i, demo in enumerate(demos)
+    ]
+    parts = [p for p in parts if p is not None]
+    if not parts:
         raise DatasetError("no transitions: every demonstration is empty")
-    flat_obs, flat_next = np.concatenate(obs), np.concatenate(next_obs)
+
+    def stacked(key: str) -> np.ndarray:
+        return np.concatenate([p[key] for p in parts])
+
+    flat_obs, flat_next = stacked("obs"), stacked("next_obs")
     if feature_maps:
         # maps of states 0..N per demonstration: obs takes 0..N-1, next_obs 1..N.
-        m_obs = np.concatenate([m[:-1] for m in maps_all])
-        m_next = np.concatenate([m[1:] for m in maps_all])
+        m_obs = np.concatenate([p["maps"][:-1] for p in parts])
+        m_next = np.concatenate([p["maps"][1:] for p in parts])
         o = {"state": flat_obs[:, :6], "target": flat_obs[:, 6:], "maps": m_obs}
         no = {"state": flat_next[:, :6], "target": flat_next[:, 6:], "maps": m_next}
     else:
         o, no = flat_obs, flat_next
+    infos = [info for p in parts for info in p["infos"]]
     info_arr = np.empty(len(infos), dtype=object)
     info_arr[:] = infos
     return Transitions(
         obs=o,
-        acts=np.concatenate(acts),
+        acts=stacked("acts"),
         next_obs=no,
-        dones=np.concatenate(dones),
+        dones=stacked("dones"),
         infos=info_arr,
-        rewards=np.concatenate(rewards),
-        terminations=np.concatenate(terms),
-        truncations=np.concatenate(truncs),
-        episode_ids=np.concatenate(ids),
+        rewards=stacked("rewards"),
+        terminations=stacked("terms"),
+        truncations=stacked("truncs"),
+        episode_ids=stacked("ids"),
     )
+
+
+def _demo_transitions(
+    i: int,
+    demo: Any,
+    action: str,
+    tau_max: np.ndarray,
+    weights: RewardWeights,
+    dt: float,
+    feature_maps: bool,
+) -> dict[str, Any] | None:
+    """The transitions of demonstration ``i`` as arrays by name (None when it is empty)."""
+    states = np.hstack([np.asarray(demo.eta, float), np.asarray(demo.nu, float)])
+    tau = np.asarray(demo.tau, dtype=float).reshape(-1, 3)
+    commanded = getattr(demo, "tau_cmd", None)
+    if action == "commanded" and commanded is not None:
+        commanded = np.asarray(commanded, dtype=float).reshape(-1, 3)
+        if commanded.shape != tau.shape:
+            raise DatasetError(
+                f"demonstration {i}: tau_cmd {commanded.shape} and tau {tau.shape} differ"
+            )
+        tau = commanded
+    n = len(tau)
+    if len(states) != n + 1:
+        raise DatasetError(
+            f"demonstration {i}: {len(states)} states need {len(states) - 1} forces, got {n}"
+        )
+    if n == 0:
+        return None
+    sc = demo.scenario
+    flat = np.array([flat_observation(s, sc.target) for s in states])
+    a = np.clip(tau / tau_max, -1.0, 1.0)
+    last = np.zeros(n, dtype=bool)
+    last[-1] = True
+    outcome = [""] * n
+    outcome[-1] = demo.outcome if demo.outcome in (*TERMINAL_OUTCOMES, "timeout") else ""
+    rewards = [
+        shaped_reward(sc, states[k], states[k + 1], a[k], outcome[k], weights) for k in range(n)
+    ]
+    return {
+        "obs": flat[:-1],
+        "next_obs": flat[1:],
+        "acts": a,
+        "dones": last,
+        "terms": last & (demo.outcome in TERMINAL_OUTCOMES),
+        "truncs": last & (demo.outcome == "timeout"),
+        "ids": np.full(n, i, dtype=np.int64),
+        "rewards": np.array(rewards),
+        "infos": [{"t": k * dt, "episode": i, "outcome": outcome[k]} for k in range(n)],
+        "maps": _maps(sc, states, dt) if feature_maps else None,
+    }
 
 
 def _maps(scenario, states: np.ndarray, dt: float) -> np.ndarray:

@@ -449,18 +449,65 @@ def solve_min_time(
     nodes = phase_nodes(route.path, config)
     n_planes = 2 * max(len(r.offsets) for r in route.regions)
     tr = _transcription(config, vessel, nodes, n_planes)
-    n = sum(nodes)
-    model = VesselModel(vessel)
-    tau_max = model.tau_max
-
-    # Warm start: the reference, phase by phase.
-    t_ref = warm_start.t
+    tau_max = VesselModel(vessel).tau_max
     verts = hull_vertices_body(vessel.length, vessel.beam)
-    edges = np.concatenate([[0.0], _split_times(warm_start, route, verts), [t_ref[-1]]])
-    durations0 = np.maximum(np.diff(edges), 1e-2)
-    t_nodes = np.concatenate(
+    x0 = _initial_guess(warm_start, route, verts, nodes, tau_max, config)
+    lbx, ubx = _variable_bounds(scenario, warm_start, nodes, config)
+    lbg, ubg, planes = _corridor_rows(route, nodes, len(verts), n_planes)
+    params = np.concatenate([np.asarray(current, dtype=float), planes])
+
+    start_time = time.perf_counter()
+    res = tr.solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=params)
+    solve_seconds = time.perf_counter() - start_time
+    stats = tr.solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    iterations = int(stats.get("iter_count", -1))
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        raise OracleFailure(
+            f"seed {scenario.seed}: IPOPT {status} after {iterations} iterations "
+            f"({solve_seconds:.1f} s)"
+        )
+    w = np.asarray(res["x"]).ravel()
+    n = sum(nodes)
+    n_state = 6 * (n + 1)
+    # CasADi's vec() is column-major: X[:, k] is contiguous, so reshape (n+1, 6) row by node.
+    x_sol = w[:n_state].reshape(n + 1, 6)
+    u_sol = w[n_state : n_state + 3 * n].reshape(n, 3)
+    durations = tuple(float(v) for v in w[-len(nodes) :])
+    return OcpSolution(
+        t=_node_times(np.concatenate([[0.0], np.cumsum(durations)]), nodes),
+        x=x_sol,
+        tau=u_sol * tau_max,
+        phase_durations=durations,
+        status=status,
+        iterations=iterations,
+        solve_seconds=solve_seconds,
+        objective=float(res["f"]),
+    )
+
+
+def _node_times(edges: np.ndarray, nodes: tuple[int, ...]) -> np.ndarray:
+    """Times (n+1,) of the nodes: each phase's ``nodes[i]`` intervals evenly over
+    ``edges[i]..edges[i+1]``."""
+    return np.concatenate(
         [[0.0]] + [np.linspace(edges[i], edges[i + 1], m + 1)[1:] for i, m in enumerate(nodes)]
     )
+
+
+def _initial_guess(
+    warm_start: Reference,
+    route: Corridor,
+    verts: np.ndarray,
+    nodes: tuple[int, ...],
+    tau_max: np.ndarray,
+    config: OracleConfig,
+) -> np.ndarray:
+    """The decision vector's start: the reference interpolated onto the nodes, phase by
+    phase (split where it passes the path's vertices), forces scaled by ``tau_max``."""
+    t_ref = warm_start.t
+    edges = np.concatenate([[0.0], _split_times(warm_start, route, verts), [t_ref[-1]]])
+    durations0 = np.maximum(np.diff(edges), 1e-2)
+    t_nodes = _node_times(edges, nodes)
     x_guess = np.stack(
         [np.interp(t_nodes, t_ref, warm_start.eta[:, i]) for i in range(3)]
         + [np.interp(t_nodes, t_ref, warm_start.nu[:, i]) for i in range(3)],
@@ -469,8 +516,15 @@ def solve_min_time(
     t_mid = 0.5 * (t_nodes[:-1] + t_nodes[1:])
     u_guess = np.stack([np.interp(t_mid, t_ref, warm_start.tau_ff[:, i]) for i in range(3)], axis=1)
     u_guess = np.clip(u_guess / tau_max, -config.thrust_fraction, config.thrust_fraction)
+    return np.concatenate([x_guess.ravel(), u_guess.ravel(), durations0])
 
-    # Boundary conditions and bounds, as variable bounds.
+
+def _variable_bounds(
+    scenario: Scenario, warm_start: Reference, nodes: tuple[int, ...], config: OracleConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary conditions (spawn, target at rest, the heading taken the way the reference
+    turns) and bounds (speed, thrust fraction, phase durations), as variable bounds."""
+    n, n_phases = sum(nodes), len(nodes)
     target = np.array(scenario.target, dtype=float)
     final_psi = target[2] + 2 * math.pi * round((warm_start.eta[-1, 2] - target[2]) / (2 * math.pi))
     start = np.array([*scenario.spawn, *scenario.spawn_velocity])
@@ -483,14 +537,19 @@ def solve_min_time(
     x_lb[-1] = x_ub[-1] = goal
     u_lb = np.full((n, 3), -config.thrust_fraction)
     u_ub = np.full((n, 3), config.thrust_fraction)
-    n_phases = len(nodes)
     lbx = np.concatenate([x_lb.ravel(), u_lb.ravel(), np.zeros(n_phases)])
     ubx = np.concatenate([x_ub.ravel(), u_ub.ravel(), np.full(n_phases, config.max_duration)])
-    x0 = np.concatenate([x_guess.ravel(), u_guess.ravel(), durations0])
+    return lbx, ubx
 
-    # Node k belongs to the phases of the intervals on either side of it: inside both regions.
-    phase_of = np.repeat(np.arange(n_phases), nodes)
-    n_verts = len(verts)
+
+def _corridor_rows(
+    route: Corridor, nodes: tuple[int, ...], n_verts: int, n_planes: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constraint bounds (dynamics, hull vertices in the node's box, half-plane cuts) and the
+    half-plane parameters: node k belongs to the phases of the intervals on either side of
+    it, so its hull lies inside both regions."""
+    n = sum(nodes)
+    phase_of = np.repeat(np.arange(len(nodes)), nodes)
     box_lb, box_ub, plane_rows = [], [], []
     for k in range(n + 1):
         phases = sorted({int(phase_of[max(k - 1, 0)]), int(phase_of[min(k, n - 1)])})
@@ -506,39 +565,7 @@ def solve_min_time(
     n_cut = (n + 1) * n_verts * n_planes
     lbg = np.concatenate([np.zeros(6 * n), *box_lb, np.full(n_cut, -np.inf)])
     ubg = np.concatenate([np.zeros(6 * n), *box_ub, np.zeros(n_cut)])
-    params = np.concatenate([np.asarray(current, dtype=float), np.concatenate(plane_rows).ravel()])
-
-    start_time = time.perf_counter()
-    res = tr.solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=params)
-    solve_seconds = time.perf_counter() - start_time
-    stats = tr.solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    iterations = int(stats.get("iter_count", -1))
-    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        raise OracleFailure(
-            f"seed {scenario.seed}: IPOPT {status} after {iterations} iterations "
-            f"({solve_seconds:.1f} s)"
-        )
-    w = np.asarray(res["x"]).ravel()
-    n_state = 6 * (n + 1)
-    # CasADi's vec() is column-major: X[:, k] is contiguous, so reshape (n+1, 6) row by node.
-    x_sol = w[:n_state].reshape(n + 1, 6)
-    u_sol = w[n_state : n_state + 3 * n].reshape(n, 3)
-    durations = tuple(float(v) for v in w[-n_phases:])
-    edges = np.concatenate([[0.0], np.cumsum(durations)])
-    t_sol = np.concatenate(
-        [[0.0]] + [np.linspace(edges[i], edges[i + 1], m + 1)[1:] for i, m in enumerate(nodes)]
-    )
-    return OcpSolution(
-        t=t_sol,
-        x=x_sol,
-        tau=u_sol * tau_max,
-        phase_durations=durations,
-        status=status,
-        iterations=iterations,
-        solve_seconds=solve_seconds,
-        objective=float(res["f"]),
-    )
+    return lbg, ubg, np.concatenate(plane_rows).ravel()
 
 
 @functools.lru_cache(maxsize=4)
