@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 DEFAULT_SCENARIOS = 10  # fits `make bench` in under 10 minutes on 2 cores; the full split is 50
 DEFAULT_WORKERS = 2
@@ -20,7 +21,11 @@ def _controllers(text: str) -> tuple[str, ...]:
 
 
 def register(subparsers) -> None:
-    """Declare ``asvdock bench`` (heavy imports happen when it runs)."""
+    """Declare ``asvdock bench`` (heavy imports happen when it runs).
+
+    Length: one ``add_argument`` per option, in the order ``--help`` prints them; split up,
+    the command's options would be read in several places.
+    """
     from benchmarks.settings import (
         DEFAULT_CONTROLLERS,
         DISTURBANCES,
@@ -137,11 +142,8 @@ def register(subparsers) -> None:
 def _bench(args: argparse.Namespace) -> int:
     from asv.atomic import check_output_file
     from asv.cli import check_model_option, harbour_option, write_json
-    from asv.families import episode_time_limit
-    from benchmarks.docking import BenchConfig, run_benchmark
+    from benchmarks.docking import run_benchmark
     from benchmarks.report import max_time_warning, terminal_table
-    from benchmarks.rows import resolve_rows
-    from mpc.config import spec_warnings
 
     suite = args.suite is not None or args.conditions is not None
     _check_suite_options(args, suite)
@@ -154,33 +156,7 @@ def _bench(args: argparse.Namespace) -> int:
         if suite:
             raise ConfigurationError("--mcap-dir goes with one benchmark, not a suite")
         check_output_dir(args.mcap_dir, "--mcap-dir")
-    scenarios = args.scenarios
-    if scenarios is None:
-        from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS
-
-        scenarios = (QUICK_SCENARIOS if args.quick else SUITE_SCENARIOS) if suite else None
-        scenarios = DEFAULT_SCENARIOS if scenarios is None else scenarios
-    controllers, specs = resolve_rows(args.controllers, args.overrides)
-    for spec in specs:
-        for warning in spec_warnings(spec):
-            print(f"asvdock: warning: {warning}", file=sys.stderr)
-    config = BenchConfig(
-        scenarios=scenarios,
-        seed=args.seed,
-        split=args.split,
-        controllers=controllers,
-        specs=specs,
-        overrides=tuple(args.overrides),
-        oracle=args.oracle if suite else not args.no_oracle,
-        disturbance=args.disturbance or "calm",
-        model=args.model,
-        max_time=episode_time_limit(args.family or "paper", harbour)
-        if args.max_time is None
-        else args.max_time,
-        providers=tuple(args.provider),
-        family=args.family or "paper",
-        harbour=harbour,
-    )
+    config = _bench_config(args, suite, harbour)
     if args.json:
         check_output_file(args.json, "--json")
     if suite:
@@ -216,6 +192,43 @@ def _bench(args: argparse.Namespace) -> int:
     )
     write_json(args.json, summary)
     return 0
+
+
+def _bench_config(args: argparse.Namespace, suite: bool, harbour) -> Any:
+    """The :class:`~benchmarks.config.BenchConfig` of ``asvdock bench``'s options (the rows
+    resolved, their specs' warnings printed)."""
+    from asv.families import episode_time_limit
+    from benchmarks.docking import BenchConfig
+    from benchmarks.rows import resolve_rows
+    from mpc.config import spec_warnings
+
+    scenarios = args.scenarios
+    if scenarios is None:
+        from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS
+
+        scenarios = (QUICK_SCENARIOS if args.quick else SUITE_SCENARIOS) if suite else None
+        scenarios = DEFAULT_SCENARIOS if scenarios is None else scenarios
+    controllers, specs = resolve_rows(args.controllers, args.overrides)
+    for spec in specs:
+        for warning in spec_warnings(spec):
+            print(f"asvdock: warning: {warning}", file=sys.stderr)
+    return BenchConfig(
+        scenarios=scenarios,
+        seed=args.seed,
+        split=args.split,
+        controllers=controllers,
+        specs=specs,
+        overrides=tuple(args.overrides),
+        oracle=args.oracle if suite else not args.no_oracle,
+        disturbance=args.disturbance or "calm",
+        model=args.model,
+        max_time=episode_time_limit(args.family or "paper", harbour)
+        if args.max_time is None
+        else args.max_time,
+        providers=tuple(args.provider),
+        family=args.family or "paper",
+        harbour=harbour,
+    )
 
 
 def _stale_note(run: dict) -> str:

@@ -151,6 +151,44 @@ def numpy_loop(
     return out
 
 
+def _check_agreement(reward, starts, horizons, discount, torch_dtype, np_args) -> dict:
+    """Max abs differences of the loops and the exp-space form from the batched reference;
+    raises when they disagree (a benchmark of wrong code would time nothing useful)."""
+    ref = batched(reward, starts, horizons, discount)
+    diff = {
+        "torch_loop": float((torch_loop(reward, starts, horizons, discount) - ref).abs().max()),
+        "numpy_loop": float(np.abs(numpy_loop(*np_args) - ref.numpy()).max()),
+    }
+    tol = 1e-3 if torch_dtype == torch.float32 else 1e-9
+    # The exp-space path computes in float64 from the same rewards: its reference is the
+    # float64 logsumexp path (float32 rounding of the reference alone reaches 1e-3).
+    ref64 = batched(reward.to(torch.float64), starts, horizons, discount)
+    diff["exp"] = float((exp_space(reward, starts, horizons, discount) - ref64).abs().max())
+    if max(diff["torch_loop"], diff["numpy_loop"]) > tol or diff["exp"] > 1e-9:
+        raise RuntimeError(f"implementations disagree: max abs differences {diff}")
+    return diff
+
+
+def _run_record(threads: int, t: dict[str, float], batch: int) -> dict:
+    """One thread count's median times (s) and the speed-ups they give."""
+    t_batched, t_loop, t_np = t["batched"], t["torch_loop"], t["numpy_loop"]
+    return {
+        "threads": threads,
+        "batched_s": t_batched,
+        "batched_vi_s": t["vi"],
+        "batched_svf_s": t["svf"],
+        "torch_loop_s": t_loop,
+        "numpy_loop_s": t_np,
+        "speedup_vs_torch_loop": t_loop / t_batched,
+        "speedup_vs_numpy_loop": t_np / t_batched,
+        "batched_per_sample_ms": 1e3 * t_batched / batch,
+        "exp_s": t["exp"],
+        "exp_vi_s": t["exp_vi"],
+        "exp_svf_s": t["exp_svf"],
+        "exp_speedup_vs_batched": t_batched / t["exp"],
+    }
+
+
 def run(
     batch: int, grid: int, horizon: int, repeats: int, discount: float, dtype: str, seed: int
 ) -> dict:
@@ -164,19 +202,7 @@ def run(
     horizons[-1] = horizon
     np_args = (reward.numpy(), starts.numpy(), horizons.numpy(), discount)
 
-    ref = batched(reward, starts, horizons, discount)
-    diff = {
-        "torch_loop": float((torch_loop(reward, starts, horizons, discount) - ref).abs().max()),
-        "numpy_loop": float(np.abs(numpy_loop(*np_args) - ref.numpy()).max()),
-    }
-    tol = 1e-3 if torch_dtype == torch.float32 else 1e-9
-    # The exp-space path computes in float64 from the same rewards: its reference is the
-    # float64 logsumexp path (float32 rounding of the reference alone reaches 1e-3).
-    ref64 = batched(reward.to(torch.float64), starts, horizons, discount)
-    diff["exp"] = float((exp_space(reward, starts, horizons, discount) - ref64).abs().max())
-    if max(diff["torch_loop"], diff["numpy_loop"]) > tol or diff["exp"] > 1e-9:
-        raise RuntimeError(f"implementations disagree: max abs differences {diff}")
-
+    diff = _check_agreement(reward, starts, horizons, discount, torch_dtype, np_args)
     k_max = int(horizons.max())
     default_threads = torch.get_num_threads()
     load_start = os.getloadavg()[0]
@@ -203,25 +229,7 @@ def run(
                 repeats,
             )
             del log_pi, values
-            t_batched, t_vi, t_svf = t["batched"], t["vi"], t["svf"]
-            t_loop, t_np = t["torch_loop"], t["numpy_loop"]
-            runs.append(
-                {
-                    "threads": threads,
-                    "batched_s": t_batched,
-                    "batched_vi_s": t_vi,
-                    "batched_svf_s": t_svf,
-                    "torch_loop_s": t_loop,
-                    "numpy_loop_s": t_np,
-                    "speedup_vs_torch_loop": t_loop / t_batched,
-                    "speedup_vs_numpy_loop": t_np / t_batched,
-                    "batched_per_sample_ms": 1e3 * t_batched / batch,
-                    "exp_s": t["exp"],
-                    "exp_vi_s": t["exp_vi"],
-                    "exp_svf_s": t["exp_svf"],
-                    "exp_speedup_vs_batched": t_batched / t["exp"],
-                }
-            )
+            runs.append(_run_record(threads, t, batch))
     finally:
         torch.set_num_threads(default_threads)
     return {

@@ -323,6 +323,71 @@ def table(results: list[dict]) -> str:
     return "\n".join(rows)
 
 
+def _realtime(args: argparse.Namespace, machine: dict) -> int:
+    """The default run: IPOPT against the real-time variant on the same scenarios."""
+    from asv.dataset import scenario_seed  # noqa: PLC0415
+    from asv.harbour import make_scenario  # noqa: PLC0415
+
+    n = args.scenarios or 10
+    scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(n)]
+    results = []
+    for variant in args.variants.split(","):
+        r = run_realtime(variant, args.model, scenarios, args.disturbance)
+        results.append(r)
+        s = r["ms"]
+        print(
+            f"{variant}: step {s['step']['median']:.2f} / {s['step']['p95']:.2f} / "
+            f"{s['step']['max']:.1f} ms (CPU {s['step_cpu']['median']:.2f} / "
+            f"{s['step_cpu']['p95']:.2f} / {s['step_cpu']['max']:.1f}), "
+            f"docked {r['docked']} / {n}, median time to dock "
+            f"{r['median_time_to_dock_s']:.1f} s, times "
+            f"{[round(e['time_s'], 1) for e in r['episodes']]}",
+            flush=True,
+        )
+    payload = {"machine": machine, "args": vars(args), "realtime": results}
+    if args.suboptimality:
+        payload["suboptimality"] = sub = suboptimality(args.model, scenarios)
+        print(f"RTI against IPOPT on {sub['states']} states: {sub}")
+    machine["load_average_end"] = list(os.getloadavg())
+    print()
+    print(realtime_table(results))
+    print(f"\nmachine: {machine}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    return 0
+
+
+def _parts(args: argparse.Namespace, machine: dict) -> int:
+    """``--parts`` / ``--sweep`` / ``--jit``: the step split into its parts, per case."""
+    from asv.dataset import scenario_seed  # noqa: PLC0415
+    from asv.harbour import make_scenario  # noqa: PLC0415
+
+    scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(args.scenarios or 2)]
+    cases = BASE + (SWEEP if args.sweep else []) + (JIT if args.jit else [])
+    if args.only:
+        cases = [c for c in cases if args.only in c.label]
+    results = []
+    for case in cases:
+        r = run_case(case, args.model, scenarios, args.seconds)
+        results.append(r)
+        s = r["ms"]
+        print(
+            f"{r['label']}: step {s['step']['median']:.1f} / {s['step']['p95']:.1f} ms, "
+            f"solve {s['solve']['median']:.1f} / {s['solve']['p95']:.1f} ms, "
+            f"{r['iterations_median']:.0f} iterations, {r['solver_failures']} failures",
+            flush=True,
+        )
+    print()
+    print(table(results))
+    print(f"\nmachine: {machine}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        payload = {"machine": machine, "args": vars(args), "results": results}
+        Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -363,9 +428,6 @@ def main(argv: list[str] | None = None) -> int:
     import casadi  # noqa: PLC0415
     import torch  # noqa: PLC0415
 
-    from asv.dataset import scenario_seed  # noqa: PLC0415
-    from asv.harbour import make_scenario  # noqa: PLC0415
-
     torch.set_num_threads(1)
     machine = {
         "platform": platform.platform(),
@@ -376,58 +438,9 @@ def main(argv: list[str] | None = None) -> int:
         "casadi": casadi.__version__,
         "torch": torch.__version__,
     }
-    if not (args.parts or args.sweep or args.jit):
-        n = args.scenarios or 10
-        scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(n)]
-        results = []
-        for variant in args.variants.split(","):
-            r = run_realtime(variant, args.model, scenarios, args.disturbance)
-            results.append(r)
-            s = r["ms"]
-            print(
-                f"{variant}: step {s['step']['median']:.2f} / {s['step']['p95']:.2f} / "
-                f"{s['step']['max']:.1f} ms (CPU {s['step_cpu']['median']:.2f} / "
-                f"{s['step_cpu']['p95']:.2f} / {s['step_cpu']['max']:.1f}), "
-                f"docked {r['docked']} / {n}, median time to dock "
-                f"{r['median_time_to_dock_s']:.1f} s, times "
-                f"{[round(e['time_s'], 1) for e in r['episodes']]}",
-                flush=True,
-            )
-        payload = {"machine": machine, "args": vars(args), "realtime": results}
-        if args.suboptimality:
-            payload["suboptimality"] = sub = suboptimality(args.model, scenarios)
-            print(f"RTI against IPOPT on {sub['states']} states: {sub}")
-        machine["load_average_end"] = list(os.getloadavg())
-        print()
-        print(realtime_table(results))
-        print(f"\nmachine: {machine}")
-        if args.json:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
-        return 0
-    scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(args.scenarios or 2)]
-    cases = BASE + (SWEEP if args.sweep else []) + (JIT if args.jit else [])
-    if args.only:
-        cases = [c for c in cases if args.only in c.label]
-    results = []
-    for case in cases:
-        r = run_case(case, args.model, scenarios, args.seconds)
-        results.append(r)
-        s = r["ms"]
-        print(
-            f"{r['label']}: step {s['step']['median']:.1f} / {s['step']['p95']:.1f} ms, "
-            f"solve {s['solve']['median']:.1f} / {s['solve']['p95']:.1f} ms, "
-            f"{r['iterations_median']:.0f} iterations, {r['solver_failures']} failures",
-            flush=True,
-        )
-    print()
-    print(table(results))
-    print(f"\nmachine: {machine}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        payload = {"machine": machine, "args": vars(args), "results": results}
-        Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
-    return 0
+    return (
+        _parts(args, machine) if args.parts or args.sweep or args.jit else _realtime(args, machine)
+    )
 
 
 if __name__ == "__main__":

@@ -34,6 +34,11 @@ top speed."""
 
 
 def register(sub) -> None:
+    """Declare the irl subcommands (train, evaluate, reward-figure, ...).
+
+    Length: one ``add_argument`` per option of each command, in the order ``--help`` prints
+    them; split up, a command's options would be read in several places.
+    """
     tr = sub.add_parser("train", help="train a reward network by MEDIRL on a dataset")
     tr.add_argument("--data", required=True, help="dataset directory (asvdock generate)")
     tr.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
@@ -337,7 +342,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     import torch
 
     from asv.dataset import load
-    from asv.metrics import rule_metrics, rule_summary
     from irl.counterfactual import evaluate_counterfactual
     from irl.model import load_model
     from irl.samples import samples_from_demos
@@ -385,20 +389,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         table[name]["difference_from_this_model"] = {
             s: _difference(scores[name][s], scores[main_name][s], test.demo_index) for s in SCORES
         }
-    print(f"{'model':24s} {'NLL/step':>9s} {'Hausdorff m':>12s} {'mod. Hausdorff m':>17s}")
-    for name, row in table.items():
-        print(
-            f"{name:24s} {row['nll_per_step']:9.4f} {row['hausdorff_m']:12.3f} "
-            f"{row['modified_hausdorff_m']:17.3f}"
-        )
-    print(_counterfactual_table(table))
-    print(_difference_table(table))
-    # What the data carries: how the test demonstrations keep the harbour rules (asv.rules).
-    rules = rule_summary(rule_metrics(d.scenario, d.t, d.eta) for d in test_demos)
-    print(
-        "test demonstrations' harbour rules: "
-        + ", ".join(f"{k} {'-' if v is None else f'{v:.3f}'}" for k, v in rules.items())
-    )
+    rules = _print_evaluation(table, test_demos)
     write_json(
         args.json,
         {
@@ -413,6 +404,27 @@ def _evaluate(args: argparse.Namespace) -> int:
         },
     )
     return 0
+
+
+def _print_evaluation(table: dict, test_demos: list) -> dict:
+    """Print ``asvdock evaluate``'s tables; returns how the test demonstrations keep the
+    harbour rules (:mod:`asv.metrics`), which the data carries."""
+    from asv.metrics import rule_metrics, rule_summary
+
+    print(f"{'model':24s} {'NLL/step':>9s} {'Hausdorff m':>12s} {'mod. Hausdorff m':>17s}")
+    for name, row in table.items():
+        print(
+            f"{name:24s} {row['nll_per_step']:9.4f} {row['hausdorff_m']:12.3f} "
+            f"{row['modified_hausdorff_m']:17.3f}"
+        )
+    print(_counterfactual_table(table))
+    print(_difference_table(table))
+    rules = rule_summary(rule_metrics(d.scenario, d.t, d.eta) for d in test_demos)
+    print(
+        "test demonstrations' harbour rules: "
+        + ", ".join(f"{k} {'-' if v is None else f'{v:.3f}'}" for k, v in rules.items())
+    )
+    return rules
 
 
 def _difference(other, this, demo_index) -> dict[str, float | None]:

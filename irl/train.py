@@ -204,24 +204,7 @@ def train(
         network.train()
         order = rng.permutation(len(fit))
         for batch in make_batches(fit, config.batch_size, order):
-            raw = augment_kinematics(batch.features, config, aug_rng)
-            raw = encode_kinematics(raw, config.grid, config.kinematic_frame)
-            x = torch.from_numpy(normaliser.apply(raw))
-            if config.drop_env_p > 0:
-                x = drop_environment(x, config.network.n_env_channels, config.drop_env_p, gen)
-            reward = network(x)
-            with torch.no_grad():
-                # The exp-space form of the soft value and SVF (docs/irl.md, "Speed"): the
-                # same recursion as soft_value_iteration + expected_svf, several times faster.
-                values = soft_values_exp(reward, int(batch.lengths.max()), config.discount)
-                mu_e = expected_svf_exp(values, batch.paths[:, 0], batch.lengths)
-                mu_e = mu_e.to(reward.dtype)
-                mu_d = demo_svf(batch.paths, reward.shape[1:], config.discount, batch.lengths)
-                nll = -demo_log_likelihood_exp(values, reward, batch.paths, batch.lengths)
-                running.append(float((nll / batch.lengths).mean()))
-            opt.zero_grad()
-            reward.backward(-(mu_d - mu_e) / len(batch.lengths))
-            opt.step()
+            running.append(_medirl_step(network, normaliser, batch, config, opt, aug_rng, gen))
             step += 1
             bar.update()
             if step % val_every == 0 or step == config.epochs * n_batches:
@@ -250,6 +233,28 @@ def train(
     model.network.eval()
     model.info = info
     return model, info
+
+
+def _medirl_step(network, normaliser, batch, config: TrainConfig, opt, aug_rng, gen) -> float:
+    """One MaxEnt IRL gradient step on ``batch``: the reward's gradient is the demonstrated
+    minus the expected state visitation; returns the batch's mean NLL per step."""
+    raw = augment_kinematics(batch.features, config, aug_rng)
+    raw = encode_kinematics(raw, config.grid, config.kinematic_frame)
+    x = torch.from_numpy(normaliser.apply(raw))
+    if config.drop_env_p > 0:
+        x = drop_environment(x, config.network.n_env_channels, config.drop_env_p, gen)
+    reward = network(x)
+    with torch.no_grad():
+        # The exp-space form of the soft value and SVF (docs/irl.md, "Speed"): the same
+        # recursion as soft_value_iteration + expected_svf, several times faster.
+        values = soft_values_exp(reward, int(batch.lengths.max()), config.discount)
+        mu_e = expected_svf_exp(values, batch.paths[:, 0], batch.lengths).to(reward.dtype)
+        mu_d = demo_svf(batch.paths, reward.shape[1:], config.discount, batch.lengths)
+        nll = -demo_log_likelihood_exp(values, reward, batch.paths, batch.lengths)
+    opt.zero_grad()
+    reward.backward(-(mu_d - mu_e) / len(batch.lengths))
+    opt.step()
+    return float((nll / batch.lengths).mean())
 
 
 @torch.no_grad()

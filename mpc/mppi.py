@@ -195,6 +195,42 @@ class MppiSolver:
         return f + self.violation_weight * violation
 
     # ------------------------------------------------------------------------- solve
+    def _controller(self, dynamics, trajectory_cost, sigma, nominal, u_lo, u_hi) -> Any:
+        """The pytorch-mppi object of one solve (KMPPI with control points, else MPPI): the
+        whole cost is the trajectory's (a terminal cost over the rollout), none per stage."""
+        import torch  # noqa: PLC0415
+        from pytorch_mppi import KMPPI, MPPI  # noqa: PLC0415
+
+        def running_cost(state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+            return torch.zeros(state.shape[0], dtype=torch.float64)
+
+        kind, extra = MPPI, {}
+        if self.support_points:
+            kind, extra = KMPPI, {"num_support_pts": self.support_points}
+        mppi = kind(
+            dynamics,
+            running_cost,
+            NX,
+            sigma,
+            num_samples=self.samples,
+            horizon=self.horizon,
+            terminal_state_cost=trajectory_cost,
+            lambda_=self.temperature,
+            u_min=torch.tensor(u_lo),
+            u_max=torch.tensor(u_hi),
+            U_init=nominal,
+            **extra,
+        )
+        if self.support_points:
+            # The control points on the nominal sequence: the RBF interpolation passes through
+            # them, so the warm start is kept at the support times.
+            times = mppi.Tk[0].numpy()
+            steps = np.arange(self.horizon)
+            theta = np.stack([np.interp(times, steps, col) for col in nominal.numpy().T], 1)
+            mppi.theta = torch.from_numpy(theta)
+            mppi.U, _ = mppi.deparameterize_to_trajectory_single(mppi.theta)
+        return mppi
+
     def solve(
         self,
         x0: np.ndarray,
@@ -211,7 +247,6 @@ class MppiSolver:
         zeros. ``warm=False`` (an episode's first solve) restarts the random stream.
         """
         import torch  # noqa: PLC0415 - only MPPI variants need torch here
-        from pytorch_mppi import KMPPI, MPPI  # noqa: PLC0415
 
         start = time.perf_counter()
         state0 = np.asarray(lbx[self._x_idx[0]], dtype=float)
@@ -225,9 +260,6 @@ class MppiSolver:
             nxt = step(state.numpy().T, u.numpy().T, d)
             return torch.from_numpy(np.asarray(nxt).T.copy())
 
-        def running_cost(state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-            return torch.zeros(state.shape[0], dtype=torch.float64)
-
         def trajectory_cost(states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
             xs, us = states[0].numpy(), actions[0].numpy()
             return torch.from_numpy(self.score(*self.pack(state0, xs, us, p), p, lbx, ubx))
@@ -239,31 +271,7 @@ class MppiSolver:
             self._rng_state = gen.get_state()
         with torch.random.fork_rng(devices=[]):
             torch.set_rng_state(self._rng_state)
-            kind, extra = MPPI, {}
-            if self.support_points:
-                kind, extra = KMPPI, {"num_support_pts": self.support_points}
-            mppi = kind(
-                dynamics,
-                running_cost,
-                NX,
-                sigma,
-                num_samples=K,
-                horizon=self.horizon,
-                terminal_state_cost=trajectory_cost,
-                lambda_=self.temperature,
-                u_min=torch.tensor(u_lo),
-                u_max=torch.tensor(u_hi),
-                U_init=nominal,
-                **extra,
-            )
-            if self.support_points:
-                # The control points on the nominal sequence: the RBF interpolation passes
-                # through them, so the warm start is kept at the support times.
-                times = mppi.Tk[0].numpy()
-                steps = np.arange(self.horizon)
-                theta = np.stack([np.interp(times, steps, col) for col in nominal.numpy().T], 1)
-                mppi.theta = torch.from_numpy(theta)
-                mppi.U, _ = mppi.deparameterize_to_trajectory_single(mppi.theta)
+            mppi = self._controller(dynamics, trajectory_cost, sigma, nominal, u_lo, u_hi)
             state_t = torch.tensor(state0)
             for _ in range(self.iterations):
                 mppi.command(state_t, shift_nominal_trajectory=False)
