@@ -17,6 +17,7 @@ import json
 import math
 import pickle
 import re
+from collections.abc import Generator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -36,7 +37,7 @@ from asv.features import (
     feature_maps,
 )
 from asv.harbour import Scenario
-from irl.mdp import expected_svf, soft_value_iteration
+from irl.mdp import expected_svf, soft_value_iteration, soft_value_last
 from irl.network import NetworkConfig, build_network
 
 CHECKPOINT_FORMAT = "asv-docking-reward-model"
@@ -78,8 +79,24 @@ class RewardPrediction:
     horizon: int
 
 
+@dataclass(frozen=True)
+class RewardMaps:
+    """A reward model's maps of one state (:meth:`RewardModel.map_parts`)."""
+
+    features: np.ndarray  # (C, H, W) raw feature maps
+    reward: np.ndarray  # (H, W) reward per cell, float64
+    value: np.ndarray | None  # (H, W) soft value V_K (irl.mdp.soft_value_last), or None
+
+
 class RewardModel:
-    """Common part: features, the MDP and :meth:`predict`. Subclasses give reward maps."""
+    """Common part: features, the MDP and :meth:`predict`. Subclasses give reward maps.
+
+    The one way from a state to its maps is :meth:`map_parts` (features, network, soft
+    value); :meth:`maps` runs it whole, the NMPC's field pipeline part by part
+    (:class:`mpc.reward_field.RewardFieldSource`), and :meth:`predict` adds the policy and
+    the visitation. ``features`` and ``reward_maps`` are what floor 1 uses directly
+    (:class:`asv.reward_models.MapRewardModel`: the env's observation and reward).
+    """
 
     def __init__(self, grid: GridSpec, horizon: int, discount: float) -> None:
         if horizon < 1 or not 0 < discount <= 1:
@@ -94,6 +111,42 @@ class RewardModel:
 
     def features(self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None):
         return feature_maps(scenario, state, history, self.grid)
+
+    def map_parts(
+        self,
+        scenario: Scenario,
+        state: np.ndarray,
+        history: np.ndarray | None,
+        value_horizon: int | None = None,
+    ) -> Generator[str, None, RewardMaps]:
+        """The maps of ``state`` (6,) with past positions ``history`` (K, 2) m, in parts: a
+        generator that yields ``"features"`` and ``"network"`` once each is done and returns
+        the :class:`RewardMaps` after the soft value (``value_horizon`` moves to go; none
+        when None), so that a caller can time the parts or spread them over several steps."""
+        feats = self.features(scenario, state, history)
+        yield "features"
+        with torch.no_grad():
+            reward = torch.as_tensor(self.reward_maps(feats[None]))[0].to(torch.float64).numpy()
+        yield "network"
+        value = None
+        if value_horizon is not None:
+            value = soft_value_last(reward, value_horizon, self.discount)
+        return RewardMaps(features=feats, reward=reward, value=value)
+
+    def maps(
+        self,
+        scenario: Scenario,
+        state: np.ndarray,
+        history: np.ndarray | None,
+        value_horizon: int | None = None,
+    ) -> RewardMaps:
+        """:meth:`map_parts` run whole."""
+        parts = self.map_parts(scenario, state, history, value_horizon)
+        while True:
+            try:
+                next(parts)
+            except StopIteration as done:
+                return done.value
 
     @torch.no_grad()
     def predict(
@@ -114,8 +167,7 @@ class RewardModel:
         with_svf : bool
             The SVF costs one more pass over the horizon; the NMPC does not need it.
         """
-        feats = self.features(scenario, state, history)
-        reward = self.reward_maps(feats[None]).to(torch.float64)
+        reward = torch.from_numpy(self.maps(scenario, state, history).reward)[None]
         values, log_pi = soft_value_iteration(reward, self.horizon, self.discount)
         svf = None
         if with_svf:
@@ -238,8 +290,10 @@ def reward_model(spec: str | Path | RewardModel | None = None) -> RewardModel:
         Not a reward model, keyword or readable checkpoint (see :func:`load_model`).
     """
     if spec is not None and not isinstance(spec, str | Path):
-        if not hasattr(spec, "reward_maps"):
-            raise ConfigurationError(f"model must be a reward model or a path, got {spec!r}")
+        if not (hasattr(spec, "map_parts") and hasattr(spec, "grid")):
+            raise ConfigurationError(
+                f"model must be a reward model (irl.model.RewardModel) or a path, got {spec!r}"
+            )
         return spec
     key = "default" if spec is None else str(spec)
     if key == "default":

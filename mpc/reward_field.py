@@ -63,7 +63,7 @@ class RewardFieldSource:
     Parameters
     ----------
     model : irl.model.RewardModel
-        Gives ``grid``, ``horizon``, ``discount``, ``features(...)`` and ``reward_maps(...)``.
+        Gives ``grid``, ``horizon`` and its maps (:meth:`irl.model.RewardModel.map_parts`).
     config : MpcConfig
         Field sizes, value horizon, spread floor.
     """
@@ -96,22 +96,23 @@ class RewardFieldSource:
         :class:`FieldMaps` after the fourth (the fits; ``seconds`` holds every part's time),
         so that a caller can spread the work over several control steps
         (:class:`mpc.map_schedule.StagedFieldSource`)."""
-        import torch  # noqa: PLC0415 - only controllers with a reward model need torch
-
-        from irl.mdp import soft_value_last  # noqa: PLC0415 - irl.mdp imports torch
-
         state = np.array(state, dtype=float)
+        horizon = self.value_horizon if value else None
+        parts = self.model.map_parts(scenario, state, history, horizon)
         t0 = time.perf_counter()
-        feats = self.model.features(scenario, state, history)
+        next(parts)  # features
         t1 = time.perf_counter()
         yield "features"
         t1b = time.perf_counter()
-        with torch.no_grad():
-            reward = self.model.reward_maps(feats[None])[0].to(torch.float64).numpy()
+        next(parts)  # network
         t2 = time.perf_counter()
         yield "network"
         t2b = time.perf_counter()
-        v_map = soft_value_last(reward, self.value_horizon, self.model.discount) if value else None
+        try:
+            next(parts)
+        except StopIteration as done:  # the soft value, the last part
+            maps = done.value
+        reward, v_map = maps.reward, maps.value
         t3 = time.perf_counter()
         yield "value"
         t3b = time.perf_counter()
