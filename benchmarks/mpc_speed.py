@@ -323,6 +323,13 @@ def table(results: list[dict]) -> str:
     return "\n".join(rows)
 
 
+def _write_json(path: str | None, payload: dict) -> None:
+    """The results as JSON at ``path`` (its folder made); nothing for None."""
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(payload, indent=2, default=str) + "\n")
+
+
 def _realtime(args: argparse.Namespace, machine: dict) -> int:
     """The default run: IPOPT against the real-time variant on the same scenarios."""
     from asv.dataset import scenario_seed  # noqa: PLC0415
@@ -352,9 +359,7 @@ def _realtime(args: argparse.Namespace, machine: dict) -> int:
     print()
     print(realtime_table(results))
     print(f"\nmachine: {machine}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    _write_json(args.json, payload)
     return 0
 
 
@@ -381,10 +386,7 @@ def _parts(args: argparse.Namespace, machine: dict) -> int:
     print()
     print(table(results))
     print(f"\nmachine: {machine}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        payload = {"machine": machine, "args": vars(args), "results": results}
-        Path(args.json).write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    _write_json(args.json, {"machine": machine, "args": vars(args), "results": results})
     return 0
 
 

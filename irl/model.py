@@ -21,6 +21,7 @@ from collections.abc import Generator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -77,6 +78,16 @@ class RewardPrediction:
     x_centres: np.ndarray  # (W,) world x of the columns, m
     y_centres: np.ndarray  # (H,) world y of the rows, m
     horizon: int
+
+
+def run_parts(parts: Generator[str, None, Any]) -> Any:
+    """What a generator of parts (it yields each part's name, returns the result) returns,
+    run to its end."""
+    while True:
+        try:
+            next(parts)
+        except StopIteration as done:
+            return done.value
 
 
 @dataclass(frozen=True)
@@ -141,12 +152,7 @@ class RewardModel:
         value_horizon: int | None = None,
     ) -> RewardMaps:
         """:meth:`map_parts` run whole."""
-        parts = self.map_parts(scenario, state, history, value_horizon)
-        while True:
-            try:
-                next(parts)
-            except StopIteration as done:
-                return done.value
+        return run_parts(self.map_parts(scenario, state, history, value_horizon))
 
     @torch.no_grad()
     def predict(

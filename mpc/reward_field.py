@@ -81,12 +81,9 @@ class RewardFieldSource:
     ) -> FieldMaps:
         """The maps and fitted fields for ``state`` (6,) with past positions ``history``
         (K, 2) m; the soft value only when ``value``."""
-        stages = self.stages(scenario, state, history, value)
-        while True:
-            try:
-                next(stages)
-            except StopIteration as done:
-                return done.value
+        from irl.model import run_parts  # noqa: PLC0415 - torch, with the model
+
+        return run_parts(self.stages(scenario, state, history, value))
 
     def stages(
         self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool
