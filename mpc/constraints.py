@@ -53,6 +53,7 @@ __all__ = [
     "disc_centres_expr",
     "disc_centres_numpy",
     "halfplane_param",
+    "halfplane_values",
     "halfplane_rows",
     "hull_discs",
     "nearest_boxes",
@@ -382,6 +383,25 @@ class CollisionAvoidance(ConstraintTerm):
 
     def slack_cost(self, slack: Any) -> Any:
         return self.slack_l1 * slack[0] + self.slack_l2 * slack[0] ** 2
+
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        return halfplane_values(inputs)
+
+
+def halfplane_values(inputs: StepInputs) -> dict[str, np.ndarray]:
+    """The ``halfplanes`` parameter of this step: separating half-planes between the hull's
+    discs at the reference states x_1..x_N and the nearest obstacle boxes (clearance: the
+    discs' radius plus the context's margin). Computed once a step, whichever owner asks
+    first (the collision constraint, the clearance term)."""
+    planes = inputs.memo.get("halfplanes")
+    if planes is None:
+        ctx, ref = inputs.context, inputs.reference
+        boxes = nearest_boxes(inputs.boxes, ref[:, :2], ctx.n_boxes)
+        centres = disc_centres_numpy(ref[1:], ctx.disc_offsets)  # (N, discs, 2)
+        clearance = ctx.disc_radius + ctx.margin
+        planes = separating_halfplanes(boxes, centres, clearance).reshape(-1)  # (N, discs, K, 3)
+        inputs.memo["halfplanes"] = planes
+    return {"halfplanes": planes}
 
 
 def halfplane_param(context: BuildContext) -> Param:

@@ -49,11 +49,8 @@ from mpc.constraints import (
     CollisionAvoidance,
     RateLimits,
     SpeedLimits,
-    disc_centres_numpy,
     hull_discs,
-    nearest_boxes,
     obstacle_boxes,
-    separating_halfplanes,
 )
 from mpc.map_schedule import StagedFieldSource
 from mpc.observer import DisturbanceObserver
@@ -169,6 +166,7 @@ class NmpcController:
             n_boxes=cfg.constraints.n_boxes,
             reward_grid=self.fields.reward_grid if self.fields else None,
             value_grid=self.fields.value_grid if self.fields else None,
+            margin=cfg.constraints.margin,
         )
         self.constraints = _constraints(cfg.constraints) + list(extra_constraints)
         self.observer = (
@@ -457,24 +455,17 @@ class NmpcController:
         history : HistoryWindow, optional
             The positions the maps are drawn with (default: the measured ones).
         """
-        names = self.nlp.params.slices
         state = inputs.state
+        # Each term and constraint fills its own parameters from these (a fresh memo a step).
+        inputs = replace(
+            inputs, reference=reference, boxes=self._boxes, context=self.context, memo={}
+        )
         values: dict[str, np.ndarray] = {
             "tau_prev": self._tau_prev,
             "disturbance": self._disturbance,
         }
         gates = np.array([term.gate(inputs) for term in self.terms.values()])
         values["weights"] = self._weights * gates
-        if "target" in names:
-            values["target"] = np.asarray(self._scenario.target, dtype=float)
-        if "halfplanes" in names:
-            # Reference poses x_1..x_N: the warm start (shifted plan or zero-input rollout).
-            ref = reference[1:]
-            boxes = nearest_boxes(self._boxes, reference[:, :2], self.context.n_boxes)
-            centres = disc_centres_numpy(ref, self.context.disc_offsets)  # (N, discs, 2)
-            clearance = self.context.disc_radius + self.config.constraints.margin
-            planes = separating_halfplanes(boxes, centres, clearance)  # (N, discs, K, 3)
-            values["halfplanes"] = planes.reshape(-1)
         if self.fields is not None:
             hist = (self._history if history is None else history).positions()
             maps = self.fields.compute(self._scenario, state, hist, self.needs_value)

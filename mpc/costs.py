@@ -34,7 +34,7 @@ import numpy as np
 from shapely.geometry import Point
 
 from asv.errors import ConfigurationError
-from mpc.constraints import disc_centres_expr, halfplane_param, halfplane_rows
+from mpc.constraints import disc_centres_expr, halfplane_param, halfplane_rows, halfplane_values
 from mpc.field import field_expr, outside_penalty_expr
 from mpc.problem import BuildContext, Param, StageSymbols, StepInputs
 
@@ -130,7 +130,8 @@ class CostTerm:
         return None
 
     def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
-        """Values of parameters that are not standard names (none by default)."""
+        """Values of the parameters this term declares (see :class:`mpc.problem.StepInputs`:
+        the prediction model's and the maps' come from the controller); none by default."""
         return {}
 
     def gate(self, inputs: StepInputs) -> float:
@@ -224,6 +225,11 @@ class SoftValueTerminal(CostTerm):
 # ------------------------------------------------------------------------- geometric terms
 
 
+def _target_values(inputs: StepInputs) -> dict[str, np.ndarray]:
+    """The ``target`` parameter: the scenario's docking pose x, y m, psi rad."""
+    return {"target": np.asarray(inputs.scenario.target, dtype=float)}
+
+
 def _pseudo_huber(d2: Any, delta: float) -> Any:
     """``delta^2 (sqrt(1 + d^2 / delta^2) - 1)``: ``d^2 / 2`` near 0, ``delta |d|`` far away."""
     return delta * delta * (ca.sqrt(1.0 + d2 / (delta * delta)) - 1.0)
@@ -256,6 +262,9 @@ class GoalPose(CostTerm):
 
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
         return (Param("target", 3),)
+
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        return _target_values(inputs)
 
     def _cost(self, s: StageSymbols) -> Any:
         tgt = s.params["target"]
@@ -450,6 +459,9 @@ class HeadingAlignment(CostTerm):
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
         return (Param("target", 3),)
 
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        return _target_values(inputs)
+
     def _cost(self, s: StageSymbols) -> Any:
         tgt = s.params["target"]
         ax = tgt[0] - s.x[0] + self.blend_length * ca.cos(tgt[2])
@@ -553,6 +565,9 @@ class Clearance(CostTerm):
 
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
         return (halfplane_param(context),)
+
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        return halfplane_values(inputs)
 
     def _cost(self, s: StageSymbols) -> Any:
         ctx = s.context

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -46,8 +46,8 @@ class Param:
     """A run-time parameter of the NLP, declared by a cost term or a constraint.
 
     Terms that declare the same ``name`` share one parameter (their sizes must agree). The
-    controller provides the values of the standard names (see :class:`StepInputs`); a term
-    that declares another name gives its value in ``values(inputs)``.
+    owner gives its value in ``values(inputs)`` (see :class:`StepInputs`), except the
+    prediction model's and the map pipeline's, which the controller fills.
     """
 
     name: str
@@ -78,6 +78,8 @@ class BuildContext:
         Obstacle boxes (the nearest ones) given a separating half-plane per disc and stage.
     reward_grid, value_grid : mpc.field.FieldGrid or None
         Spline windows of the reward and value fields.
+    margin : float
+        Clearance kept beyond the discs' radius where the half-planes are drawn, m.
     """
 
     horizon: int
@@ -88,6 +90,7 @@ class BuildContext:
     n_boxes: int
     reward_grid: Any = None
     value_grid: Any = None
+    margin: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -114,15 +117,15 @@ class StageSymbols:
 class StepInputs:
     """The numbers of one control step, from which parameter values and gates are computed.
 
-    The controller provides the values of the standard parameter names itself: ``tau_prev``
-    (3) the previous command, N, N, N m; ``disturbance`` (5) the observer's estimate of the
-    world current (m/s) and body force bias (N, N, N m) that the prediction model uses (zeros
-    without an observer); ``target`` (3) the docking pose x, y m, psi rad;
-    ``reward_coeffs`` / ``value_coeffs`` (n_y n_x) the fitted field coefficients,
-    column-major; ``reward_centre`` / ``value_centre`` (2) the world position of the maps'
-    grid centre, m; ``halfplanes`` (3 N n_discs n_boxes) the separating half-planes of the
-    collision constraint (:func:`mpc.constraints.separating_halfplanes`). A term that declares
-    another name computes its value from these inputs in ``values(inputs)``.
+    The parameter vector is a template that each owner fills for itself: every cost term and
+    constraint gives the values of the parameters it declares in ``values(inputs)``, computed
+    from these inputs (``target`` from the scenario, ``halfplanes`` from the reference and
+    the obstacle boxes: :func:`mpc.constraints.halfplane_values`, computed once a step
+    whoever asks). Two kinds come from the controller: the prediction model's own,
+    ``tau_prev`` (3, the previous command, N, N, N m) and ``disturbance`` (5, the observer's
+    world current m/s and body force bias N, N, N m; zeros without an observer), and the map
+    pipeline's ``<kind>_coeffs`` (n_y n_x, column-major) and ``<kind>_centre`` (2, m) of
+    each map kind the terms declare.
 
     Attributes
     ----------
@@ -131,11 +134,23 @@ class StepInputs:
     state : (6,) array
         Measured state [x, y, psi, u, v, r], psi made continuous with the previous plan.
     scenario : asv.harbour.Scenario
+    reference : (N+1, 6) array or None
+        The states the step's solve starts from (the shifted plan or a zero-force rollout):
+        where the half-planes are drawn.
+    boxes : obstacle boxes or None
+        The scenario's (:func:`mpc.constraints.obstacle_boxes`).
+    context : BuildContext or None
+    memo : dict
+        Values computed once a step and shared by several owners.
     """
 
     t: float
     state: np.ndarray
     scenario: Any
+    reference: np.ndarray | None = None
+    boxes: Any = None
+    context: BuildContext | None = None
+    memo: dict = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------------
