@@ -28,7 +28,7 @@ import numpy as np
 from asv.errors import ConfigurationError
 from mpc.config import QP_SOLVERS
 from mpc.problem import NlpProblem
-from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult
+from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult, compile_functions
 from mpc.transcription import NZ
 
 __all__ = ["PreparedQp", "RtiSolver", "path_rows_per_stage"]
@@ -74,6 +74,12 @@ class RtiSolver:
         Smallest eigenvalue kept in each stage's Hessian block.
     max_violation : float
         Largest constraint violation of an accepted iterate (m, m/s, rad, N).
+    jit : bool
+        Compile the QP data and check functions to C (:func:`mpc.solver.compile_functions`,
+        cached on disk): about 10 times faster than CasADi's SX virtual machine for
+        ``mpc-learned-rt``'s problem, after a first compilation of minutes (docs/mpc.md).
+    jit_flags : tuple of str
+        Compiler flags for ``jit`` (:data:`mpc.config.JIT_FLAGS`).
     """
 
     def __init__(
@@ -82,6 +88,8 @@ class RtiSolver:
         qp_solver: str = "hpipm",
         hessian_floor: float = 1e-4,
         max_violation: float = 1e-2,
+        jit: bool = False,
+        jit_flags: tuple[str, ...] = ("-O1",),
     ) -> None:
         self.problem = problem
         self.hessian_floor = float(hessian_floor)
@@ -95,6 +103,8 @@ class RtiSolver:
             [ca.tril(hess), ca.gradient(f, w), g, ca.jacobian(g, w), f],
         )
         self._check = ca.Function("rti_check", [w, p], [g, f])
+        if jit:
+            self._data, self._check = compile_functions([self._data, self._check], jit_flags, "rti")
         lay = problem.layout
         n, size = lay.horizon, lay.size
         # Stage k's variables [z_k, u_k] are contiguous (the terminal block is z_N alone):

@@ -75,34 +75,54 @@ def cache_dir() -> Path:
 def compiled_functions(solver: ca.Function, flags: tuple[str, ...]) -> dict[str, ca.Function]:
     """The solver's derivative functions compiled to a shared library, cached on disk.
 
-    The C code of ``nlp_grad_f``, ``nlp_jac_g`` and ``nlp_hess_l`` is generated (about 1 s),
-    hashed with the compiler flags and the CasADi version, and compiled once (tens of seconds
-    to minutes: the expressions are unrolled over the horizon); later builds of the same
-    problem structure load the cached library at once. Weights and maps are parameters, so
-    they never change the code.
+    The C code of ``nlp_grad_f``, ``nlp_jac_g`` and ``nlp_hess_l`` is generated (about 1 s)
+    and compiled once by :func:`compile_functions` (tens of seconds to minutes: the
+    expressions are unrolled over the horizon); later builds of the same problem structure
+    load the cached library at once. Weights and maps are parameters, so they never change
+    the code.
+    """
+    names = list(_NLP_FUNCTIONS.values())
+    compiled = compile_functions([solver.get_function(n) for n in names], flags, "nmpc")
+    return dict(zip(_NLP_FUNCTIONS, compiled, strict=True))
+
+
+def compile_functions(
+    functions: list[ca.Function], flags: tuple[str, ...], stem: str
+) -> list[ca.Function]:
+    """``functions`` compiled to C in one shared library, cached on disk (:func:`cache_dir`).
+
+    The generated code is hashed with the compiler flags and the CasADi version: the same
+    functions load the cached library at once, any change compiles anew. The compiled
+    functions evaluate the same expression graphs (the tests compare them with the SX ones).
+
+    Raises
+    ------
+    ConfigurationError
+        A flag not in :data:`mpc.config.JIT_FLAGS`, no compiler, or a failed compilation.
     """
     flags = check_jit_flags(flags)  # they reach the compiler's command line: allow-listed
     cc = os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise ConfigurationError(f"solver.jit needs a C compiler; {cc!r} was not found (set CC)")
     with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator("nmpc_functions.c", {"with_header": False})
-        for name in _NLP_FUNCTIONS.values():
-            gen.add(solver.get_function(name))
+        source_file = f"{stem}_functions.c"
+        gen = ca.CodeGenerator(source_file, {"with_header": False})
+        for function in functions:
+            gen.add(function)
         gen.generate(tmp + os.sep)
-        source = Path(tmp, "nmpc_functions.c").read_bytes()
+        source = Path(tmp, source_file).read_bytes()
         key = hashlib.sha256(source + repr((flags, ca.__version__)).encode()).hexdigest()[:20]
-        lib = cache_dir() / f"nmpc_{key}.so"
+        lib = cache_dir() / f"{stem}_{key}.so"
         if not lib.is_file():
             lib.parent.mkdir(parents=True, exist_ok=True)
             partial = Path(tmp, lib.name)
-            cmd = [cc, *flags, "-fPIC", "-shared", str(Path(tmp, "nmpc_functions.c")), "-o"]
+            cmd = [cc, *flags, "-fPIC", "-shared", str(Path(tmp, source_file)), "-o"]
             result = subprocess.run([*cmd, str(partial)], capture_output=True, text=True)
             if result.returncode != 0:
                 raise ConfigurationError(f"compiling the NLP failed: {result.stderr[-500:]}")
             shutil.move(str(partial), lib.with_suffix(".tmp"))
             os.replace(lib.with_suffix(".tmp"), lib)  # atomic: another process may race us
-    return {option: ca.external(name, str(lib)) for option, name in _NLP_FUNCTIONS.items()}
+    return [ca.external(function.name(), str(lib)) for function in functions]
 
 
 def solver_options(cfg: SolverConfig, equality: list[bool]) -> tuple[str, dict]:

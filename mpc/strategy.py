@@ -185,6 +185,8 @@ class RealTimeIteration:
             qp_solver=cfg.solver.qp_solver or "hpipm",
             hessian_floor=cfg.solver.hessian_floor or 1e-4,
             max_violation=cfg.solver.feasibility_tol,
+            jit=cfg.solver.jit,
+            jit_flags=cfg.solver.jit_flags,
         )
         self.reference_every: int | None = None
         self.reference_log: list[dict[str, float]] = []

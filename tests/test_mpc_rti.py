@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import shutil
 
 import casadi as ca
 import numpy as np
@@ -208,6 +210,27 @@ def test_one_rti_step_is_the_exact_solution_of_a_convex_qp_ocp():
     assert result.cost == pytest.approx(ref.cost, rel=1e-6, abs=1e-9)
     # The QP's multipliers are the NLP's (same sign convention as IPOPT's).
     np.testing.assert_allclose(result.lam_g, ref.lam_g, atol=1e-5)
+
+
+@pytest.mark.skipif(shutil.which(os.environ.get("CC", "gcc")) is None, reason="no C compiler")
+def test_the_compiled_rti_step_is_the_sx_one(tmp_path, monkeypatch):
+    """jit: the QP data and check functions compiled to C give the same RTI step."""
+    monkeypatch.setenv("ASV_DOCKING_CACHE", str(tmp_path))
+    ocp, p, lbx, ubx = linear_quadratic_problem()
+    w_bar = RNG.normal(size=ocp.layout.size)
+    lam = RNG.normal(size=len(ocp.lbg))
+    steps = []
+    for jit in (False, True):
+        rti = RtiSolver(ocp, hessian_floor=1e-12, max_violation=1e-6, jit=jit, jit_flags=("-O0",))
+        prep = rti.prepare(w_bar, lam, p)
+        steps.append((prep, rti.feedback(prep, lbx, ubx)))
+    (sx_prep, sx), (c_prep, c) = steps
+    assert list(tmp_path.glob("rti_*.so")), "nothing was compiled"
+    np.testing.assert_array_equal(np.asarray(c_prep.h), np.asarray(sx_prep.h))
+    np.testing.assert_array_equal(c_prep.grad, sx_prep.grad)
+    np.testing.assert_array_equal(c_prep.lba, sx_prep.lba)
+    assert not c.failed and c.cost == sx.cost
+    np.testing.assert_array_equal(c.w, sx.w)
 
 
 def rt_controller(**mpc_changes):
