@@ -77,6 +77,7 @@ from asv.planner import PlannerConfig, make_edge_checker, pre_docking_point
 from asv.reference import Reference, ReferenceConfig, build_reference
 from asv.shortest_path import planner_free_space
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
+from mpc.constraints import body_points_expr
 
 Box = tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax), m
 
@@ -214,6 +215,9 @@ def separating_half_plane(
     Its line touches the hull at the hull's point nearest to the segment and is perpendicular
     to the shortest link between them (for two convex sets that line separates them), moved
     ``margin`` (m) towards the segment: the most room the obstacle leaves along the segment.
+    Not :func:`mpc.constraints.separating_halfplanes`, which answers another question: a
+    plane per point (a disc centre of the NMPC's reference) against an oriented box; here one
+    plane per segment of the whole route against an obstacle's exact hull.
 
     Parameters
     ----------
@@ -345,10 +349,7 @@ def _transcription(
         dyn.append(X[:, k + 1] - _rk4(model, X[:, k], tau, h, current, config.substeps))
         effort += h * ca.sumsqr(U[:, k])
     for k in range(n + 1):
-        x, y, psi = X[0, k], X[1, k], X[2, k]
-        c, s = ca.cos(psi), ca.sin(psi)
-        for bx, by in verts:
-            px, py = x + c * bx - s * by, y + s * bx + c * by
+        for px, py in body_points_expr(X[:, k], verts):  # the footprint's corners, as mpc's
             geo.append(ca.vertcat(px, py))
             for j in range(n_planes):
                 a = planes[:, k * n_planes + j]

@@ -46,6 +46,7 @@ from asv.errors import ConfigurationError
 from mpc.problem import BuildContext, Param, StageSymbols, StepInputs
 
 __all__ = [
+    "body_points_expr",
     "CollisionAvoidance",
     "ConstraintTerm",
     "RateLimits",
@@ -90,10 +91,16 @@ def hull_discs(length: float, beam: float, n: int = 3) -> tuple[tuple[float, ...
     return offsets, math.hypot(half_piece, beam / 2)
 
 
-def disc_centres_expr(x: Any, offsets: tuple[float, ...]) -> list[tuple[Any, Any]]:
-    """World positions of the disc centres for a state ``x`` (SX), as (cx, cy) pairs."""
+def body_points_expr(x: Any, points: Any) -> list[tuple[Any, Any]]:
+    """World positions of body-frame points ``(bx, by)`` (m) for a state ``x`` (SX), as
+    (px, py) pairs: the hull's disc centres here, the footprint's corners in the oracle."""
     c, s = ca.cos(x[2]), ca.sin(x[2])
-    return [(x[0] + a * c, x[1] + a * s) for a in offsets]
+    return [(x[0] + c * bx - s * by, x[1] + s * bx + c * by) for bx, by in points]
+
+
+def disc_centres_expr(x: Any, offsets: tuple[float, ...]) -> list[tuple[Any, Any]]:
+    """World positions of the disc centres (on the body x axis) for a state ``x`` (SX)."""
+    return body_points_expr(x, [(a, 0.0) for a in offsets])
 
 
 def obstacle_boxes(scenario: Any) -> np.ndarray:
