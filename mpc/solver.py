@@ -81,6 +81,7 @@ def compiled_functions(solver: ca.Function, flags: tuple[str, ...]) -> dict[str,
     load the cached library at once. Weights and maps are parameters, so they never change
     the code.
     """
+    flags = check_jit_flags(flags)  # before anything else: they reach a command line
     names = list(_NLP_FUNCTIONS.values())
     compiled = compile_functions([solver.get_function(n) for n in names], flags, "nmpc")
     return dict(zip(_NLP_FUNCTIONS, compiled, strict=True))

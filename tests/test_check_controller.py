@@ -192,8 +192,24 @@ def _shipped(name: str) -> bool:
 
 # NMPC variants build a solver (seconds; mpc-learned-fast compiles C code on first use), the
 # oracle solves an OCP at every reset: slow. The expert plans in about half a second.
+#: Overlays that switch a part off (observer, route, soft value, goal terms): the same
+#: controller code as their base, checked in make test-acceptance (CI runs it) to keep make
+#: test's one-worker file short.
+SWITCHED_OFF = {
+    "mpc-learned-no-observer",
+    "mpc-handcrafted-no-observer",
+    "mpc-learned-no-value",
+    "mpc-learned-map-only",
+    "mpc-learned-local",
+    "mpc-handcrafted-local",
+}
 REGISTERED = [
-    name if name == "expert" else pytest.param(name, marks=pytest.mark.slow)
+    name
+    if name == "expert"
+    else pytest.param(
+        name,
+        marks=[pytest.mark.slow, *([pytest.mark.acceptance] if name in SWITCHED_OFF else [])],
+    )
     for name in controllers.names()
     if _shipped(name)
 ]

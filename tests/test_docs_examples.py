@@ -42,7 +42,11 @@ def test_the_readme_has_a_python_example():
 @pytest.mark.parametrize("source", [s for _, s in BLOCKS], ids=[n for n, _ in BLOCKS])
 def test_documented_python_example_runs(source, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    exec(compile(source, "<doc example>", "exec"), {"__name__": "__doc_example__"})
+    # dont_inherit: an example runs as a user's script would, without this module's
+    # ``from __future__ import annotations`` (string annotations break a dataclass defined
+    # in a namespace that is no module).
+    code = compile(source, "<doc example>", "exec", dont_inherit=True)
+    exec(code, {"__name__": "__doc_example__"})
 
 
 def subparsers() -> dict:

@@ -42,7 +42,8 @@ def terminal_reward(monkeypatch):
     namespace = dict(vars(mpc.costs))
     before = set(namespace)
     exec(compile(code, f"{DOC}:{SECTION}", "exec"), namespace)  # our own docs, not input
-    (cls,) = [namespace[k] for k in set(namespace) - before]
+    new = [namespace[k] for k in set(namespace) - before]
+    (cls,) = [v for v in new if isinstance(v, type) and issubclass(v, mpc.costs.CostTerm)]
     monkeypatch.setitem(mpc.costs.TERMS, cls.name, cls)
     return cls
 
