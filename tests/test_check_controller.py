@@ -192,23 +192,32 @@ def _shipped(name: str) -> bool:
 
 # NMPC variants build a solver (seconds; mpc-learned-fast compiles C code on first use), the
 # oracle solves an OCP at every reset: slow. The expert plans in about half a second.
-#: Overlays that switch a part off (observer, route, soft value, goal terms): the same
-#: controller code as their base, checked in make test-acceptance (CI runs it) to keep make
-#: test's one-worker file short.
-SWITCHED_OFF = {
+#: Checked in make test-acceptance (CI runs it), to keep make test's one-worker file short:
+#: overlays that switch a part off (the same controller code as their base), and the rows
+#: that take longest to build or to run (the oracle's OCP, MPPI, the learned route, the
+#: rules, the compiled variant). make test keeps the expert, the two headline NMPCs, the
+#: real-time form and the learned policies.
+CI_ONLY = {
     "mpc-learned-no-observer",
     "mpc-handcrafted-no-observer",
     "mpc-learned-no-value",
     "mpc-learned-map-only",
     "mpc-learned-local",
     "mpc-handcrafted-local",
+    "oracle",
+    "expert-rules",
+    "mpc-learned-route",
+    "mpc-handcrafted-rules",
+    "mppi-learned",
+    "mppi-handcrafted",
+    "mpc-learned-fast",
 }
 REGISTERED = [
     name
     if name == "expert"
     else pytest.param(
         name,
-        marks=[pytest.mark.slow, *([pytest.mark.acceptance] if name in SWITCHED_OFF else [])],
+        marks=[pytest.mark.slow, *([pytest.mark.acceptance] if name in CI_ONLY else [])],
     )
     for name in controllers.names()
     if _shipped(name)
@@ -217,6 +226,7 @@ REGISTERED = [
 
 @pytest.mark.parametrize("name", REGISTERED)
 def test_every_registered_controller_passes(name):
+    assert CI_ONLY <= set(controllers.names()), "a CI_ONLY name is no longer registered"
     report = check_controller(name, SCENARIO, steps=3)
     assert report.controller == name
     assert set(report.checks) == set(CHECKS)
