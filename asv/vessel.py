@@ -36,6 +36,7 @@ __all__ = [
     "DEFAULT_ABS_EPS",
     "VesselModel",
     "VesselParams",
+    "angle_near",
     "lag_thrust",
     "wrap_angle",
 ]
@@ -161,6 +162,12 @@ class VesselParams:
 
 #: The default vessel (CyberShip II).
 CYBERSHIP_II = VesselParams()
+
+
+def angle_near(angle: float, reference: float) -> float:
+    """``angle + 2 pi k`` (rad) nearest ``reference``: a measured heading made continuous
+    with a plan or a path (the plant wraps it to (-pi, pi], predictions never do)."""
+    return angle + 2 * math.pi * round((reference - angle) / (2 * math.pi))
 
 
 def wrap_angle(angle: Any) -> Any:

@@ -76,7 +76,7 @@ from asv.harbour import Scenario, hull_polygon
 from asv.planner import PlannerConfig, make_edge_checker, pre_docking_point
 from asv.reference import Reference, ReferenceConfig, build_reference
 from asv.shortest_path import planner_free_space
-from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams
+from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, angle_near
 from mpc.constraints import body_points_expr
 
 Box = tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax), m
@@ -527,7 +527,7 @@ def _variable_bounds(
     turns) and bounds (speed, thrust fraction, phase durations), as variable bounds."""
     n, n_phases = sum(nodes), len(nodes)
     target = np.array(scenario.target, dtype=float)
-    final_psi = target[2] + 2 * math.pi * round((warm_start.eta[-1, 2] - target[2]) / (2 * math.pi))
+    final_psi = angle_near(target[2], warm_start.eta[-1, 2])
     start = np.array([*scenario.spawn, *scenario.spawn_velocity])
     goal = np.array([target[0], target[1], final_psi, 0.0, 0.0, 0.0])
     big = 1e3

@@ -43,7 +43,7 @@ import numpy as np
 from asv.errors import ConfigurationError, SolverFailure
 from asv.harbour import Scenario
 from asv.history import HistoryWindow
-from asv.vessel import CYBERSHIP_II, VesselParams
+from asv.vessel import CYBERSHIP_II, VesselParams, angle_near
 from mpc.config import ConstraintConfig, ControllerSpec, MpcConfig, load_spec
 from mpc.constraints import (
     CollisionAvoidance,
@@ -57,9 +57,15 @@ from mpc.observer import DisturbanceObserver
 from mpc.prediction import NDIST, NU, NX, PredictionModel
 from mpc.problem import BuildContext, StepInputs, build_nlp, shift_rows
 from mpc.registry import VARIANTS
-from mpc.reward_field import MAP_KINDS, FieldMaps, RewardFieldSource, resolve_reward_model
+from mpc.reward_field import (
+    MAP_KINDS,
+    MAP_PARTS,
+    FieldMaps,
+    RewardFieldSource,
+    resolve_reward_model,
+)
 from mpc.solver import STATUS_FAILED, STATUS_MAX_ITER, STATUS_OK, SolveResult
-from mpc.strategy import strategy_for
+from mpc.strategy import SolverStrategy, strategy_for
 
 __all__ = [
     "FALLBACK_BRAKE",
@@ -178,7 +184,9 @@ class NmpcController:
         self.nlp = build_nlp(
             self.model, self.context, self.terms, self.constraints, strategy.transcription()
         )
-        self.strategy = strategy(self.nlp, self.model, self.context, self.constraints, cfg)
+        self.strategy: SolverStrategy = strategy(
+            self.nlp, self.model, self.context, self.constraints, cfg
+        )
         self.solver = self.strategy.solver  # the full solve (IPOPT or MPPI)
         self.build_seconds = time.perf_counter() - t0
 
@@ -224,7 +232,7 @@ class NmpcController:
         self.map_snapshots: list[tuple[float, FieldMaps]] = []
         self._next_snapshot = 0.0
         self._diag = {}
-        if isinstance(self.fields, StagedFieldSource):
+        if self.fields is not None:
             self.fields.reset()
         self.strategy.reset()
 
@@ -275,7 +283,7 @@ class NmpcController:
             raise RuntimeError("act() before reset()")
         t_start, cpu_start = time.perf_counter(), time.process_time()
         state = np.asarray(state, dtype=float).reshape(NX)
-        timing = {"features": 0.0, "network": 0.0, "value": 0.0, "fit": 0.0}
+        timing = dict.fromkeys(MAP_PARTS, 0.0)
         if np.all(np.isfinite(state[:2])):
             self._history.push(state)
         if self._plan is not None:
@@ -422,8 +430,7 @@ class NmpcController:
             lam_x0 = shift @ plan.lam_x
             lam_g0 = shift_rows(self.nlp.g_blocks, plan.lam_g, plan.age * self.steps_per_period)
             # Keep psi continuous with the plan (the plant wraps it to (-pi, pi]).
-            psi_plan = w0[self._x_idx[0, 2]]
-            x_init[2] += 2 * math.pi * round((psi_plan - x_init[2]) / (2 * math.pi))
+            x_init[2] = angle_near(x_init[2], w0[self._x_idx[0, 2]])
         else:
             zero_u = np.zeros((self.config.horizon, NU))
             xs = self.model.rollout(x_init, zero_u, self._disturbance)

@@ -349,8 +349,7 @@ def build_nlp(
             "constraints.collision to 'hard' or 'off'"
         )
     p, psyms, params = declare_parameters(context, terms, constraints)
-    layout = transcription.layout(context.horizon, n_slack)
-    tr = transcription.transcribe(model, layout, psyms)
+    tr = transcription.transcribe(model, transcription.layout(context.horizon, n_slack), psyms)
 
     def stage_symbols(k: int) -> StageSymbols:
         terminal = k == context.horizon
@@ -382,7 +381,7 @@ def build_nlp(
             if slack is not None:
                 f = f + c.slack_cost(slack)
 
-    return rows.problem(tr.w, p, f, layout, params, terms, per_term)
+    return rows.problem(tr.w, p, f, tr.layout, params, terms, per_term)
 
 
 def shift_rows(blocks, values: np.ndarray, fraction: float) -> np.ndarray:

@@ -29,9 +29,11 @@ from asv.harbour import Scenario
 from mpc.config import ControllerSpec, MpcConfig
 from mpc.field import FieldGrid, coeffs_to_vector, fit_coefficients, grid_centre
 
-__all__ = ["MAP_KINDS", "FieldMaps", "RewardFieldSource", "resolve_reward_model"]
+__all__ = ["MAP_KINDS", "MAP_PARTS", "FieldMaps", "RewardFieldSource", "resolve_reward_model"]
 
 
+#: The parts of the pipeline, the keys of :attr:`FieldMaps.seconds`.
+MAP_PARTS: tuple[str, ...] = ("features", "network", "value", "fit")
 #: The maps the pipeline computes, by the name a cost term declares in ``maps``: each gives
 #: the term the parameters ``<kind>_coeffs`` and ``<kind>_centre`` (see :mod:`mpc.costs`).
 MAP_KINDS: tuple[str, ...] = ("reward", "value")
@@ -75,6 +77,9 @@ class RewardFieldSource:
         self.reward_grid = FieldGrid.covering(off, off, *config.reward_field)
         self.value_grid = FieldGrid.covering(off, off, *config.value_field)
         self.value_horizon = int(config.value_horizon or model.horizon)
+
+    def reset(self) -> None:
+        """A new episode: nothing is kept between steps (see the staged source)."""
 
     def compute(
         self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool

@@ -34,14 +34,15 @@ episode).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from asv.vessel import angle_near
 from mpc.problem import NlpProblem, StepInputs, shift_rows
+from mpc.reward_field import MAP_PARTS
 from mpc.rti import PreparedQp, RtiSolver
 from mpc.solver import NlpSolver, SolveResult
 from mpc.transcription import MultipleShooting, StageWise
@@ -151,8 +152,7 @@ class _Prepared:
     age: int  # the plan's age (control periods) at the step it was prepared for
     qp: PreparedQp
     lam_x: np.ndarray  # shifted bound multipliers (IPOPT fallback warm start)
-    seconds: float
-    timing: dict
+    timing: dict  # the map parts' seconds
 
 
 class RealTimeIteration:
@@ -208,10 +208,8 @@ class RealTimeIteration:
             return ctl.solve_from_plan(self.solver, t, state, timing)
         start = time.perf_counter()
         qp = prep.qp
-        x_idx = ctl.x_rows[0]
         x_init = state.copy()
-        psi_ref = qp.w_bar[x_idx[2]]
-        x_init[2] += 2 * math.pi * round((psi_ref - x_init[2]) / (2 * math.pi))
+        x_init[2] = angle_near(x_init[2], qp.w_bar[ctl.x_rows[0, 2]])
         lbx, ubx = ctl.bounds(StepInputs(t=t, state=x_init, scenario=ctl.scenario))
         result = self.rti.feedback(qp, lbx, ubx)
         self._feedback_s = time.perf_counter() - start
@@ -223,9 +221,7 @@ class RealTimeIteration:
             return result
         self.ipopt_fallbacks += 1
         ctl.last_failure = f"RTI step: {result.message}"
-        w0 = qp.w_bar.copy()
-        w0[x_idx] = x_init
-        return self.solver.solve(w0, qp.p, lbx, ubx, prep.lam_x, qp.lam_g, warm=True)
+        return self._ipopt(ctl, prep, x_init, lbx, ubx)
 
     def prepare(self, ctl: StepProblem, t_next: float) -> dict[str, float]:
         """Linearise the next step's QP at the plan shifted to ``t_next``; this step's
@@ -245,12 +241,12 @@ class RealTimeIteration:
             # own past in training).
             reference = w_bar[ctl.x_rows]
             inputs = StepInputs(t=t_next, state=reference[0].copy(), scenario=ctl.scenario)
-            timing = {"features": 0.0, "network": 0.0, "value": 0.0, "fit": 0.0}
+            timing = dict.fromkeys(MAP_PARTS, 0.0)
             history = ctl.history.extended(inputs.state)
             p = ctl.parameters(inputs, reference, timing, history)
             qp = self.rti.prepare(w_bar, lam_g, p)
             prep_s = time.perf_counter() - start
-            self._prepared = _Prepared(age, qp, shift @ plan.lam_x, prep_s, timing)
+            self._prepared = _Prepared(age, qp, shift @ plan.lam_x, timing)
         diag = {
             "prep_ms": 1e3 * prep_s,
             "feedback_ms": 1e3 * self._feedback_s,
@@ -262,14 +258,19 @@ class RealTimeIteration:
         self._used_rti, self._feedback_s = False, 0.0
         return diag
 
+    def _ipopt(self, ctl: StepProblem, prep: _Prepared, x_init, lbx, ubx) -> SolveResult:
+        """IPOPT on the prepared step's OCP, started at its linearisation point with the
+        measured ``x_init`` and the prepared multipliers."""
+        w0 = prep.qp.w_bar.copy()
+        w0[ctl.x_rows[0]] = x_init
+        return self.solver.solve(w0, prep.qp.p, lbx, ubx, prep.lam_x, prep.qp.lam_g, warm=True)
+
     def _reference(
         self, ctl: StepProblem, prep: _Prepared, x_init, lbx, ubx, result: SolveResult
     ) -> None:
         """IPOPT on the same OCP, start, parameters and bounds as this RTI step (untimed
         bookkeeping for :attr:`reference_log`)."""
-        w0 = prep.qp.w_bar.copy()
-        w0[ctl.x_rows[0]] = x_init
-        ref = self.solver.solve(w0, prep.qp.p, lbx, ubx, prep.lam_x, prep.qp.lam_g, warm=True)
+        ref = self._ipopt(ctl, prep, x_init, lbx, ubx)
         if ref.failed:
             return
         u0 = ctl.nlp.layout.u_index(0)

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from asv.errors import ConfigurationError
-from mpc.prediction import NU, NX, PredictionModel
+from mpc.prediction import NDIST, NU, NX, PredictionModel
 
 __all__ = [
     "NZ",
@@ -50,7 +50,6 @@ __all__ = [
     "StageWise",
     "StageWiseLayout",
     "Transcribed",
-    "transcription_for",
 ]
 
 NZ = NX + NU  # the stage-wise state [x (6), previous force (3)]
@@ -278,7 +277,6 @@ class Transcribed:
 class MultipleShooting:
     """The multiple-shooting transcription (see the module docstring); slacks allowed."""
 
-    name = "multiple-shooting"
     allows_slack = True
 
     def layout(self, horizon: int, n_slack: int) -> ShootingLayout:
@@ -290,7 +288,7 @@ class MultipleShooting:
         """Decision symbols and defects ``x_{k+1} - F(x_k, u_k, d)`` (this sign and order let
         fatrop detect the stages) under the parameters' ``disturbance`` (zero if absent); the
         previous force of stage 0 is the parameter ``tau_prev`` (zero if absent)."""
-        d = params.get("disturbance", ca.DM.zeros(5))
+        d = params.get("disturbance", ca.DM.zeros(NDIST))
         n = layout.horizon
         w = ca.SX.sym("w", layout.size)
         xs = [w[layout.x_index(k).tolist()] for k in range(n + 1)]
@@ -306,7 +304,6 @@ class StageWise:
     """The stage-wise transcription, the previous force a state (see the module docstring);
     hard constraints only."""
 
-    name = "stage-wise"
     allows_slack = False
 
     def layout(self, horizon: int, n_slack: int) -> StageWiseLayout:
@@ -316,7 +313,7 @@ class StageWise:
         self, model: PredictionModel, layout: DecisionLayout, params: dict[str, Any]
     ) -> Transcribed:
         """Decision symbols and gaps ``[F(x_k, u_k, d), u_k] - z_{k+1}``."""
-        d = params.get("disturbance", ca.DM.zeros(5))
+        d = params.get("disturbance", ca.DM.zeros(NDIST))
         n = layout.horizon
         w = ca.SX.sym("w", layout.size)
         zs = [w[layout.z_index(k).tolist()] for k in range(n + 1)]
@@ -331,13 +328,3 @@ class StageWise:
             gaps=gaps,
             layout=layout,
         )
-
-
-_TRANSCRIPTIONS = {"multiple-shooting": MultipleShooting, "stage-wise": StageWise}
-
-
-def transcription_for(name: str) -> MultipleShooting | StageWise:
-    """The transcription called ``name`` ("multiple-shooting" or "stage-wise")."""
-    if name not in _TRANSCRIPTIONS:
-        raise ConfigurationError(f"no transcription {name!r}; known: {sorted(_TRANSCRIPTIONS)}")
-    return _TRANSCRIPTIONS[name]()

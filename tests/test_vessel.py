@@ -470,3 +470,12 @@ def test_cybership_damping_is_indefinite_at_low_speed():
     D0 = ref_D(REF, np.zeros(3), 0.0)
     eig = np.linalg.eigvalsh(0.5 * (D0 + D0.T))
     assert eig.min() < -2.0 and eig.max() > 5.0
+
+
+def test_angle_near_adds_the_whole_turns_that_bring_an_angle_next_to_its_reference():
+    from asv.vessel import angle_near
+
+    assert angle_near(0.1, 2 * math.pi + 0.3) == pytest.approx(0.1 + 2 * math.pi)
+    assert angle_near(3.0, -3.0) == pytest.approx(3.0 - 2 * math.pi)  # across the wrap
+    assert angle_near(-0.2, -4 * math.pi) == pytest.approx(-0.2 - 4 * math.pi)
+    assert angle_near(1.0, 1.2) == 1.0  # already the nearest: unchanged, to the bit
