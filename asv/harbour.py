@@ -35,9 +35,9 @@ import shapely
 from shapely.geometry import Polygon, box
 
 from asv.errors import ConfigurationError, ScenarioError
+from asv.hull import Pose, hull_polygon
+from asv.traffic import TrafficVessel, traffic_from_list, vessel_to_dict
 from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
-
-Pose = tuple[float, float, float]
 
 # Bounds of a layout, checked before any geometry is built: a harbour comes from a user's
 # file (asv.harbour_file), and a huge count or length would allocate without bound, overflow
@@ -54,37 +54,6 @@ MAX_LENGTH_M = 100.0
 MAX_EXTENT_M = 1000.0
 #: Most spawn draws ``make_scenario`` may try (each costs about 0.1 ms).
 MAX_SPAWN_TRIES = 100_000
-
-
-def hull_polygon(length: float, beam: float, pose: Pose = (0.0, 0.0, 0.0)) -> Polygon:
-    """Outline of a vessel: a box with a pointed bow, placed at ``pose``.
-
-    Parameters
-    ----------
-    length, beam : float
-        Overall length and beam, m. The bow tapers over the forward quarter of the length.
-    pose : (x, y, psi)
-        Position of the hull's reference point, the middle of its length (m), and heading
-        (rad). (The polygon's centroid lies 5 L / 84 aft of it, because of the bow taper.)
-
-    Returns
-    -------
-    shapely.Polygon
-        Counter-clockwise outline in the world frame.
-    """
-    half_l, half_b = 0.5 * length, 0.5 * beam
-    shoulder = half_l - 0.25 * length
-    x, y, psi = pose
-    c, s = math.cos(psi), math.sin(psi)
-    # Rotation and translation written out: this runs at every simulation step.
-    body = (
-        (-half_l, -half_b),
-        (shoulder, -half_b),
-        (half_l, 0.0),
-        (shoulder, half_b),
-        (-half_l, half_b),
-    )
-    return Polygon([(x + c * bx - s * by, y + s * bx + c * by) for bx, by in body])
 
 
 @dataclass(frozen=True)
@@ -293,6 +262,10 @@ class Scenario:
     vessel_beam: float  # m
     spawn_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # u, v (m/s), r (rad/s), body
     family: str = "paper"  # the harbour family that drew it (asv.families)
+    # Moving vessels (asv.traffic), and the seed that drew them (None: none drawn, or given
+    # by a harbour file). The simulator moves them; controllers only observe them.
+    traffic: tuple[TrafficVessel, ...] = ()
+    traffic_seed: int | None = None
 
     def __post_init__(self) -> None:
         nu0 = tuple(float(v) for v in self.spawn_velocity)
@@ -503,6 +476,15 @@ def scenario_to_dict(scenario: Scenario) -> dict:
             for o in scenario.obstacles
         ],
         "goal_polygon": [list(c) for c in scenario.goal_polygon.exterior.coords],
+        # Written only when there is traffic, so that dicts without it stay as they were.
+        **(
+            {
+                "traffic": [vessel_to_dict(v) for v in scenario.traffic],
+                "traffic_seed": scenario.traffic_seed,
+            }
+            if scenario.traffic
+            else {}
+        ),
     }
 
 
@@ -510,7 +492,7 @@ def scenario_from_dict(data: dict) -> Scenario:
     """Inverse of :func:`scenario_to_dict`; raises KeyError/TypeError/ValueError when malformed.
 
     Dicts written before families existed (no ``spawn_velocity``, no ``family``) load as paper
-    scenarios starting at rest.
+    scenarios starting at rest; dicts without ``traffic`` have none.
     """
     return Scenario(
         seed=int(data["seed"]),
@@ -528,4 +510,6 @@ def scenario_from_dict(data: dict) -> Scenario:
         vessel_beam=float(data["vessel_beam"]),
         spawn_velocity=tuple(float(v) for v in data.get("spawn_velocity", (0.0, 0.0, 0.0))),
         family=str(data.get("family", "paper")),
+        traffic=traffic_from_list(data.get("traffic", []), "scenario traffic"),
+        traffic_seed=None if data.get("traffic_seed") is None else int(data["traffic_seed"]),
     )

@@ -13,11 +13,14 @@ first-order thruster lag, a constant current and random force gusts (seeded), fo
 the executed force (seeded per scenario, DART-style: :class:`ForceNoise`), plant parameters
 that differ from the controllers' model (mass and damping scale factors) and measurement noise
 (seeded: the controller is given the noisy state, while the plant and the outcome checks use
-the true one). :mod:`asv.conditions` names such plant conditions. Outcomes are kept
-apart: ``docked``, ``collision``, ``timeout``, ``planner_failure``, ``solver_failure`` (the
-controller's optimiser left it without a usable control: :class:`asv.errors.SolverFailure`),
-``controller_error`` (any other exception, a bug included) and ``invalid_state`` (NaN or
-infinite state or force).
+the true one). :mod:`asv.conditions` names such plant conditions. A scenario's traffic
+(:mod:`asv.traffic`) moves with the plant; a controller that has ``observe_traffic(obs)`` is
+given a :class:`asv.traffic.TrafficObservation` before every ``act`` (what is there now, never
+the plans). Outcomes are kept apart: ``docked``, ``collision`` (with the harbour),
+``traffic_collision`` (the hull touches a traffic vessel's), ``timeout``,
+``planner_failure``, ``solver_failure`` (the controller's optimiser left it without a usable
+control: :class:`asv.errors.SolverFailure`), ``controller_error`` (any other exception, a
+bug included) and ``invalid_state`` (NaN or infinite state or force).
 """
 
 from __future__ import annotations
@@ -32,11 +35,13 @@ import numpy as np
 
 from asv.errors import ConfigurationError, PlanningFailure, SolverFailure
 from asv.harbour import DockingTolerance, Scenario
+from asv.traffic import TrafficState
 from asv.vessel import CYBERSHIP_II, VesselParams, lag_thrust, vessel_model, wrap_angle
 
 OUTCOMES = (
     "docked",
     "collision",
+    "traffic_collision",
     "timeout",
     "planner_failure",
     "solver_failure",
@@ -301,6 +306,8 @@ class Episode:
     tau_injected: np.ndarray | None = None
     # (W, 2) start and end (s) of the noisy windows within the episode
     noise_windows: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    # (N+1, M, 3) pose of each traffic vessel at each step, NaN once gone; None: no traffic
+    traffic: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOMES:
@@ -375,6 +382,7 @@ class Plant:
         self._current = np.asarray(dist.current, dtype=float)
         self.n_steps = int(math.ceil(cfg.max_time / cfg.dt - 1e-9))  # steps before a timeout
         self.scenario: Scenario | None = None
+        self.traffic = TrafficState(())
         self.state = np.zeros(6)
         self.k = 0
         # The force-noise schedule of the episode, drawn at reset (ForceNoise).
@@ -400,6 +408,7 @@ class Plant:
         self._noise_rng = np.random.default_rng((self.config.noise.seed, NOISE_STREAM))
         self._gust = np.zeros(3)
         self._tau_actual = np.zeros(3)
+        self.traffic = TrafficState(scenario.traffic)
         self.injected, self.noise_windows = force_noise_schedule(
             self.config.force_noise,
             scenario.seed,
@@ -449,6 +458,8 @@ class Plant:
             substeps=cfg.substeps,
         )
         self.k += 1
+        if len(self.traffic):
+            self.traffic.step(cfg.dt, self.scenario.footprint(self.state))
         return np.array(applied)
 
     def measure(self) -> np.ndarray:
@@ -464,6 +475,13 @@ class Plant:
     def in_collision(self) -> bool:
         """The footprint touches an obstacle or leaves the basin."""
         return self.scenario.in_collision(self.state)
+
+    def in_traffic_collision(self) -> bool:
+        """The footprint touches a traffic vessel's hull."""
+        if not len(self.traffic):
+            return False
+        foot = self.scenario.footprint(self.state)
+        return any(foot.intersects(h) for h in self.traffic.hulls().values())
 
     def is_docked(self) -> bool:
         """The harbour's docked predicate under the configured tolerance."""
@@ -489,7 +507,7 @@ def run_episode(
     """
     sim = Plant(plant, vessel)
     state = sim.reset(scenario)
-    record = _Record(states=[state.copy()])
+    record = _Record(states=[state.copy()], traffic=[sim.traffic.poses()])
     outcome, message, path = "timeout", "", None
 
     t0 = time.perf_counter()
@@ -523,6 +541,7 @@ class _Record:
     cmds: list = field(default_factory=list)
     diags: list = field(default_factory=list)
     step_times: list = field(default_factory=list)
+    traffic: list = field(default_factory=list)  # (M, 3) traffic poses per state
 
     def episode(
         self, sim: Plant, outcome: str, message: str, path: Any, reset_seconds: float
@@ -553,19 +572,21 @@ class _Record:
             step_seconds=np.array(self.step_times),
             tau_injected=sim.injected[: n - 1].copy(),
             noise_windows=windows,
+            traffic=np.array(self.traffic).reshape(n, -1, 3) if len(sim.traffic) else None,
         )
 
 
 def _fly(controller: Controller, sim: Plant, record: _Record) -> tuple[str, str]:
     """Step ``controller`` on ``sim`` until an outcome; (outcome, message)."""
     dt = sim.config.dt
+    observe = getattr(controller, "observe_traffic", None) if len(sim.traffic) else None
     try:
         for k in range(sim.n_steps):
             t = k * dt
-            if sim.in_collision():
-                return "collision", ""
-            if sim.is_docked():
-                return "docked", ""
+            if (outcome := _check_state(sim)) is not None:
+                return outcome, ""
+            if observe is not None:
+                _observe(observe, sim, t)
             cmd, diag, elapsed = _act(controller, t, sim.measure())
             record.diags.append(diag)
             record.step_times.append(elapsed)
@@ -573,16 +594,33 @@ def _fly(controller: Controller, sim: Plant, record: _Record) -> tuple[str, str]
             record.cmds.append(cmd)
             record.taus.append(applied)
             record.states.append(sim.state.copy())
+            record.traffic.append(sim.traffic.poses())
             if not np.all(np.isfinite(sim.state)):
                 return "invalid_state", f"non-finite state at t={t + dt:.2f}"
     except _EpisodeEnd as end:
         return end.outcome, end.message
     # The loop ran out: check the final state once more before calling it a timeout.
+    return _check_state(sim) or "timeout", ""
+
+
+def _check_state(sim: Plant) -> str | None:
+    """The outcome the state has reached (collision, traffic collision, docked), or None."""
     if sim.in_collision():
-        return "collision", ""
+        return "collision"
+    if sim.in_traffic_collision():
+        return "traffic_collision"
     if sim.is_docked():
-        return "docked", ""
-    return "timeout", ""
+        return "docked"
+    return None
+
+
+def _observe(observe: Any, sim: Plant, t: float) -> None:
+    """Give the controller this step's traffic observation; a failure ends the episode."""
+    try:
+        observe(sim.traffic.observe())
+    except Exception as exc:  # noqa: BLE001
+        message = f"observe_traffic at t={t:.2f}: {type(exc).__name__}: {exc}"
+        raise _EpisodeEnd("controller_error", message) from None
 
 
 def _act(controller: Controller, t: float, measured: np.ndarray) -> tuple[np.ndarray, dict, float]:

@@ -20,7 +20,7 @@ from asv.features import GridSpec, feature_maps
 from asv.history import HistoryWindow
 from asv.vessel import CYBERSHIP_II, VesselParams
 
-TERMINAL_OUTCOMES = ("docked", "collision", "invalid_state")
+TERMINAL_OUTCOMES = ("docked", "collision", "traffic_collision", "invalid_state")
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ ORACLE = "oracle"  # the minimum-time reference row (benchmarks.oracle)
 STATUS_OF_OUTCOME = {
     "docked": "docked",
     "collision": "collision",
+    "traffic_collision": "collision",  # counted on its own too: traffic_collisions
     "timeout": "timeout",
     "planner_failure": "error",
     "solver_failure": "error",

@@ -117,6 +117,7 @@ def test_hand_written_controllers_satisfy_the_protocol():
     assert set(OUTCOMES) == {
         "docked",
         "collision",
+        "traffic_collision",
         "timeout",
         "planner_failure",
         "solver_failure",
