@@ -7,7 +7,8 @@ that differ from the controllers' model (mass and damping scale factors) and mea
 only the plant is built from that, so a controller meets the condition but is never given it.
 
 :data:`ROBUSTNESS` is the robustness suite's matrix of conditions (``asvdock bench --suite
-robustness``); :func:`load_conditions` reads more, combinations included, from a TOML file;
+robustness``), :data:`GENERALISATION` the generalisation suite's (run on both harbour
+families); :func:`load_conditions` reads more, combinations included, from a TOML file;
 :data:`PRESETS` are the conditions of ``asvdock bench --disturbance calm|current|gusts``, which
 give exactly the plants those presets always gave.
 
@@ -261,8 +262,20 @@ ROBUSTNESS: tuple[Condition, ...] = (
     ),
 )
 
+#: The generalisation suite's conditions, each run on both harbour families (``asvdock bench
+#: --suite generalisation``; the families: :data:`benchmarks.settings.SUITE_FAMILIES`): calm,
+#: a current of 0.10 m/s, the gusts preset, thruster lag 0.3 s and mass and damping x1.3, the
+#: very conditions of :data:`ROBUSTNESS` of those names.
+GENERALISATION: tuple[Condition, ...] = tuple(
+    next(c for c in ROBUSTNESS if c.name == name)
+    for name in ("calm", "current-0.10", "gusts", "lag-0.3", "mass-damping-1.3")
+)
+
 #: Named suites of ``asvdock bench --suite``.
-SUITES: dict[str, tuple[Condition, ...]] = {"robustness": ROBUSTNESS}
+SUITES: dict[str, tuple[Condition, ...]] = {
+    "robustness": ROBUSTNESS,
+    "generalisation": GENERALISATION,
+}
 
 
 def load_conditions(path: str | Path) -> tuple[Condition, ...]:

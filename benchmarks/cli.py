@@ -9,7 +9,7 @@ from typing import Any
 DEFAULT_SCENARIOS = 10  # fits `make bench` in under 10 minutes on 2 cores; the full split is 50
 DEFAULT_WORKERS = 2
 MAX_SCENARIOS = 10_000
-"""Largest ``--scenarios`` (per condition with a suite): 200 times the test split, days of CPU
+"""Largest ``--scenarios`` (per cell with a suite): 200 times the test split, days of CPU
 time per controller; the jobs' list is built before any episode runs."""
 
 
@@ -30,6 +30,7 @@ def register(subparsers) -> None:
         DEFAULT_CONTROLLERS,
         DISTURBANCES,
         ENGINES,
+        GENERALISATION_SCENARIOS,
         QUICK_SCENARIOS,
         SUITE_SCENARIOS,
         SUITES,
@@ -51,7 +52,8 @@ def register(subparsers) -> None:
         "--scenarios",
         type=int_range(1, MAX_SCENARIOS),
         help=f"first N scenarios of the split (default: {DEFAULT_SCENARIOS}; with --suite "
-        f"{SUITE_SCENARIOS} per condition, --quick {QUICK_SCENARIOS})",
+        f"{SUITE_SCENARIOS} per condition, {GENERALISATION_SCENARIOS} per (family, condition) "
+        f"with --suite generalisation, --quick {QUICK_SCENARIOS})",
     )
     # int, not seed_arg: BenchConfig refuses a negative seed in its own words, and any size of
     # integer is a valid dataset seed (numpy's SeedSequence takes it).
@@ -74,7 +76,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--suite",
         choices=SUITES,
-        help="run a matrix of plant conditions x controllers instead (see docs/benchmark.md)",
+        help="run a matrix of plant conditions x controllers instead; generalisation: on both "
+        "harbour families (see docs/benchmark.md)",
     )
     p.add_argument(
         "--conditions",
@@ -84,7 +87,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help=f"with --suite: {QUICK_SCENARIOS} scenarios per condition",
+        help=f"with --suite: {QUICK_SCENARIOS} scenarios per cell",
     )
     p.add_argument(
         "--oracle", action="store_true", help="with --suite: add the oracle row (off by default)"
@@ -112,7 +115,11 @@ def register(subparsers) -> None:
         help="with --engine ray: the Ray cluster to join (for example 'auto' or HOST:6379); "
         "default: start a local Ray runtime for the run",
     )
-    p.add_argument("--out", help="result directory (default: out/bench; with a suite out/suite)")
+    p.add_argument(
+        "--out",
+        help="result directory (default: out/bench; with a suite out/suite, with --suite "
+        "generalisation out/generalisation)",
+    )
     p.add_argument("--json", help="write the summary here too")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle row")
     p.add_argument(
@@ -204,9 +211,10 @@ def _bench_config(args: argparse.Namespace, suite: bool, harbour) -> Any:
 
     scenarios = args.scenarios
     if scenarios is None:
-        from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS
+        from benchmarks.settings import QUICK_SCENARIOS, SUITE_DEFAULT_SCENARIOS, SUITE_SCENARIOS
 
-        scenarios = (QUICK_SCENARIOS if args.quick else SUITE_SCENARIOS) if suite else None
+        per_suite = SUITE_DEFAULT_SCENARIOS.get(args.suite, SUITE_SCENARIOS)
+        scenarios = (QUICK_SCENARIOS if args.quick else per_suite) if suite else None
         scenarios = DEFAULT_SCENARIOS if scenarios is None else scenarios
     controllers, specs = resolve_rows(args.controllers, args.overrides)
     for spec in specs:
@@ -241,7 +249,16 @@ def _stale_note(run: dict) -> str:
 
 def _check_suite_options(args: argparse.Namespace, suite: bool) -> None:
     from asv.errors import ConfigurationError
+    from benchmarks.settings import SUITE_FAMILIES
 
+    families = SUITE_FAMILIES.get(args.suite)
+    if families:
+        for option, value in (("--family", args.family), ("--harbour", args.harbour)):
+            if value is not None:
+                raise ConfigurationError(
+                    f"{option} picks the harbours: --suite {args.suite} runs the families "
+                    f"{' and '.join(families)} itself"
+                )
     if suite and args.disturbance is not None:
         raise ConfigurationError(
             "--disturbance is a plant preset: a suite sets the plant per condition"
@@ -259,15 +276,23 @@ def _check_suite_options(args: argparse.Namespace, suite: bool) -> None:
 def _suite(args: argparse.Namespace, config) -> int:
     from asv.cli import write_json
     from asv.conditions import SUITES, load_conditions
+    from benchmarks.settings import SUITE_FAMILIES, SUITE_OUT
     from benchmarks.suite import SuiteConfig, run_suite, suite_table
 
     conditions = SUITES[args.suite] if args.suite else ()
     if args.conditions:
         conditions = (*conditions, *load_conditions(args.conditions))
     name = "+".join(n for n in (args.suite, args.conditions and "file") if n)
+    suite = SuiteConfig(
+        conditions=tuple(conditions),
+        bench=config,
+        name=name,
+        families=SUITE_FAMILIES.get(args.suite, ()),
+        max_time=args.max_time,  # None: bench's, or each family's own limit
+    )
     summary = run_suite(
-        SuiteConfig(conditions=tuple(conditions), bench=config, name=name),
-        args.out or "out/suite",
+        suite,
+        args.out or SUITE_OUT.get(args.suite, "out/suite"),
         workers=args.workers,
         progress=not args.no_progress,
         fresh=args.fresh,
@@ -279,6 +304,11 @@ def _suite(args: argparse.Namespace, config) -> int:
     for moved in run["moved_stale_results_to"]:
         print(f"results of other code moved to {moved}; ran afresh")
     print(suite_table(summary))
+    if summary.get("families"):
+        from benchmarks.suite import overall_table, worst_lines
+
+        print(overall_table(summary))
+        print("worst cells:", *worst_lines(summary), sep="\n")
     print(
         f"{run['episodes_run']} episodes run, {run['episodes_resumed']} resumed, in "
         f"{run['episodes_wall_time_s']:.0f} s; report {summary['files']['report_md']}"

@@ -1,19 +1,26 @@
-"""The robustness suite: a matrix of plant conditions x controllers on the same scenarios.
+"""Suites: a matrix of plant conditions (and harbour families) x controllers.
 
 ``asvdock bench --suite robustness`` runs every controller of the benchmark (the expert always)
 under every condition of :data:`asv.conditions.ROBUSTNESS` (plus those of ``--conditions
-FILE``), on the same scenarios of the split. Each condition is one ordinary benchmark
-configuration (:class:`benchmarks.config.BenchConfig` with ``condition`` set), so its episodes
-are exactly the rows ``asvdock bench`` would record for that plant.
+FILE``), on the same scenarios of the split of one family (``--family``). ``asvdock bench
+--suite generalisation`` runs them under every condition of
+:data:`asv.conditions.GENERALISATION` on the scenarios of each harbour family of
+:data:`benchmarks.settings.SUITE_FAMILIES`. Each cell of the matrix (:class:`Cell`: a condition,
+and a family or None for the benchmark's own) is one ordinary benchmark configuration
+(:class:`benchmarks.config.BenchConfig` with ``condition`` and ``family`` set), so its episodes
+are exactly the rows ``asvdock bench`` would record for that harbour family and plant.
 
-Results: one results file per condition, ``OUT/<condition>/episodes.jsonl``, each with the
-header, resume and stale-code rules of :class:`benchmarks.store.EpisodeStore` (the condition's
-fields are part of each row's definition, so changing a condition's values reruns that
-condition's episodes only, and adding a condition runs only the new one). One lock
-(``OUT/.lock``) and one engine serve the whole matrix: first the expert of every (condition,
-scenario), then every other row, so the workers stay busy across conditions. The report
+Results: one results file per cell, ``OUT/<condition>/episodes.jsonl`` (a suite without
+families) or ``OUT/<family>/<condition>/episodes.jsonl``, each with the header, resume and
+stale-code rules of :class:`benchmarks.store.EpisodeStore` (the condition's fields are part of
+each row's definition and the family of the header's settings, so changing a condition's values
+reruns that condition's episodes only, and adding a condition runs only the new one). One lock
+(``OUT/.lock``) and one engine serve the whole matrix: first the expert of every (cell,
+scenario), then every other row, so the workers stay busy across cells. The report
 (:func:`summarise_suite`, :func:`write_suite_outputs`) is one summary, one table of every
-(condition, controller) cell, a heat map and every failure with its scenario and condition.
+(cell, controller), the success rates with 95 % Wilson intervals per cell and per controller,
+the worst cells (:mod:`benchmarks.suite_stats`), a heat map and every failure with its scenario
+and cell.
 """
 
 from __future__ import annotations
@@ -47,19 +54,54 @@ from benchmarks.report import (
 )
 from benchmarks.settings import QUICK_SCENARIOS, SUITE_SCENARIOS  # noqa: F401 (re-exported)
 from benchmarks.store import EpisodeStore, code_fingerprint, results_lock
+from benchmarks.suite_stats import overall_by_controller, success_stats, worst_cells
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell of a suite's matrix: a plant condition, on the scenarios of a harbour family.
+
+    ``family`` None: the suite's benchmark family (``SuiteConfig.bench.family``), and the
+    cell is named after its condition alone, as in the robustness suite.
+    """
+
+    condition: Condition
+    family: str | None = None
+
+    @property
+    def name(self) -> str:
+        """``<condition>`` or ``<family>/<condition>``: the key of the cell in the summary and
+        its results directory under ``OUT``."""
+        if self.family is None:
+            return self.condition.name
+        return f"{self.family}/{self.condition.name}"
 
 
 @dataclass(frozen=True)
 class SuiteConfig:
-    """A suite: its conditions and the benchmark settings every condition shares.
+    """A suite: its conditions, its families and the benchmark settings every cell shares.
 
     ``bench`` gives the scenarios, seed, split, controllers, oracle, model and time limit; its
-    ``disturbance`` and ``condition`` are not used (each condition replaces them).
+    ``disturbance`` and ``condition`` are not used (each cell replaces them). ``families``
+    empty: one cell per condition, on ``bench.family``'s scenarios (results
+    ``OUT/<condition>/``); else one cell per (family, condition), family first (results
+    ``OUT/<family>/<condition>/``), and each cell's family replaces ``bench.family`` (a
+    ``bench.harbour`` is refused). ``max_time``: every cell's episode time limit (s); None:
+    ``bench.max_time`` without families, each family's own default
+    (:func:`asv.families.episode_time_limit`: 150 s paper, 300 s varied) with them.
+
+    Raises
+    ------
+    ConfigurationError
+        No condition, two of one name, an unknown or repeated family, families with a
+        ``bench.harbour``, or a cell whose benchmark configuration is refused.
     """
 
     conditions: tuple[Condition, ...]
     bench: BenchConfig
     name: str = "robustness"
+    families: tuple[str, ...] = ()
+    max_time: float | None = None
 
     def __post_init__(self) -> None:
         if not self.conditions:
@@ -68,10 +110,44 @@ class SuiteConfig:
             if not isinstance(c, Condition):
                 raise ConfigurationError(f"suite conditions must be Conditions, got {c!r}")
         check_distinct(self.conditions, f"suite {self.name!r}")
+        self._check_families()
+        for cell in self.cells:
+            self.config_of(cell)  # BenchConfig checks the family and the time limit
 
-    def config_of(self, condition: Condition) -> BenchConfig:
-        """The benchmark configuration of one condition."""
-        return dataclasses.replace(self.bench, condition=condition)
+    def _check_families(self) -> None:
+        from asv.families import FAMILIES
+
+        unknown = [f for f in self.families if f not in FAMILIES]
+        if unknown or len(set(self.families)) != len(self.families):
+            raise ConfigurationError(
+                f"suite {self.name!r}: families {list(self.families)} must be distinct names "
+                f"of {', '.join(FAMILIES)}"
+            )
+        if self.families and self.bench.harbour is not None:
+            raise ConfigurationError(
+                f"suite {self.name!r} sets the harbour family per cell: no --harbour"
+            )
+
+    @property
+    def cells(self) -> tuple[Cell, ...]:
+        """Every cell in table order: each condition, or each family x each condition."""
+        if not self.families:
+            return tuple(Cell(c) for c in self.conditions)
+        return tuple(Cell(c, f) for f in self.families for c in self.conditions)
+
+    def config_of(self, cell: Cell | Condition) -> BenchConfig:
+        """The benchmark configuration of one cell (a condition: the cell without a family)."""
+        if isinstance(cell, Condition):
+            cell = Cell(cell)
+        changes: dict = {"condition": cell.condition}
+        if cell.family is not None:
+            from asv.families import episode_time_limit
+
+            changes["family"] = cell.family
+            changes["max_time"] = episode_time_limit(cell.family)
+        if self.max_time is not None:
+            changes["max_time"] = self.max_time
+        return dataclasses.replace(self.bench, **changes)
 
     @property
     def rows(self) -> tuple[str, ...]:
@@ -80,7 +156,7 @@ class SuiteConfig:
 
 @dataclass(frozen=True)
 class SuiteResult:
-    """Records per condition (in (scenario, row) order) and how this invocation went."""
+    """Records per cell name (in (scenario, row) order) and how this invocation went."""
 
     records: dict[str, tuple[EpisodeRecord, ...]]
     resumed: int
@@ -98,7 +174,7 @@ def _run_locked(config: SuiteConfig, out: Path, engine, progress: bool, fresh: b
 
     start = time.perf_counter()
     code = code_fingerprint()
-    configs = {c.name: config.config_of(c) for c in config.conditions}
+    configs = {cell.name: config.config_of(cell) for cell in config.cells}
     definitions = {name: row_definitions(cfg) for name, cfg in configs.items()}
     stores = {
         name: EpisodeStore(
@@ -118,37 +194,28 @@ def _run_locked(config: SuiteConfig, out: Path, engine, progress: bool, fresh: b
         file=sys.stderr,
     )
 
-    def run(jobs: list[EpisodeJob]) -> None:
+    def run(named: list[tuple[str, EpisodeJob]]) -> None:
         def done(index: int, result) -> None:
-            job = jobs[index]
-            name = job.config.condition.name
+            name, job = named[index]
             row = _row(job, result)
             definition = definitions[name][row.controller]
             stores[name].append(dataclasses.replace(row, definition=definition))
             bar.update()
 
-        if jobs:
-            engine.run(run_job, jobs, done)
+        if named:
+            engine.run(run_job, [job for _, job in named], done)
 
     try:
         with contextlib.nullcontext() if not pending else engine:
-            run([EpisodeJob(configs[c], i, row) for c, i, row in pending if row == EXPERT])
+            run([(c, EpisodeJob(configs[c], i, row)) for c, i, row in pending if row == EXPERT])
             others = []
             for c, i, row in pending:
                 if row == EXPERT:
                     continue
                 expert = stores[c].records.get((i, EXPERT))
-                others.append(
-                    EpisodeJob(
-                        configs[c],
-                        i,
-                        row,
-                        # A cut-off expert path is no reference: no similarity metrics.
-                        expert_trace=None
-                        if expert is None or expert.status != "docked"
-                        else expert.trace,
-                    )
-                )
+                # A cut-off expert path is no reference: no similarity metrics.
+                trace = None if expert is None or expert.status != "docked" else expert.trace
+                others.append((c, EpisodeJob(configs[c], i, row, expert_trace=trace)))
             run(others)
     finally:
         bar.close()
@@ -189,7 +256,7 @@ def run_suite(
     Raises
     ------
     ConfigurationError
-        As :func:`benchmarks.docking.run_episodes`, for any condition's results file.
+        As :func:`benchmarks.docking.run_episodes`, for any cell's results file.
     """
     runner = make_engine(engine, workers, address)
     check_output_dir(out_dir, "--out")
@@ -209,78 +276,146 @@ def _max_or_none(values) -> float | None:
     return max(finite) if finite else None
 
 
+def _where(config: SuiteConfig, cell: Cell) -> dict:
+    """The keys that place a row of ``episodes`` or ``failures``: its family (a suite with
+    families only) and its condition."""
+    family = {"family": cell.family} if config.families else {}
+    return {**family, "condition": cell.condition.name}
+
+
+def _failure(where: dict, r: EpisodeRecord) -> dict:
+    return {
+        **where,
+        "controller": r.controller,
+        "scenario": r.scenario,
+        "scenario_seed": r.scenario_seed,
+        "outcome": r.outcome,
+        "final_pos_err_m": r.final_pos_err_m,
+        "longest_stall_s": r.longest_stall_s,
+        "message": r.message,
+    }
+
+
+def _settings(config: SuiteConfig) -> dict:
+    """The summary's ``settings``; with families, ``max_time`` is one number when every
+    family's time limit is the same, else ``{family: limit}``."""
+    b = config.bench
+    max_time: float | dict = b.max_time
+    if config.families:
+        limits = {
+            f: config.config_of(Cell(config.conditions[0], f)).max_time for f in config.families
+        }
+        max_time = limits if len(set(limits.values())) > 1 else next(iter(limits.values()))
+    return {
+        "scenarios": b.scenarios,
+        "seed": b.seed,
+        "split": b.split,
+        "model": b.model,
+        "max_time": max_time,
+        "dt": b.dt,
+        "sample_dt": b.sample_dt,
+        "oracle": b.oracle,
+    }
+
+
+def _grid_where(summary: dict, entry: dict) -> dict:
+    """:func:`_where` of a ``summary['grid']`` entry."""
+    family = {"family": entry["family"]} if summary["families"] else {}
+    return {**family, "condition": entry["condition"]}
+
+
+def _worst(summary: dict) -> list[dict]:
+    """The summary's ``worst_cells``: :func:`benchmarks.suite_stats.worst_cells` of every
+    (cell, controller) of ``summary['grid']``, each with the cell's name, family (with
+    families), condition, controller and success statistics."""
+    keys = ("episodes", "docked", "success_rate", "success_ci95", "collisions")
+    entries = []
+    for entry in summary["grid"]:
+        for name in summary["rows"]:
+            s = summary["cells"][entry["name"]][name]
+            entries.append(
+                {
+                    "cell": entry["name"],
+                    **_grid_where(summary, entry),
+                    "controller": name,
+                    **{k: s[k] for k in keys},
+                }
+            )
+    return worst_cells(entries)
+
+
 def summarise_suite(records: dict[str, Sequence[EpisodeRecord]], config: SuiteConfig) -> dict:
-    """The suite's summary: one block per (condition, controller) cell, every episode with its
-    condition, every failure. Cells hold the benchmark's per-controller keys
-    (:data:`benchmarks.report.CONTROLLER_KEYS`) and ``final_pos_err_m_max`` (over all its
-    episodes, docked or not)."""
+    """The suite's summary: one block per (cell, controller), every episode with its cell,
+    every failure, per-controller success over all cells and the worst cells.
+
+    Cells hold the benchmark's per-controller keys (:data:`benchmarks.report.CONTROLLER_KEYS`),
+    ``final_pos_err_m_max`` (over all its episodes, docked or not), ``success_ci95`` (the 95 %
+    Wilson interval of ``success_rate``) and ``collisions`` (a count)."""
     rows = list(config.rows)
     cells, episodes, failures = {}, [], []
-    for condition in config.conditions:
-        recs = records[condition.name]
+    for cell in config.cells:
+        recs, where = records[cell.name], _where(config, cell)
         ratios = time_ratios(recs)
-        cells[condition.name] = {}
+        cells[cell.name] = {}
         for name in rows:
             mine = [r for r in recs if r.controller == name]
             block = controller_summary(mine, ratios)
             block["final_pos_err_m_max"] = _max_or_none(r.final_pos_err_m for r in mine)
-            cells[condition.name][name] = block
+            stats = success_stats(mine)
+            block.update(success_ci95=stats["success_ci95"], collisions=stats["collisions"])
+            cells[cell.name][name] = block
         for r in recs:
             row = r.scalars()
             row["time_ratio_to_oracle"] = ratios.get(r.key)
-            episodes.append(
-                {"condition": condition.name, **{k: row.get(k) for k in EPISODE_COLUMNS}}
-            )
+            episodes.append({**where, **{k: row.get(k) for k in EPISODE_COLUMNS}})
             if r.status != "docked":
-                failures.append(
-                    {
-                        "condition": condition.name,
-                        "controller": r.controller,
-                        "scenario": r.scenario,
-                        "scenario_seed": r.scenario_seed,
-                        "outcome": r.outcome,
-                        "final_pos_err_m": r.final_pos_err_m,
-                        "longest_stall_s": r.longest_stall_s,
-                        "message": r.message,
-                    }
-                )
-    b = config.bench
-    return {
+                failures.append(_failure(where, r))
+    summary = {
         "schema_version": SCHEMA_VERSION,
         "suite": config.name,
-        "settings": {
-            "scenarios": b.scenarios,
-            "seed": b.seed,
-            "split": b.split,
-            "model": b.model,
-            "max_time": b.max_time,
-            "dt": b.dt,
-            "sample_dt": b.sample_dt,
-            "oracle": b.oracle,
-        },
+        "settings": _settings(config),
         "conditions": [
             {**dataclasses.asdict(c), "description": c.describe()} for c in config.conditions
         ],
+        "families": list(config.families),
+        "grid": [
+            {
+                "name": cell.name,
+                "family": config.config_of(cell).family,
+                "condition": cell.condition.name,
+            }
+            for cell in config.cells
+        ],
         "rows": rows,
         "cells": cells,
+        "overall": overall_by_controller((records[c.name] for c in config.cells), rows),
         "episodes": episodes,
         "failures": failures,
     }
+    summary["worst_cells"] = _worst(summary)
+    return summary
+
+
+def _lead(summary: dict) -> tuple[str, ...]:
+    """The columns that name a cell: family and condition (with families) or condition."""
+    return ("family", "condition") if summary["families"] else ("condition",)
 
 
 def suite_table(summary: dict) -> str:
-    """The markdown table of every (condition, controller) cell."""
+    """The markdown table of every (cell, controller): its condition (and family first, in a
+    suite with families) and controller, then the cell's outcomes and metrics."""
+    lead = _lead(summary)
     head = (
-        "| condition | controller | docked | success | collision | timeout | error "
+        f"| {' | '.join(lead)} | controller | docked | success | collision | timeout | error "
         "| time to dock (s) | pos err median (m) | pos err max (m) | heading err (deg) "
         "| min clearance (m) | longest stall (s) | solve ms median |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
-    for condition in summary["conditions"]:
+    for entry in summary["grid"]:
         for name in summary["rows"]:
-            s = summary["cells"][condition["name"]][name]
+            s = summary["cells"][entry["name"]][name]
             cells = [
-                condition["name"],
+                *(entry[k] for k in lead),
                 name,
                 f"{s['docked']}/{s['episodes']}",
                 *outcome_rate_cells(s),
@@ -296,15 +431,64 @@ def suite_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _interval(stats: dict) -> str:
+    """``[lo, hi] %`` of a block's ``success_ci95`` (``-`` for none)."""
+    ci = stats["success_ci95"]
+    return "-" if ci is None else f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}] %"
+
+
+def _success_cells(stats: dict) -> list[str]:
+    """Docked, success, its 95 % interval and collisions of a block, as table cells."""
+    return [
+        f"{stats['docked']}/{stats['episodes']}",
+        fmt_cell(stats["success_rate"], percent=True),
+        _interval(stats),
+        str(stats["collisions"]),
+    ]
+
+
+def success_table(summary: dict) -> str:
+    """The markdown table of every (cell, controller)'s success with its 95 % Wilson
+    interval and collisions."""
+    lead = _lead(summary)
+    head = f"| {' | '.join(lead)} | controller | docked | success | 95 % interval | collisions |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for entry in summary["grid"]:
+        for name in summary["rows"]:
+            stats = summary["cells"][entry["name"]][name]
+            lead_cells = [entry[k] for k in lead]
+            lines.append("| " + " | ".join([*lead_cells, name, *_success_cells(stats)]) + " |")
+    return "\n".join(lines)
+
+
+def overall_table(summary: dict) -> str:
+    """The markdown table of every controller's success over all its episodes."""
+    head = "| controller | docked | success | 95 % interval | collisions |"
+    lines = [head, "|---|---|---|---|---|"]
+    for name in summary["rows"]:
+        lines.append("| " + " | ".join([name, *_success_cells(summary["overall"][name])]) + " |")
+    return "\n".join(lines)
+
+
+def worst_lines(summary: dict) -> list[str]:
+    """One markdown line per entry of ``summary['worst_cells']``, worst first."""
+    return [
+        f"{k}. {w['cell']} / {w['controller']}: {w['docked']}/{w['episodes']} docked "
+        f"({fmt_cell(w['success_rate'], percent=True)}, 95 % interval {_interval(w)}), "
+        f"{w['collisions']} collision(s)"
+        for k, w in enumerate(summary["worst_cells"], start=1)
+    ]
+
+
 # ------------------------------------------------------------------------------- outputs
 def plot_heatmap(out: Path, summary: dict) -> Path:
-    """heatmap.png: success rate per (condition, controller) cell, the cell's worst final
-    position error and longest stall as text."""
+    """heatmap.png: success rate per (cell, controller), the cell's worst final position
+    error and longest stall as text; one row per cell."""
     import matplotlib.pyplot as plt
 
     from asv.plotting import save_figure
 
-    names = [c["name"] for c in summary["conditions"]]
+    names = [g["name"] for g in summary["grid"]]
     rows = summary["rows"]
     rate = np.array(
         [
@@ -342,16 +526,27 @@ def plot_heatmap(out: Path, summary: dict) -> Path:
     return path
 
 
-def write_suite_report(path: Path, summary: dict, figures: Sequence[Path]) -> None:
-    """report.md: run details, the conditions, the table, the heat map, every failure."""
+def _time_limit(max_time: float | dict) -> str:
+    """``150 s``, or ``150 s (paper), 300 s (varied)`` for per-family limits."""
+    if isinstance(max_time, dict):
+        return ", ".join(f"{t:g} s ({family})" for family, t in max_time.items())
+    return f"{max_time:g} s"
+
+
+def _report_head(summary: dict) -> list[str]:
+    """report.md's title, run details and conditions (and families)."""
     s, run = summary["settings"], summary.get("run", {})
-    lines = [
-        f"# Robustness suite `{summary['suite']}`",
+    families = summary["families"]
+    kind = "Generalisation" if families else "Robustness"
+    where = f"per (family, condition) cell, families {', '.join(families)}" if families else ""
+    return [
+        f"# {kind} suite `{summary['suite']}`",
         "",
         f"{run.get('date', '')} on {run.get('cpu', '?')} ({run.get('cpus', '?')} CPUs), "
         f"{run.get('workers', '?')} worker(s); {s['scenarios']} scenarios of the {s['split']} "
-        f"split (seed {s['seed']}) per condition, model {s['model'] or 'shipped default'}, "
-        f"time limit {s['max_time']:g} s. {run.get('episodes_run', '?')} episodes run now, "
+        f"split (seed {s['seed']}) {where or 'per condition'}, model "
+        f"{s['model'] or 'shipped default'}, time limit {_time_limit(s['max_time'])}. "
+        f"{run.get('episodes_run', '?')} episodes run now, "
         f"{run.get('episodes_resumed', 0)} resumed; episodes took "
         f"{run.get('episodes_wall_time_s', float('nan')):.0f} s.",
         "",
@@ -359,6 +554,29 @@ def write_suite_report(path: Path, summary: dict, figures: Sequence[Path]) -> No
         "",
         *[f"- `{c['name']}`: {c['description']}" for c in summary["conditions"]],
         "",
+    ]
+
+
+def _failure_lines(summary: dict) -> list[str]:
+    """report.md's list of every episode that did not dock (``None.`` if none)."""
+    lines = []
+    for f in summary["failures"]:
+        err = fmt_cell(f["final_pos_err_m"], 3)
+        cell = f"{f['family']}/{f['condition']}" if "family" in f else f["condition"]
+        lines.append(
+            f"- {cell} / {f['controller']} / scenario {f['scenario']} (seed "
+            f"{f['scenario_seed']}): {f['outcome']}, final pos err {err} m, longest stall "
+            f"{fmt_cell(f['longest_stall_s'], 1)} s"
+            + (f" ({f['message']})" if f["message"] else "")
+        )
+    return lines or ["None."]
+
+
+def write_suite_report(path: Path, summary: dict, figures: Sequence[Path]) -> None:
+    """report.md: run details, the conditions, the table, the heat map, the success rates
+    with their 95 % intervals (per cell, per controller), the worst cells, every failure."""
+    lines = [
+        *_report_head(summary),
         "## Results",
         "",
         "Rates over all episodes of a cell; medians over its docked episodes; pos err max, "
@@ -368,23 +586,35 @@ def write_suite_report(path: Path, summary: dict, figures: Sequence[Path]) -> No
         "",
     ]
     lines += [f"![{p.stem}]({p.name})" for p in figures]
-    lines += ["", "## Episodes that did not dock", ""]
-    if summary["failures"]:
-        for f in summary["failures"]:
-            err = fmt_cell(f["final_pos_err_m"], 3)
-            lines.append(
-                f"- {f['condition']} / {f['controller']} / scenario {f['scenario']} (seed "
-                f"{f['scenario_seed']}): {f['outcome']}, final pos err {err} m, longest stall "
-                f"{fmt_cell(f['longest_stall_s'], 1)} s"
-                + (f" ({f['message']})" if f["message"] else "")
-            )
-    else:
-        lines.append("None.")
+    lines += [
+        "",
+        "## Success with 95 % intervals",
+        "",
+        "Wilson score intervals of the success rate (benchmarks.suite_stats.wilson_interval); "
+        "collisions are counted episodes.",
+        "",
+        success_table(summary),
+        "",
+        "Per controller, over all its episodes in every cell:",
+        "",
+        overall_table(summary),
+        "",
+        "## Worst cells",
+        "",
+        "The cells with the lowest lower bound of the 95 % interval, worst first:",
+        "",
+        *worst_lines(summary),
+        "",
+        "## Episodes that did not dock",
+        "",
+        *_failure_lines(summary),
+    ]
     path.write_text("\n".join(lines) + "\n")
 
 
 def write_suite_outputs(out: Path, summary: dict, figures: bool = True) -> None:
-    """Write summary.json, episodes.csv (with a condition column), report.md and heatmap.png."""
+    """Write summary.json, episodes.csv (with a condition column, after a family column in a
+    suite with families), report.md and heatmap.png."""
     import csv
 
     from asv.cli import write_json
@@ -396,13 +626,13 @@ def write_suite_outputs(out: Path, summary: dict, figures: bool = True) -> None:
         matplotlib.use("Agg")
         written.append(plot_heatmap(out, summary))
     summary["files"] = {
-        "episodes_jsonl": [str(out / c["name"] / "episodes.jsonl") for c in summary["conditions"]],
+        "episodes_jsonl": [str(out / g["name"] / "episodes.jsonl") for g in summary["grid"]],
         "episodes_csv": str(out / "episodes.csv"),
         "summary_json": str(out / "summary.json"),
         "report_md": str(out / "report.md"),
         "figures": [str(p) for p in written],
     }
-    columns = ("condition", *EPISODE_COLUMNS)
+    columns = (*_lead(summary), *EPISODE_COLUMNS)
     with open(out / "episodes.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
