@@ -9,9 +9,10 @@ What is drawn, per vessel (kind probabilities 1/2, 1/4, 1/4; a kind the harbour 
 redrawn):
 
 * ``transit``: along the waterway east or west at 0.1-0.4 m/s on its own starboard half's
-  centre line (right-hand traffic: going east, the south half), from somewhere along its lane
-  to the end of the basin, where it leaves the harbour; one in three stops for 5-20 s on the
-  way.
+  centre line (right-hand traffic: going east, the south half), to the end of the basin, where
+  it leaves the harbour. It sets off within 5 s from where it passes the goal bay's mouth
+  4-25 s later (so that it meets the docking vessel on its way; from the start of its lane
+  at the farthest); one in three stops for 5-20 s on the way.
 * ``leave``: out of a free bay (bow out, not the goal bay) after 0-40 s, across to its lane and
   away; ``enter``: in from the end of the basin along its lane, into a free bay that is not the
   goal, where it stays.
@@ -129,14 +130,21 @@ class _Drawer:
         y = self.lane_y(direction)
         x_end = self.end_x(direction, size["length"])
         x_start = self.end_x(-direction, size["length"])
-        x0 = x_start + direction * float(rng.uniform(0.0, 0.6)) * abs(x_end - x_start)
+        # Timed to pass the goal bay's mouth 4-25 s after it sets off (while the docking
+        # vessel is on its way there), from no farther back than the start of its lane.
+        x_goal = self.scenario.target[0]
+        x0 = x_goal - direction * speed * float(rng.uniform(4.0, 25.0))
+        if (x0 - x_start) * direction < 0:
+            x0 = x_start
+        if (x_end - x0) * direction < 2.0:
+            x0 = x_end - direction * 2.0
         path = ((x0, y), (x_end, y))
         pause = None
         if rng.uniform() < 1 / 3:
             pause = float(rng.uniform(0.2, 0.8)) * abs(x_end - x0)
         pause_s = float(rng.uniform(5.0, 20.0)) if pause is not None else 0.0
         return TrafficVessel(
-            "transit", path, speed, **size, start_s=float(rng.uniform(0.0, 10.0)),
+            "transit", path, speed, **size, start_s=float(rng.uniform(0.0, 5.0)),
             pause_at_m=pause, pause_s=pause_s, vanish=True,
         )  # fmt: skip
 

@@ -117,6 +117,10 @@ MAX_CONSECUTIVE_FAILURES = 10_000
 MAX_SOLVER_ITER = 1_000_000
 #: Nearest obstacle boxes passed to the solver per step (shipped: 6 and 3).
 MAX_BOXES = 32
+#: Most traffic vessels one NLP keeps apart from (mpc.traffic.MAX_SLOTS).
+MAX_TRAFFIC_SLOTS = 8
+#: Values of constraints.traffic: "same" takes the collision's mode.
+TRAFFIC_MODES = ("same", "soft", "hard", "off")
 #: Discs covering the hull (shipped: 3).
 MAX_DISCS = 16
 #: Largest magnitude of a weight, gain, penalty, tolerance, limit, noise level or term option:
@@ -551,6 +555,16 @@ class ConstraintConfig:
         an empty list: no speed limits).
     tau_rate_max : (3,) floats or None
         Thrust rate limits, N/s, N/s, N m/s (None or an empty list: no rate limit).
+    traffic : str
+        The moving-obstacle rows of scenarios with traffic (:mod:`mpc.traffic`): ``"same"``
+        (the collision's mode, default), ``"soft"``, ``"hard"`` or ``"off"``. A scenario
+        without traffic gets an NLP without them.
+    traffic_margin : float
+        Clearance kept between the hull's discs and a traffic vessel's box, m.
+    traffic_growth : float
+        Growth of that margin along the horizon, m per s of lead time.
+    traffic_slots : int
+        Traffic vessels the NLP keeps apart from (the nearest ones).
     """
 
     collision: str = "soft"
@@ -561,6 +575,10 @@ class ConstraintConfig:
     slack_l2: float = 1.0e4
     speed_limits: tuple[float, float, float, float] | None = (0.4, 0.2, 0.2, 0.15)
     tau_rate_max: tuple[float, float, float] | None = None
+    traffic: str = "same"
+    traffic_margin: float = 0.3
+    traffic_growth: float = 0.05
+    traffic_slots: int = 3
 
     def __post_init__(self) -> None:
         if not isinstance(self.collision, str) or self.collision not in ("soft", "hard", "off"):
@@ -568,6 +586,14 @@ class ConstraintConfig:
                 "constraints.collision must be 'soft', 'hard' or 'off', got "
                 f"{_show(self.collision)}"
             )
+        if not isinstance(self.traffic, str) or self.traffic not in TRAFFIC_MODES:
+            raise ConfigurationError(
+                f"constraints.traffic must be one of {', '.join(TRAFFIC_MODES)}, got "
+                f"{_show(self.traffic)}"
+            )
+        _number("constraints.traffic_margin", self.traffic_margin, 0.0, maximum=MAX_MAGNITUDE)
+        _number("constraints.traffic_growth", self.traffic_growth, 0.0, maximum=MAX_MAGNITUDE)
+        _integer("constraints.traffic_slots", self.traffic_slots, 1, MAX_TRAFFIC_SLOTS)
         _number("constraints.margin", self.margin, 0.0, maximum=MAX_MAGNITUDE)
         _integer("constraints.n_boxes", self.n_boxes, 1, MAX_BOXES)
         _integer("constraints.n_discs", self.n_discs, 1, MAX_DISCS)
@@ -585,6 +611,11 @@ class ConstraintConfig:
             object.__setattr__(
                 self, "tau_rate_max", _numbers("constraints.tau_rate_max", self.tau_rate_max, 3)
             )
+
+    @property
+    def traffic_mode(self) -> str:
+        """The traffic rows' mode: ``traffic``, or the collision's for ``"same"``."""
+        return self.collision if self.traffic == "same" else self.traffic
 
 
 @dataclass(frozen=True)
@@ -765,6 +796,11 @@ class MpcConfig:
             raise ConfigurationError(
                 "solver 'fatrop' needs constraints.collision 'hard' or 'off' (the soft "
                 "collision slack breaks fatrop's stage structure)"
+            )
+        if self.solver.name in ("rti", "fatrop") and self.constraints.traffic_mode == "soft":
+            raise ConfigurationError(
+                f"solver {self.solver.name!r} needs constraints.traffic 'hard' or 'off' (a slack "
+                "per stage couples two stages of the OCP)"
             )
 
 

@@ -56,6 +56,7 @@ __all__ = [
     "halfplane_param",
     "halfplane_values",
     "halfplane_rows",
+    "plane_rows",
     "hull_discs",
     "nearest_boxes",
     "obstacle_boxes",
@@ -205,15 +206,29 @@ def disc_centres_numpy(xs: np.ndarray, offsets: tuple[float, ...]) -> np.ndarray
     return np.stack([cx, cy], axis=-1)
 
 
-def halfplane_rows(params: Any, k: int, context: BuildContext) -> Any:
-    """The (n_discs * n_boxes, 3) SX block of the ``halfplanes`` parameter for stage k >= 1.
+def halfplane_rows(params: Any, k: int, context: BuildContext, n_boxes: int | None = None) -> Any:
+    """The (n_discs * n_boxes, 3) SX block of a half-plane parameter for stage k >= 1.
 
-    The parameter holds ``[nx, ny, b]`` for stages 1..N, discs and boxes, row-major
-    (stage, disc, box, component) as :func:`separating_halfplanes` lays it out.
+    The parameter (``halfplanes``, or the traffic's ``traffic_planes`` with its own
+    ``n_boxes``: :mod:`mpc.traffic`) holds ``[nx, ny, b]`` for stages 1..N, discs and boxes,
+    row-major (stage, disc, box, component) as :func:`separating_halfplanes` lays it out.
     """
-    per_stage = len(context.disc_offsets) * context.n_boxes * 3
+    n_boxes = context.n_boxes if n_boxes is None else n_boxes
+    per_stage = len(context.disc_offsets) * n_boxes * 3
     block = params[(k - 1) * per_stage : k * per_stage]
     return ca.reshape(block, 3, per_stage // 3).T  # column-major reshape of row-major triples
+
+
+def plane_rows(planes: Any, x: Any, offsets: tuple[float, ...], n_boxes: int, slack: Any) -> Any:
+    """Constraint rows ``n . c_j(x) - b (+ slack) >= 0`` for every disc j and box of one
+    stage: ``planes`` is the stage's (n_discs * n_boxes, 3) block (:func:`halfplane_rows`)."""
+    rows = []
+    for j, (cx, cy) in enumerate(disc_centres_expr(x, offsets)):
+        for b in range(n_boxes):
+            r = j * n_boxes + b
+            g = planes[r, 0] * cx + planes[r, 1] * cy - planes[r, 2]
+            rows.append(g + slack[0] if slack is not None else g)
+    return ca.vertcat(*rows)
 
 
 def nearest_boxes(boxes: np.ndarray, points: np.ndarray, n: int) -> np.ndarray:
@@ -380,13 +395,7 @@ class CollisionAvoidance(ConstraintTerm):
             return None  # x_0 is measured, not decided
         ctx = s.context
         planes = halfplane_rows(s.params["halfplanes"], s.k, ctx)
-        rows = []
-        for j, (cx, cy) in enumerate(disc_centres_expr(s.x, ctx.disc_offsets)):
-            for b in range(ctx.n_boxes):
-                r = j * ctx.n_boxes + b
-                g = planes[r, 0] * cx + planes[r, 1] * cy - planes[r, 2]
-                rows.append(g + slack[0] if slack is not None else g)
-        return ca.vertcat(*rows)
+        return plane_rows(planes, s.x, ctx.disc_offsets, ctx.n_boxes, slack)
 
     def slack_cost(self, slack: Any) -> Any:
         return self.slack_l1 * slack[0] + self.slack_l2 * slack[0] ** 2

@@ -43,6 +43,7 @@ import numpy as np
 from asv.errors import ConfigurationError, SolverFailure
 from asv.harbour import Scenario
 from asv.history import HistoryWindow
+from asv.traffic_tracker import TrafficTracker
 from asv.vessel import CYBERSHIP_II, VesselParams, angle_near
 from mpc.config import ConstraintConfig, ControllerSpec, MpcConfig, load_spec
 from mpc.constraints import (
@@ -66,6 +67,7 @@ from mpc.reward_field import (
 )
 from mpc.solver import STATUS_FAILED, STATUS_MAX_ITER, STATUS_OK, SolveResult
 from mpc.strategy import SolverStrategy, strategy_for
+from mpc.traffic import TrafficAvoidance
 
 __all__ = [
     "FALLBACK_BRAKE",
@@ -105,6 +107,45 @@ class _Plan:
     xs: np.ndarray  # (N+1, 6)
     us: np.ndarray  # (N, 3) as the solver returned them (not clipped)
     age: int = 0  # control periods since it was computed
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """One built NLP with what a step needs of it: its strategy, constraints, the warm-start
+    shift, the base variable bounds and the state and previous-force indices."""
+
+    nlp: Any
+    strategy: SolverStrategy
+    constraints: list
+    shift: np.ndarray
+    lbx0: np.ndarray
+    ubx0: np.ndarray
+    x_idx: np.ndarray
+    tau_prev_idx: np.ndarray
+
+    @classmethod
+    def of(cls, nlp, strategy, constraints, cfg: MpcConfig, tau_max: np.ndarray) -> _Problem:
+        lay = nlp.layout
+        lbx0, ubx0 = np.full(lay.size, -np.inf), np.full(lay.size, np.inf)
+        for k in range(cfg.horizon):
+            lbx0[lay.u_index(k)] = -tau_max
+            ubx0[lay.u_index(k)] = tau_max
+        if cfg.constraints.slack_l1 > 0:
+            # With an L1 term the slack needs its bound s >= 0; with the quadratic penalty
+            # alone a negative slack only tightens its constraint and costs more, so the
+            # bound is redundant and IPOPT gets fewer complementarity pairs.
+            for k in range(1, cfg.horizon + 1):
+                lbx0[lay.s_index(k)] = 0.0
+        return cls(
+            nlp=nlp,
+            strategy=strategy,
+            constraints=constraints,
+            shift=lay.shift_matrix(cfg.control_period / cfg.dt),
+            lbx0=lbx0,
+            ubx0=ubx0,
+            x_idx=np.stack([lay.x_index(k) for k in range(cfg.horizon + 1)]),
+            tau_prev_idx=lay.tau_prev_index(0),  # empty unless the force is a state
+        )
 
 
 class NmpcController:
@@ -174,48 +215,61 @@ class NmpcController:
             value_grid=self.fields.value_grid if self.fields else None,
             margin=cfg.constraints.margin,
         )
-        self.constraints = _constraints(cfg.constraints) + list(extra_constraints)
+        self._extra_constraints = list(extra_constraints)
         self.observer = (
             DisturbanceObserver(cfg.observer, vessel, cfg.control_period)
             if cfg.observer.enabled
             else None
         )
-        strategy = strategy_for(cfg.solver.name)
-        self.nlp = build_nlp(
-            self.model, self.context, self.terms, self.constraints, strategy.transcription()
-        )
-        self.strategy: SolverStrategy = strategy(
-            self.nlp, self.model, self.context, self.constraints, cfg
-        )
-        self.solver = self.strategy.solver  # the full solve (IPOPT or MPPI)
+        #: The tracks of the observed traffic (:meth:`observe_traffic`).
+        self.tracker = TrafficTracker()
+        self._tau_max = np.asarray(vessel.tau_max, dtype=float)
+        # One problem without traffic rows, built now; the one with them when a scenario
+        # with traffic first comes (mpc.traffic): traffic-free episodes solve exactly the
+        # problem they solved before traffic existed.
+        self._problems: dict[bool, _Problem] = {}
+        self._use(self._problem(False))
         self.build_seconds = time.perf_counter() - t0
-
-        lay = self.nlp.layout
-        self._shift = lay.shift_matrix(cfg.control_period / cfg.dt)
-        self._lbx0 = np.full(lay.size, -np.inf)
-        self._ubx0 = np.full(lay.size, np.inf)
-        tau_max = np.asarray(vessel.tau_max, dtype=float)
-        for k in range(cfg.horizon):
-            self._lbx0[lay.u_index(k)] = -tau_max
-            self._ubx0[lay.u_index(k)] = tau_max
-        if cfg.constraints.slack_l1 > 0:
-            # With an L1 term the slack needs its bound s >= 0; with the quadratic penalty
-            # alone a negative slack only tightens its constraint and costs more, so the
-            # bound is redundant and IPOPT gets fewer complementarity pairs.
-            for k in range(1, cfg.horizon + 1):
-                self._lbx0[lay.s_index(k)] = 0.0
-        self._x_idx = np.stack([lay.x_index(k) for k in range(cfg.horizon + 1)])
-        self._tau_prev_idx = lay.tau_prev_index(0)  # empty unless the force is a state
-        self._tau_max = tau_max
         self._scenario: Scenario | None = None
         self.failures = 0
         self.consecutive_failures = 0
         self._diag: dict[str, float] = {}
 
+    def _problem(self, traffic: bool) -> _Problem:
+        """The NLP, its solver strategy and its index arrays, with or without the traffic
+        rows (built on first use, then kept)."""
+        if traffic not in self._problems:
+            cfg = self.config
+            constraints = _constraints(cfg.constraints, traffic) + self._extra_constraints
+            strategy = strategy_for(cfg.solver.name)
+            nlp = build_nlp(
+                self.model, self.context, self.terms, constraints, strategy.transcription()
+            )
+            self._problems[traffic] = _Problem.of(
+                nlp, strategy(nlp, self.model, self.context, constraints, cfg), constraints, cfg,
+                self._tau_max,
+            )  # fmt: skip
+        return self._problems[traffic]
+
+    def _use(self, problem: _Problem) -> None:
+        self.nlp, self.strategy, self.constraints = (
+            problem.nlp,
+            problem.strategy,
+            problem.constraints,
+        )
+        self.solver = self.strategy.solver  # the full solve (IPOPT or MPPI)
+        self._shift, self._lbx0, self._ubx0 = problem.shift, problem.lbx0, problem.ubx0
+        self._x_idx, self._tau_prev_idx = problem.x_idx, problem.tau_prev_idx
+
     # ------------------------------------------------------------------------ protocol
     def reset(self, scenario: Scenario) -> None:
-        """Start an episode in ``scenario``: clears the plan, history, counters and the
-        disturbance estimate."""
+        """Start an episode in ``scenario``: clears the plan, history, counters, the
+        disturbance estimate and the traffic tracks; takes the problem with traffic rows when
+        the scenario has traffic (the plans of which it never reads: it sees the vessels
+        through :meth:`observe_traffic` only)."""
+        traffic = bool(scenario.traffic) and self.config.constraints.traffic_mode != "off"
+        self._use(self._problem(traffic))
+        self.tracker.reset()
         self._scenario = scenario
         self._boxes = obstacle_boxes(scenario)
         self._plan: _Plan | None = None
@@ -264,6 +318,10 @@ class NmpcController:
 
     def step_diagnostics(self) -> dict[str, float]:
         return dict(self._diag)
+
+    def observe_traffic(self, obs: Any) -> None:
+        """Take the step's :class:`asv.traffic.TrafficObservation` (before :meth:`act`)."""
+        self.tracker.update(obs)
 
     def act(self, t: float, state: np.ndarray) -> np.ndarray:
         """Force (3,) N, N, N m for ``state`` [x, y, psi, u, v, r].
@@ -465,7 +523,12 @@ class NmpcController:
         state = inputs.state
         # Each term and constraint fills its own parameters from these (a fresh memo a step).
         inputs = replace(
-            inputs, reference=reference, boxes=self._boxes, context=self.context, memo={}
+            inputs,
+            reference=reference,
+            boxes=self._boxes,
+            context=self.context,
+            memo={},
+            traffic=self.tracker,
         )
         values: dict[str, np.ndarray] = {
             "tau_prev": self._tau_prev,
@@ -538,10 +601,17 @@ def _declared_maps(terms: dict[str, Any]) -> tuple[str, ...]:
     return tuple(kind for kind in MAP_KINDS if kind in declared)
 
 
-def _constraints(cfg: ConstraintConfig) -> list[Any]:
+def _constraints(cfg: ConstraintConfig, traffic: bool = False) -> list[Any]:
     out: list[Any] = []
     if cfg.collision != "off":
         out.append(CollisionAvoidance(cfg.collision, cfg.slack_l1, cfg.slack_l2))
+    if traffic and cfg.traffic_mode != "off":
+        out.append(
+            TrafficAvoidance(
+                cfg.traffic_mode, cfg.traffic_slots, cfg.traffic_margin, cfg.traffic_growth,
+                cfg.slack_l1, cfg.slack_l2,
+            )
+        )  # fmt: skip
     if cfg.speed_limits is not None:
         out.append(SpeedLimits(*cfg.speed_limits))
     if cfg.tau_rate_max is not None:

@@ -142,6 +142,9 @@ class StepInputs:
     context : BuildContext or None
     memo : dict
         Values computed once a step and shared by several owners.
+    traffic : asv.traffic_tracker.TrafficTracker or None
+        The controller's tracks of the observed traffic (their constant-velocity
+        predictions give the traffic constraint's half-planes: :mod:`mpc.traffic`).
     """
 
     t: float
@@ -151,6 +154,7 @@ class StepInputs:
     boxes: Any = None
     context: BuildContext | None = None
     memo: dict = field(default_factory=dict)
+    traffic: Any = None
 
 
 # --------------------------------------------------------------------------------------------

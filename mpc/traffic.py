@@ -1,0 +1,128 @@
+"""The NMPC's moving-obstacle constraint: keep the hull clear of the predicted traffic.
+
+Each traffic vessel's hull lies inside its ``length x beam`` rectangle (the bow's taper is
+inside it), so a traffic vessel is a box that moves. At every control step the controller's
+tracks (:class:`asv.traffic_tracker.TrafficTracker`: velocities estimated from the observed
+positions, never taken from the simulator) predict each box at the time of every stage
+``t + k dt``, k = 1..N, at constant velocity. For each of the hull's covering discs at the
+reference state of stage k (the shifted previous plan) and each predicted box, the half-plane
+through the box point nearest to the disc (:func:`mpc.constraints.separating_halfplanes`)
+gives one linear row, ``n . c_j(x_k) >= n . q + radius + margin_k``, as the static collision
+rows do. The margin grows along the horizon, ``margin_k = margin + growth (t_k - t)``, for the
+error of a constant-velocity guess that grows with the lead time.
+
+``mode="soft"`` adds one slack per stage (the largest violation, m) with the collision's L1
+and quadratic penalties: traffic that moves into the plan must not make the NLP infeasible.
+``mode="hard"`` (the real-time form, whose stage-wise OCP has no slack) has none.
+
+The rows cover ``slots`` vessels (the nearest to the reference when more are tracked);
+empty slots hold a box far away (:data:`mpc.constraints.FAR_BOX`), whose rows are inactive.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from asv.errors import ConfigurationError
+from mpc.constraints import (
+    FAR_BOX,
+    ConstraintTerm,
+    disc_centres_numpy,
+    halfplane_rows,
+    plane_rows,
+    separating_halfplanes,
+)
+from mpc.problem import BuildContext, Param, StageSymbols, StepInputs
+
+#: Most traffic vessels one NLP keeps apart from (each adds n_discs rows per stage).
+MAX_SLOTS = 8
+
+
+@dataclass
+class TrafficAvoidance(ConstraintTerm):
+    """Hull discs stay on the free side of half-planes to the predicted traffic boxes.
+
+    Parameters
+    ----------
+    mode : "soft" or "hard"
+    slots : int
+        Traffic vessels kept apart from (1..:data:`MAX_SLOTS`).
+    margin : float
+        Clearance kept between the discs and a traffic box at the first stage, m.
+    growth : float
+        How fast the margin grows along the horizon, m/s of lead time.
+    slack_l1, slack_l2 : float
+        Penalty on the slack, as :class:`mpc.constraints.CollisionAvoidance`.
+    """
+
+    mode: str = "soft"
+    slots: int = 3
+    margin: float = 0.3
+    growth: float = 0.05
+    slack_l1: float = 0.0
+    slack_l2: float = 1.0e4
+    name: ClassVar[str] = "traffic"
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("soft", "hard"):
+            raise ConfigurationError(f"traffic mode must be 'soft' or 'hard', got {self.mode!r}")
+        if isinstance(self.slots, bool) or not isinstance(self.slots, int):
+            raise ConfigurationError(f"traffic slots must be an integer, got {self.slots!r}")
+        if not 1 <= self.slots <= MAX_SLOTS:
+            raise ConfigurationError(f"traffic slots must be in 1..{MAX_SLOTS}, got {self.slots}")
+        for key in ("margin", "growth", "slack_l1", "slack_l2"):
+            value = getattr(self, key)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ConfigurationError(f"traffic {key} must be >= 0, got {value!r}")
+
+    def parameters(self, context: BuildContext) -> tuple[Param, ...]:
+        n = 3 * context.horizon * len(context.disc_offsets) * self.slots
+        return (Param("traffic_planes", n),)
+
+    def n_slack(self, context: BuildContext) -> int:
+        return 1 if self.mode == "soft" else 0
+
+    def stage(self, s: StageSymbols, slack: Any) -> Any:
+        if s.k == 0:
+            return None  # x_0 is measured, not decided
+        ctx = s.context
+        planes = halfplane_rows(s.params["traffic_planes"], s.k, ctx, self.slots)
+        return plane_rows(planes, s.x, ctx.disc_offsets, self.slots, slack)
+
+    def slack_cost(self, slack: Any) -> Any:
+        return self.slack_l1 * slack[0] + self.slack_l2 * slack[0] ** 2
+
+    def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
+        return {"traffic_planes": self.planes(inputs).reshape(-1)}
+
+    def planes(self, inputs: StepInputs) -> np.ndarray:
+        """The half-planes (N, n_discs, slots, 3) of this step (``[nx, ny, b]``)."""
+        ctx, ref = inputs.context, inputs.reference
+        n = ctx.horizon
+        lead = ctx.dt * np.arange(1, n + 1)
+        boxes = self.boxes(inputs, lead)  # (N, slots, 5)
+        centres = disc_centres_numpy(ref[1:], ctx.disc_offsets)  # (N, discs, 2)
+        out = np.empty((n, len(ctx.disc_offsets), self.slots, 3))
+        for k in range(n):
+            clearance = ctx.disc_radius + self.margin + self.growth * lead[k]
+            out[k] = separating_halfplanes(boxes[k], centres[k], clearance)
+        return out
+
+    def boxes(self, inputs: StepInputs, lead: np.ndarray) -> np.ndarray:
+        """Predicted traffic boxes (N, slots, 5) at ``t + lead``: the ``slots`` tracks nearest
+        to the reference, the other slots far away."""
+        out = np.tile(FAR_BOX, (len(lead), self.slots, 1))
+        tracker = inputs.traffic
+        if tracker is None or not tracker.tracks:
+            return out
+        predicted = tracker.predict(inputs.t + lead)  # (N, K, 5)
+        if predicted.shape[1] > self.slots:
+            ref = np.asarray(inputs.reference, float)[1:, None, :2]
+            gap = np.linalg.norm(predicted[:, :, :2] - ref, axis=-1).min(axis=0)
+            predicted = predicted[:, np.argsort(gap, kind="stable")[: self.slots]]
+        out[:, : predicted.shape[1]] = predicted
+        return out
