@@ -38,6 +38,7 @@ __all__ = [
     "MAX_SEED",
     "MIN_EPISODE_TIME_S",
     "add_family_options",
+    "add_traffic_option",
     "available_cpus",
     "build_parser",
     "check_figure_file",
@@ -285,6 +286,22 @@ def _generate(args: argparse.Namespace) -> int:
     print(f"wrote {args.out} in {manifest['wall_time_s']:.1f} s")
     write_json(args.json, manifest)
     return 0
+
+
+#: Most traffic vessels ``--traffic`` draws into a scenario (issue 22: 0-3).
+MAX_CLI_TRAFFIC = 3
+
+
+def add_traffic_option(parser: argparse.ArgumentParser) -> None:
+    """``--traffic N``: N moving vessels drawn into every scenario (asv.traffic_draw)."""
+    parser.add_argument(
+        "--traffic",
+        type=int_range(0, MAX_CLI_TRAFFIC),
+        default=0,
+        metavar="N",
+        help="moving vessels drawn into every scenario, seeded by it (0..3, default 0; "
+        "docs/traffic.md)",
+    )
 
 
 def add_family_options(parser: argparse.ArgumentParser, families: tuple[str, ...]) -> None:

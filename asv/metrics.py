@@ -170,6 +170,21 @@ def min_clearance(scenario: Scenario, eta: np.ndarray) -> float:
     return float(min(scenario.clearance(pose) for pose in np.asarray(eta)))
 
 
+def min_traffic_distance(scenario: Scenario, episode: Any) -> float | None:
+    """Least distance (m) from the footprint to any traffic vessel's hull over the episode
+    (the recorded poses, ``Episode.traffic``; 0 when they touched); None without traffic."""
+    poses = getattr(episode, "traffic", None)
+    if poses is None or not scenario.traffic:
+        return None
+    best = math.inf
+    for k, pose in enumerate(episode.eta):
+        foot = scenario.footprint(pose)
+        for vessel, p in zip(scenario.traffic, poses[k], strict=True):
+            if np.all(np.isfinite(p)):
+                best = min(best, float(foot.distance(vessel.hull(tuple(p)))))
+    return best if math.isfinite(best) else None
+
+
 def percentiles(values: np.ndarray) -> tuple[float | None, float | None, float | None]:
     """(median, 95th percentile, max) of ``values``; Nones when empty or all NaN."""
     values = np.asarray(values, dtype=float)
@@ -227,7 +242,8 @@ def episode_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, An
         :func:`percentiles` of each as ``step_ms_median``, ``step_ms_p95``, ``step_ms_max``,
         ``solve_ms_median``, ``solve_ms_p95``, ``solve_ms_max`` (the solve time's are the
         ``act`` time's for a controller without one), and the harbour rules' measures
-        (:func:`rule_metrics`, the default rules: :data:`RULE_METRIC_KEYS`).
+        (:func:`rule_metrics`, the default rules: :data:`RULE_METRIC_KEYS`), and
+        ``min_traffic_distance_m`` (:func:`min_traffic_distance`, None without traffic).
     """
     eta, nu = episode.eta, episode.nu
     pos_err, heading_err = scenario.target_errors(eta[-1])
@@ -260,6 +276,7 @@ def episode_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, An
         "solve_ms_p95": solve_stats[1],
         "solve_ms_max": solve_stats[2],
         **rule_metrics(scenario, episode.t, eta),
+        "min_traffic_distance_m": min_traffic_distance(scenario, episode),
     }
 
 

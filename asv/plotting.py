@@ -113,12 +113,47 @@ def draw_scenario(ax, scenario: Scenario, label_bays: bool = True) -> None:
         )
     target = hull_polygon(scenario.vessel_length, scenario.vessel_beam, scenario.target)
     _patch(ax, target, facecolor="none", edgecolor="#2ca02c", lw=1.2, ls="--", zorder=4)
+    if scenario.traffic:
+        draw_traffic(ax, scenario)
     x0, y0, x1, y1 = scenario.config.bounds
     ax.set_xlim(x0 - 0.3, x1 + 0.3)
     ax.set_ylim(y0 - 0.3, y1 + 0.3)
     ax.set_aspect("equal")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
+
+
+#: s between the time-marked hulls of traffic (:func:`draw_traffic`).
+TRAFFIC_MARK_S = 10.0
+
+
+def draw_traffic(
+    ax, scenario: Scenario, poses: np.ndarray | None = None, dt: float = 0.1, until: float = 150.0
+) -> None:
+    """Each traffic vessel's path (dotted) and its hull every :data:`TRAFFIC_MARK_S` seconds,
+    labelled with the time, so that a reader sees who passed whom.
+
+    ``poses`` (T, M, 3), one row per step of ``dt`` s (an episode's ``traffic``), gives
+    where the vessels were (holds included); without it the marks are their plans'
+    (:meth:`asv.traffic.TrafficVessel.pose_at_time`) up to ``until`` s.
+    """
+    for m, vessel in enumerate(scenario.traffic):
+        xy = np.asarray(vessel.path)
+        ax.plot(xy[:, 0], xy[:, 1], ":", color="#7f7f7f", lw=1.0, zorder=2)
+        end = (len(poses) - 1) * dt if poses is not None else until
+        for t in np.arange(0.0, end + 1e-9, TRAFFIC_MARK_S):
+            if poses is not None:
+                pose = poses[min(int(round(t / dt)), len(poses) - 1), m]
+            elif vessel.present_at(t):
+                pose = vessel.pose_at_time(t)
+            else:
+                break
+            if not np.all(np.isfinite(pose)):
+                break
+            _patch(ax, vessel.hull(tuple(pose)), facecolor="#bdbdbd", edgecolor="#525252",
+                   lw=0.6, alpha=0.6, zorder=2)  # fmt: skip
+            ax.text(pose[0], pose[1], f"{t:.0f} s", fontsize=6, ha="center", va="center",
+                    color="#252525", zorder=6, clip_on=True)  # fmt: skip
 
 
 def draw_trajectory(

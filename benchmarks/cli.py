@@ -93,9 +93,10 @@ def register(subparsers) -> None:
         "--oracle", action="store_true", help="with --suite: add the oracle row (off by default)"
     )
     p.add_argument("--model", help="reward model checkpoint (default: the shipped model)")
-    from asv.cli import add_family_options
+    from asv.cli import add_family_options, add_traffic_option
 
     add_family_options(p, ("paper", "varied"))
+    add_traffic_option(p)
     p.add_argument(
         "--workers",
         type=cpus_arg("--workers"),
@@ -193,6 +194,10 @@ def _bench(args: argparse.Namespace) -> int:
     for warning in summary.get("warnings", [])[1 if early else 0 :]:  # early one said already
         print(f"asvdock: warning: {warning}", file=sys.stderr)
     print(terminal_table(summary))
+    if config.traffic:
+        from benchmarks.report import traffic_table
+
+        print(traffic_table(summary))
     print(
         f"{run['episodes_run']} episodes run{_stale_note(run)}, {run['episodes_resumed']} "
         f"resumed, in {run['episodes_wall_time_s']:.0f} s; report {summary['files']['report_md']}"
@@ -236,6 +241,7 @@ def _bench_config(args: argparse.Namespace, suite: bool, harbour) -> Any:
         providers=tuple(args.provider),
         family=args.family or "paper",
         harbour=harbour,
+        traffic=args.traffic,
     )
 
 

@@ -14,6 +14,9 @@ from benchmarks.oracle import OracleConfig
 from benchmarks.records import EXPERT, ORACLE
 from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES
 
+#: Most traffic vessels ``--traffic`` draws into a benchmark's scenarios (issue 22: 0-3).
+MAX_BENCH_TRAFFIC = 3
+
 
 @dataclass(frozen=True)
 class BenchConfig:
@@ -45,6 +48,9 @@ class BenchConfig:
     # The --set assignments the specs were made with: recorded in the summary's row settings
     # (their effect is in the specs, and so in the rows' definitions).
     overrides: tuple[str, ...] = ()
+    # Moving vessels drawn into every scenario (asv.traffic_draw.with_traffic, seeded by the
+    # scenario): 0..MAX_BENCH_TRAFFIC.
+    traffic: int = 0
 
     def __post_init__(self) -> None:
         from asv.dataset import SPLIT_IDS
@@ -61,6 +67,11 @@ class BenchConfig:
 
         if self.seed < 0:
             raise ConfigurationError(f"--seed must be >= 0, got {self.seed}")
+        bad_traffic = isinstance(self.traffic, bool) or not isinstance(self.traffic, int)
+        if bad_traffic or not 0 <= self.traffic <= MAX_BENCH_TRAFFIC:
+            raise ConfigurationError(
+                f"--traffic must be an integer in 0..{MAX_BENCH_TRAFFIC}, got {self.traffic!r}"
+            )
         if self.scenarios < 1:
             raise ConfigurationError(f"--scenarios must be >= 1, got {self.scenarios}")
         if self.split not in SPLIT_IDS:
@@ -122,6 +133,8 @@ class BenchConfig:
         }
         if self.family != "paper":
             settings["family"] = self.family
+        if self.traffic:
+            settings["traffic"] = self.traffic
         return settings
 
 
@@ -129,9 +142,10 @@ def scenario_of(config: BenchConfig, index: int):
     """Scenario ``index`` of the configured split and family (the dataset's, attempt 0)."""
     from asv.dataset import scenario_seed
     from asv.families import scenario_for
+    from asv.traffic_draw import with_traffic
 
     seed = scenario_seed(config.seed, config.split, index)
-    return scenario_for(config.family, seed, index, config.harbour)
+    return with_traffic(scenario_for(config.family, seed, index, config.harbour), config.traffic)
 
 
 def plant_of(config: BenchConfig, scenario):

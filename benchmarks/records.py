@@ -88,6 +88,11 @@ class EpisodeRecord:
     slow_zone_speed_p95_mps: float | None = None  # 95th-percentile speed in slow zones, m/s
     slow_zone_share: float | None = None  # share of the slow zones' time within the limit
     mouth_heading_err_deg: float | None = None  # |heading - bay axis| at the bay's mouth
+    # Traffic (asv.traffic): the scenario's moving vessels and the least hull-to-hull
+    # distance to them (None without traffic); a collision with one is the outcome
+    # traffic_collision (status collision).
+    traffic_vessels: int = 0
+    min_traffic_distance_m: float | None = None
     ocp_time_s: float | None = None  # oracle only: duration of the OCP solution, s
     ocp_iterations: int | None = None  # oracle only: IPOPT iterations
     ocp_status: str | None = None  # oracle only: IPOPT return status

@@ -50,6 +50,9 @@ CONTROLLER_KEYS = (
     "slow_zone_speed_p95_mps_median",
     "slow_zone_share_median",
     "mouth_heading_err_deg_median",
+    "traffic_collisions",
+    "min_traffic_distance_m_median",
+    "min_traffic_distance_m_min",
     "solve_ms_median",
     "solve_ms_p95",
     "solve_ms_max",
@@ -84,6 +87,7 @@ EPISODE_COLUMNS = (
     "slow_zone_speed_p95_mps",
     "slow_zone_share",
     "mouth_heading_err_deg",
+    "min_traffic_distance_m",
     "solver_failures",
     "frechet_to_expert_m",
     "dtw_to_expert_m",
@@ -300,6 +304,7 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
         # The harbour rules over every episode that measured them, docked or not: a rule
         # broken on the way to a collision is broken all the same.
         **rule_summary({k: getattr(r, k) for k in RULE_METRIC_KEYS} for r in records),
+        **_traffic_summary(records),
         "solve_ms_median": solve[0],
         "solve_ms_p95": solve[1],
         "solve_ms_max": solve[2],
@@ -311,6 +316,32 @@ def controller_summary(records: Sequence[EpisodeRecord], ratios: dict) -> dict:
         "reset_s_median": metrics.median_or_none(r.reset_s for r in records),
     }
     return out
+
+
+def _traffic_summary(records: Sequence[EpisodeRecord]) -> dict:
+    """Collisions with traffic (every episode) and the least distance to it: the median over
+    the episodes with traffic, docked or not, and the least of all."""
+    distances = [r.min_traffic_distance_m for r in records if r.min_traffic_distance_m is not None]
+    return {
+        "traffic_collisions": sum(r.outcome == "traffic_collision" for r in records),
+        "min_traffic_distance_m_median": metrics.median_or_none(distances),
+        "min_traffic_distance_m_min": min(distances) if distances else None,
+    }
+
+
+def traffic_table(summary: dict) -> str:
+    """Markdown: per controller, collisions with traffic and the least distance to it (median
+    and least over the episodes)."""
+    head = "| controller | collisions with traffic | least distance to traffic, median / min (m) |"
+    lines = [head, "|---|---|---|"]
+    for name in summary["rows"]:
+        s = summary["controllers"][name]
+        lines.append(
+            f"| {name} | {s['traffic_collisions']}/{s['episodes']} | "
+            f"{fmt_cell(s['min_traffic_distance_m_median'], 2)} / "
+            f"{fmt_cell(s['min_traffic_distance_m_min'], 2)} |"
+        )
+    return "\n".join(lines)
 
 
 def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
@@ -367,6 +398,7 @@ def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:
             "dt": config.dt,
             "sample_dt": config.sample_dt,
             "oracle": config.oracle,
+            "traffic": config.traffic,
         },
         "rows": rows,
         "controllers": controllers,
@@ -556,6 +588,17 @@ def write_report(path: Path, summary: dict, figures: Sequence[str]) -> None:
         rules_table(summary),
         "",
     ]
+    if s.get("traffic"):
+        lines += [
+            "## Traffic",
+            "",
+            f"{s['traffic']} moving vessel(s) drawn into every scenario (docs/traffic.md). A "
+            "collision with one ends the episode as `traffic_collision`, counted among the "
+            "collisions above and here on its own.",
+            "",
+            traffic_table(summary),
+            "",
+        ]
     if oracle["enabled"]:
         lines += [
             "## Oracle",

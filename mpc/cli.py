@@ -53,7 +53,13 @@ MAP_PANELS = 4  # reward maps drawn
 
 def register(subparsers: Any) -> None:
     """Add the ``dock`` subcommand (argument declarations only; imports happen on run)."""
-    from asv.cli import add_family_options, cpus_arg, max_time_arg, seed_arg  # noqa: PLC0415
+    from asv.cli import (  # noqa: PLC0415
+        add_family_options,
+        add_traffic_option,
+        cpus_arg,
+        max_time_arg,
+        seed_arg,
+    )
     from mpc.variants_cli import add_set_option  # noqa: PLC0415
 
     dock = subparsers.add_parser("dock", help="run one closed-loop docking episode")
@@ -72,6 +78,7 @@ def register(subparsers: Any) -> None:
         "--mcap", metavar="FILE", help="write the episode as MCAP for Foxglove (docs/logs.md)"
     )
     add_family_options(dock, ("paper", "varied"))
+    add_traffic_option(dock)
     dock.add_argument(
         "--max-time",
         type=max_time_arg,
@@ -158,6 +165,7 @@ def run_dock(args: argparse.Namespace) -> int:
     from asv.families import episode_time_limit, scenario_for  # noqa: PLC0415
     from asv.sim import Disturbance, PlantConfig  # noqa: PLC0415
     from asv.threads import limit_torch_threads  # noqa: PLC0415
+    from asv.traffic_draw import with_traffic  # noqa: PLC0415
 
     if args.out:
         check_output_dir(args.out, "--out")
@@ -181,7 +189,7 @@ def run_dock(args: argparse.Namespace) -> int:
     if not (math.isfinite(max_time) and max_time > 0):
         raise ConfigurationError(f"--max-time must be > 0 s, got {max_time}")
     # The benchmark's scenario of item --index (its family alternation, its seed), or --seed's.
-    scenario = scenario_for(family, seed, args.index or 0, spec)
+    scenario = with_traffic(scenario_for(family, seed, args.index or 0, spec), args.traffic)
     # Seeded by the scenario, as in the benchmark: every controller meets the same gusts.
     disturbance = Disturbance.named(args.disturbance, seed=scenario.seed)
     plant = PlantConfig(max_time=max_time, disturbance=disturbance)
