@@ -50,6 +50,7 @@ from asv.harbour import (
     make_scenario,
     static_structure,
 )
+from asv.traffic import TrafficVessel
 from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 
 #: m added to the planner's clearance radius when a draw is checked: the planner's own point
@@ -132,6 +133,7 @@ class HarbourSpec:
     occupied: tuple[int, ...] | None = None
     spawn: SpawnRegion | None = None
     name: str = "harbour"  # recorded as the scenarios' family
+    traffic: tuple[TrafficVessel, ...] = ()  # moving vessels in every scenario (asv.traffic)
 
     def __post_init__(self) -> None:
         if self.occupied is not None:
@@ -362,6 +364,8 @@ def draw_harbour(spec: HarbourSpec, seed: int, vessel: VesselParams = CYBERSHIP_
             f"y {list(spec.spawn_region.y)} is clear with a free bay reachable in "
             f"{SPAWN_TRIES} draws ({dict(rejected)}); widen the spawn region or move clutter"
         )
+    if spec.traffic:
+        scenario = dataclasses.replace(scenario, traffic=spec.traffic)
     return Draw(scenario, dict(rejected))
 
 

@@ -22,6 +22,12 @@ The file (all tables optional; ``examples/harbours/marina.toml`` is a complete e
     # circle = [x, y, radius]            # a buoy (m)
     # hull = [x, y, psi, length, beam]   # a boat outline (m, rad), as asv.harbour.hull_polygon
 
+    [[traffic]]                # zero or more moving vessels (docs/traffic.md, asv.traffic)
+    kind = "transit"           # transit | leave | enter (a label)
+    path = [[-4.0, -2.0], [14.0, -2.0]]  # waypoints, m
+    speed = 0.25               # m/s; optional: length, beam, start_s, pause_at_m, pause_s,
+                               # vanish, yields
+
 ``occupied``, when given, sets ``n_occupied`` itself (a different ``[harbour] n_occupied``
 beside it is refused).
 
@@ -58,6 +64,7 @@ from asv.harbour import (
     Obstacle,
     hull_polygon,
 )
+from asv.traffic import traffic_from_list, vessel_to_dict
 from asv.untrusted import check_shape, parse_toml, read_text
 
 #: Most characters of a harbour's name, which becomes part of file and directory names; its
@@ -82,7 +89,7 @@ MIN_CLUTTER_AREA = 1e-4
 #: rad, the largest |psi| of a ``hull`` (one turn either way admits both usual conventions).
 MAX_HULL_HEADING = 2 * math.pi
 
-_TOP_KEYS = ("name", "occupied", "harbour", "spawn", "clutter")
+_TOP_KEYS = ("name", "occupied", "harbour", "spawn", "clutter", "traffic")
 _SPAWN_KEYS = ("x", "y", "speed", "yaw_rate")
 _SHAPES = {"box": 4, "polygon": None, "circle": 3, "hull": 5}
 
@@ -179,8 +186,9 @@ def spec_from_dict(data: dict, default_name: str = "harbour") -> HarbourSpec:
             f"clutter: {vertices} vertices in all, at most {MAX_CLUTTER_VERTICES} "
             "(MAX_CLUTTER_VERTICES; a circle counts 16, a hull 5, a box 4)"
         )
+    traffic = traffic_from_list(data.get("traffic", []), "[[traffic]]")
     try:
-        return HarbourSpec(config, clutter, occupied, spawn, name=name)
+        return HarbourSpec(config, clutter, occupied, spawn, name=name, traffic=traffic)
     except ConfigurationError as exc:
         key = "occupied" if occupied is not None and "occupied" in str(exc) else "clutter"
         raise ConfigurationError(f"{key}: {exc}") from None
@@ -199,6 +207,8 @@ def spec_to_dict(spec: HarbourSpec) -> dict:
     }
     if spec.occupied is not None:
         data["occupied"] = list(spec.occupied)
+    if spec.traffic:  # only when there is some: harbours without traffic keep their record
+        data["traffic"] = [vessel_to_dict(v) for v in spec.traffic]
     if spec.spawn is not None:
         data["spawn"] = dataclasses.asdict(spec.spawn)
         data["spawn"] = {

@@ -50,7 +50,8 @@ CHECK_HORIZON_S = 200.0
 
 
 def with_traffic(scenario: Scenario, n: int, seed: int | None = None) -> Scenario:
-    """``scenario`` with ``n`` drawn traffic vessels (fewer where the harbour has no room).
+    """``scenario`` with ``n`` drawn traffic vessels (fewer where the harbour has no room),
+    after those it already has (a harbour file's ``[[traffic]]``).
 
     Parameters
     ----------
@@ -72,9 +73,14 @@ def with_traffic(scenario: Scenario, n: int, seed: int | None = None) -> Scenari
     seed = scenario.seed if seed is None else seed
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigurationError(f"a traffic seed must be an integer >= 0, got {seed!r}")
+    if len(scenario.traffic) + n > MAX_TRAFFIC:
+        raise ConfigurationError(
+            f"{len(scenario.traffic)} vessels of the harbour and {n} drawn exceed {MAX_TRAFFIC}"
+        )
     rng = np.random.default_rng((seed, TRAFFIC_STREAM))
     drawer = _Drawer(scenario)
-    vessels: list[TrafficVessel] = []
+    # A harbour file's own vessels come first; the drawn ones keep clear of them.
+    vessels: list[TrafficVessel] = list(scenario.traffic)
     for _ in range(n):
         for _ in range(MAX_TRIES):
             vessel = drawer.draw(rng)

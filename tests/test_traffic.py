@@ -235,3 +235,43 @@ def test_a_yielding_vessel_holds_short_of_a_still_vessel():
 def test_without_traffic_an_episode_records_none():
     episode = run_episode(make_scenario(2), _Still(), PlantConfig(max_time=1.0))
     assert episode.traffic is None
+
+
+# ------------------------------------------------------------------------ harbour files
+_BUSY = """
+name = "busy"
+[[traffic]]
+kind = "transit"
+path = [[-1.0, -2.0], [15.0, -2.0]]
+speed = 0.25
+[[traffic]]
+kind = "enter"
+path = [[15.5, 2.0], [8.5, 2.0], [8.5, 5.5]]
+speed = 0.2
+vanish = false
+"""
+
+
+def test_a_harbour_file_gives_every_scenario_its_traffic_and_draws_add_to_it(tmp_path):
+    from asv.families import draw_harbour
+    from asv.harbour_file import load_harbour, spec_from_dict, spec_to_dict
+
+    path = tmp_path / "busy.toml"
+    path.write_text(_BUSY)
+    spec = load_harbour(path)
+    assert [v.kind for v in spec.traffic] == ["transit", "enter"]
+    assert spec.traffic[1].path == ((15.5, 2.0), (8.5, 2.0), (8.5, 5.5))
+    assert spec_from_dict(spec_to_dict(spec)).traffic == spec.traffic
+    scenario = draw_harbour(spec, 3).scenario
+    assert scenario.traffic == spec.traffic
+    more = with_traffic(scenario, 2)
+    assert more.traffic[:2] == spec.traffic and len(more.traffic) == 4
+
+
+def test_a_bad_traffic_table_in_a_harbour_file_names_it(tmp_path):
+    from asv.harbour_file import load_harbour
+
+    path = tmp_path / "bad.toml"
+    path.write_text(_BUSY.replace("speed = 0.25", "speed = 25.0"))
+    with pytest.raises(ConfigurationError, match=r"\[\[traffic\]\]\[0\].*speed"):
+        load_harbour(path)
