@@ -787,20 +787,15 @@ class MpcConfig:
                 f"mpc.map_every ({self.map_every}) needs solver.name 'rti', got "
                 f"{self.solver.name!r}"
             )
-        if self.solver.name == "rti" and self.constraints.collision == "soft":
-            raise ConfigurationError(
-                "solver 'rti' needs constraints.collision 'hard' or 'off' (a slack per stage "
-                "couples two stages of the OCP)"
-            )
         if self.solver.name == "fatrop" and self.constraints.collision == "soft":
             raise ConfigurationError(
                 "solver 'fatrop' needs constraints.collision 'hard' or 'off' (the soft "
                 "collision slack breaks fatrop's stage structure)"
             )
-        if self.solver.name in ("rti", "fatrop") and self.constraints.traffic_mode == "soft":
+        if self.solver.name == "fatrop" and self.constraints.traffic_mode == "soft":
             raise ConfigurationError(
-                f"solver {self.solver.name!r} needs constraints.traffic 'hard' or 'off' (a slack "
-                "per stage couples two stages of the OCP)"
+                "solver 'fatrop' needs constraints.traffic 'hard' or 'off' (the soft traffic "
+                "slack breaks fatrop's stage structure)"
             )
 
 

@@ -136,6 +136,7 @@ class _Problem:
             # bound is redundant and IPOPT gets fewer complementarity pairs.
             for k in range(1, cfg.horizon + 1):
                 lbx0[lay.s_index(k)] = 0.0
+        lbx0[lay.fixed_zero_index()] = ubx0[lay.fixed_zero_index()] = 0.0
         return cls(
             nlp=nlp,
             strategy=strategy,

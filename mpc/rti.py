@@ -29,7 +29,6 @@ from asv.errors import ConfigurationError
 from mpc.config import QP_SOLVERS
 from mpc.problem import NlpProblem
 from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult, compile_functions
-from mpc.transcription import NZ
 
 __all__ = ["PreparedQp", "RtiSolver", "path_rows_per_stage"]
 
@@ -139,8 +138,8 @@ class RtiSolver:
             raise ConfigurationError(f"unknown QP solver {qp_solver!r}; known: {QP_SOLVERS}")
         opts = {
             "N": n,
-            "nx": [NZ] * (n + 1),
-            "nu": [lay.block - NZ] * n + [0],
+            "nx": [lay.nz] * (n + 1),
+            "nu": [lay.block - lay.nz] * n + [0],
             "ng": path_rows_per_stage(problem),
             "print_time": False,
             "error_on_fail": False,

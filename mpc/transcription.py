@@ -15,12 +15,14 @@ either problem; they differ in what the decision vector holds and in what couple
   stage 0 see the previous command as the parameter ``tau_prev``, and those of stage k the
   control ``u_{k-1}``, so the Hessian couples neighbouring stages.
 * :class:`StageWise` (the real-time iteration's QP, HPIPM): the previous force is part of the
-  state, ``z_k = [x_k (6), tau_{k-1} (3)]``, ``z_{k+1} = [F(x_k, u_k, d), u_k]``, so every cost
-  term and constraint of stage k sees only ``(z_k, u_k)`` and the problem is a standard OCP
-  (Riccati recursions over the stages can take it). ``w = [z_0, u_0, z_1, u_1, ..., u_{N-1},
-  z_N]`` (the order HPIPM needs), gaps ``f(z_k, u_k) - z_{k+1}`` (the ``A B -I`` pattern).
-  ``tau_{-1}`` is fixed by the bounds of ``z_0``, as the measured state is. Hard constraints
-  only: a slack of stage k+1 would couple two stages.
+  state, ``z_k = [x_k (6), tau_{k-1} (3), s_k (n_slack)]``, and the control is
+  ``v_k = [u_k (3), sigma_k (n_slack)]`` with ``z_{k+1} = [F(x_k, u_k, d), u_k, sigma_k]``:
+  the slack of x_{k+1} is chosen with the control of stage k and carried into z_{k+1}, so that
+  every cost term and constraint of stage k sees only ``(z_k, v_k)`` and the problem is a
+  standard OCP (Riccati recursions over the stages can take it). ``w = [z_0, v_0, z_1, v_1,
+  ..., v_{N-1}, z_N]`` (the order HPIPM needs), gaps ``f(z_k, v_k) - z_{k+1}`` (the ``A B -I``
+  pattern). ``tau_{-1}`` is fixed by the bounds of ``z_0``, as the measured state is, and
+  ``s_0`` (no constraint uses it) to zero (:meth:`DecisionLayout.fixed_zero_index`).
 
 In both, ``x_0`` is a decision variable fixed by its bounds to the measured state. The layouts
 (:class:`ShootingLayout`, :class:`StageWiseLayout`) own the indexing; what the controller does
@@ -104,6 +106,14 @@ class DecisionLayout:
         empty where the previous force is not a variable."""
         return _EMPTY
 
+    def sigma_index(self, k: int) -> NDArray[np.intp]:
+        """Indices of the slack chosen with u_k for x_{k+1} (k = 0..N-1; stage-wise only)."""
+        return _EMPTY
+
+    def fixed_zero_index(self) -> NDArray[np.intp]:
+        """Variables that nothing uses, fixed to zero by the bounds (stage-wise: s_0)."""
+        return _EMPTY
+
     # One index array per kind, built once: unpack and pack run at every control step.
     @cached_property
     def _rows(self) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
@@ -173,6 +183,7 @@ class DecisionLayout:
             (self.tau_prev_index, 0, n),
             (self.u_index, 0, n - 1),
             (self.s_index, 1, n),
+            (self.sigma_index, 0, n - 1),
         )
         for index_of, first, last in groups:
             for node in range(first, last + 1):
@@ -211,37 +222,45 @@ class ShootingLayout(DecisionLayout):
 
 @dataclass(frozen=True)
 class StageWiseLayout(DecisionLayout):
-    """``w = [z_0, u_0, z_1, ..., u_{N-1}, z_N]``, ``z_k = [x_k, tau_{k-1}]``; no slacks."""
+    """``w = [z_0, v_0, z_1, ..., v_{N-1}, z_N]``, ``z_k = [x_k, tau_{k-1}, s_k]``,
+    ``v_k = [u_k, sigma_k]`` (see the module docstring)."""
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.n_slack:
-            raise ConfigurationError("the stage-wise layout has no slack variables")
+    @property
+    def nz(self) -> int:
+        """Stage state size: x (6), the previous force (3), the slacks."""
+        return NZ + self.n_slack
 
     @property
     def block(self) -> int:
-        """Variables per stage: z_k, u_k."""
-        return NZ + NU
+        """Variables per stage: z_k, v_k."""
+        return self.nz + NU + self.n_slack
 
     @property
     def size(self) -> int:
-        return NZ + self.horizon * self.block
+        return self.nz + self.horizon * self.block
 
     def z_index(self, k: int) -> NDArray[np.intp]:
-        """Indices (9,) of z_k, k = 0..N."""
-        return np.arange(k * self.block, k * self.block + NZ)
+        """Indices (nz,) of z_k, k = 0..N."""
+        return np.arange(k * self.block, k * self.block + self.nz)
 
     def x_index(self, k: int) -> NDArray[np.intp]:
         return self.z_index(k)[:NX]
 
     def tau_prev_index(self, k: int) -> NDArray[np.intp]:
-        return self.z_index(k)[NX:]
+        return self.z_index(k)[NX:NZ]
 
     def u_index(self, k: int) -> NDArray[np.intp]:
-        return np.arange(k * self.block + NZ, k * self.block + NZ + NU)
+        return np.arange(k * self.block + self.nz, k * self.block + self.nz + NU)
 
     def s_index(self, k: int) -> NDArray[np.intp]:
-        return _EMPTY
+        return self.z_index(k)[NZ:]
+
+    def sigma_index(self, k: int) -> NDArray[np.intp]:
+        start = k * self.block + self.nz + NU
+        return np.arange(start, start + self.n_slack)
+
+    def fixed_zero_index(self) -> NDArray[np.intp]:
+        return self.s_index(0)
 
 
 @dataclass(frozen=True)
@@ -301,10 +320,10 @@ class MultipleShooting:
 
 
 class StageWise:
-    """The stage-wise transcription, the previous force a state (see the module docstring);
-    hard constraints only."""
+    """The stage-wise transcription, the previous force and the slacks states (see the module
+    docstring)."""
 
-    allows_slack = False
+    allows_slack = True
 
     def layout(self, horizon: int, n_slack: int) -> StageWiseLayout:
         return StageWiseLayout(horizon, n_slack)
@@ -312,19 +331,23 @@ class StageWise:
     def transcribe(
         self, model: PredictionModel, layout: DecisionLayout, params: dict[str, Any]
     ) -> Transcribed:
-        """Decision symbols and gaps ``[F(x_k, u_k, d), u_k] - z_{k+1}``."""
+        """Decision symbols and gaps ``[F(x_k, u_k, d), u_k, sigma_k] - z_{k+1}``."""
         d = params.get("disturbance", ca.DM.zeros(NDIST))
         n = layout.horizon
         w = ca.SX.sym("w", layout.size)
         zs = [w[layout.z_index(k).tolist()] for k in range(n + 1)]
         us = [w[layout.u_index(k).tolist()] for k in range(n)]
-        gaps = [ca.vertcat(model.F(zs[k][:NX], us[k], d), us[k]) - zs[k + 1] for k in range(n)]
+        sigmas = [w[layout.sigma_index(k).tolist()] for k in range(n)]
+        gaps = [
+            ca.vertcat(model.F(zs[k][:NX], us[k], d), us[k], sigmas[k]) - zs[k + 1]
+            for k in range(n)
+        ]
         return Transcribed(
             w=w,
             xs=[z[:NX] for z in zs],
             us=us,
-            u_prev=[z[NX:] for z in zs[:n]],
-            ss=[],
+            u_prev=[z[NX:NZ] for z in zs[:n]],
+            ss=[z[NZ:] for z in zs[1:]],
             gaps=gaps,
             layout=layout,
         )

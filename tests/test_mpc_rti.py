@@ -121,7 +121,7 @@ def test_augmented_transcription_has_todays_cost_and_dynamics():
                 np.testing.assert_allclose(gb[b0:b1], ga[a0:a1], atol=1e-12)
 
 
-def test_stage_wise_layout_packs_shifts_and_refuses_slacks():
+def test_stage_wise_layout_packs_shifts_and_carries_slacks():
     lay = StageWiseLayout(4)
     xs, us = RNG.normal(size=(5, NX)), RNG.normal(size=(4, NU))
     w = lay.pack(xs, us, tau_prev=np.array([1.0, 2.0, 3.0]))
@@ -138,10 +138,27 @@ def test_stage_wise_layout_packs_shifts_and_refuses_slacks():
     np.testing.assert_array_equal(sx[4], xs[4])
     np.testing.assert_array_equal(su[:3], us[1:])
     np.testing.assert_array_equal(shifted[lay.tau_prev_index(1)], us[1])
+    # Slacks: s_k is part of z_k, chosen as sigma_{k-1} with the control of stage k - 1.
+    soft = StageWiseLayout(4, n_slack=2)
+    ss = RNG.normal(size=(4, 2))
+    w = soft.pack(xs, us, ss)
+    back_x, back_u, back_s = soft.unpack(w)
+    np.testing.assert_array_equal(back_s, ss)
+    np.testing.assert_array_equal(back_x, xs)
+    assert soft.size == 11 + 4 * 16 and soft.nz == 11
+    assert soft.fixed_zero_index().tolist() == [9, 10]  # s_0: nothing uses it
+    assert soft.s_index(2).tolist() == (soft.z_index(2)[9:]).tolist()
+    w[soft.sigma_index(1)] = ss[1]  # the gap z_2[s] = sigma_1 closed
+    shifted = soft.shift_matrix(1.0) @ w
+    np.testing.assert_array_equal(soft.unpack(shifted)[2][:3], ss[1:])
+    np.testing.assert_array_equal(shifted[soft.sigma_index(0)], ss[1])
+    # A soft constraint builds a stage-wise OCP: every row and cost of stage k sees only
+    # stage k's variables (the RTI's Hessian check refuses anything else).
     ctx = context()
     model = PredictionModel(CYBERSHIP_II, ctx.dt)
-    with pytest.raises(ConfigurationError, match="hard"):
-        build_ocp(model, ctx, handcrafted_terms(), [CollisionAvoidance("soft")])
+    ocp = build_ocp(model, ctx, handcrafted_terms(), [CollisionAvoidance("soft")])
+    assert ocp.layout.n_slack == 1
+    RtiSolver(ocp, hessian_floor=1e-8, max_violation=1e-6)
 
 
 # ------------------------------------------------------------------------ the RTI step
@@ -233,13 +250,13 @@ def test_the_compiled_rti_step_is_the_sx_one(tmp_path, monkeypatch):
     np.testing.assert_array_equal(c.w, sx.w)
 
 
-def rt_controller(**mpc_changes):
-    """mpc-handcrafted's terms on the RTI solver (no maps), hard collision."""
+def rt_controller(collision: str = "hard", **mpc_changes):
+    """mpc-handcrafted's terms on the RTI solver (no maps), hard collision by default."""
     spec = VARIANTS["mpc-handcrafted"]
     mpc = dataclasses.replace(
         spec.mpc,
         solver=dataclasses.replace(spec.mpc.solver, name="rti", feasibility_tol=1e-2),
-        constraints=dataclasses.replace(spec.mpc.constraints, collision="hard", n_boxes=3),
+        constraints=dataclasses.replace(spec.mpc.constraints, collision=collision, n_boxes=3),
         **mpc_changes,
     )
     ctl = make_controller(dataclasses.replace(spec, name="rt-handcrafted", mpc=mpc))
@@ -282,6 +299,33 @@ def test_converged_rti_iterates_equal_ipopts_solution(warm_controller):
     one = ctl.strategy.rti.feedback(prep, lbx, ubx)
     u0 = ctl.nlp.layout.u_index(0)
     assert np.max(np.abs(one.w[u0] - ref.w[u0]) / TAU_MAX) < 0.05
+
+
+def test_converged_rti_iterates_with_soft_rows_equal_ipopts_solution():
+    """Soft collision rows (a slack per stage, carried in the stage-wise state): RTI steps
+    repeated at one state converge to IPOPT's optimum of the same problem."""
+    ctl = rt_controller("soft")
+    assert ctl.nlp.layout.n_slack == 1
+    scenario = make_scenario(scenario_seed(0, "test", 3))
+    ctl.reset(scenario)
+    state = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
+    model = PredictionModel(CYBERSHIP_II, 0.1, 2)
+    for k in range(5):
+        state = model.step(state, ctl.act(0.1 * k, state))
+    prep = ctl.strategy._prepared.qp
+    x0 = state.copy()
+    x0[2] += 2 * math.pi * round((prep.w_bar[ctl._x_idx[0, 2]] - x0[2]) / (2 * math.pi))
+    lbx, ubx = ctl.bounds(StepInputs(t=0.5, state=x0, scenario=scenario))
+    w, lam = prep.w_bar, prep.lam_g
+    for _ in range(12):
+        res = ctl.strategy.rti.feedback(ctl.strategy.rti.prepare(w, lam, prep.p), lbx, ubx)
+        assert not res.failed, res.message
+        w, lam = res.w, res.lam_g
+    zeros = np.zeros(ctl.nlp.layout.size)
+    ref = ipopt(ctl.nlp).solve(prep.w_bar, prep.p, lbx, ubx, zeros, np.zeros(lam.size), False)
+    assert not ref.failed
+    np.testing.assert_allclose(w, ref.w, atol=1e-4)
+    assert res.cost == pytest.approx(ref.cost, rel=1e-7, abs=1e-9)
 
 
 def test_feedback_uses_the_prepared_qp_and_the_measured_state_only(warm_controller):
@@ -346,8 +390,10 @@ def test_a_failed_rti_step_falls_back_to_ipopt():
 
 
 def test_rti_configuration_is_checked():
+    # Soft rows have their slacks in the stage-wise OCP; fatrop's structure still has none.
+    MpcConfig(solver=SolverConfig(name="rti"), constraints=ConstraintConfig("soft"))
     with pytest.raises(ConfigurationError, match="collision"):
-        MpcConfig(solver=SolverConfig(name="rti"), constraints=ConstraintConfig("soft"))
+        MpcConfig(solver=SolverConfig(name="fatrop"), constraints=ConstraintConfig("soft"))
     with pytest.raises(ConfigurationError, match="map_every"):
         MpcConfig(map_every=4)
     with pytest.raises(ConfigurationError, match="qp_solver"):

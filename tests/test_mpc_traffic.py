@@ -115,7 +115,7 @@ def test_traffic_options_are_checked():
     assert ConstraintConfig(traffic="off").traffic_mode == "off"
     with pytest.raises(ConfigurationError, match="traffic"):
         MpcConfig(
-            solver=SolverConfig(name="rti"),
+            solver=SolverConfig(name="fatrop"),
             constraints=ConstraintConfig(collision="hard", traffic="soft"),
         )
     with pytest.raises(ConfigurationError, match="slots"):
