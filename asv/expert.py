@@ -48,8 +48,10 @@ import numpy as np
 from asv.controllers import register
 from asv.errors import ConfigurationError, PlanningFailure
 from asv.harbour import Scenario
+from asv.hull import hull_polygon
 from asv.planner import EdgeChecker, PlannedPath, PlannerConfig, make_edge_checker, plan_path
 from asv.reference import Reference, ReferenceConfig, build_reference
+from asv.traffic_tracker import TrafficTracker
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, vessel_model, wrap_angle
 
 
@@ -107,8 +109,13 @@ class PDTracker:
         self.kd = np.asarray(gains.kd)
         self.feedforward = feedforward
 
-    def demand(self, reference: Reference, t: float, state: np.ndarray) -> np.ndarray:
+    def demand(
+        self, reference: Reference, t: float, state: np.ndarray, pace: float | None = None
+    ) -> np.ndarray:
         """PD plus feedforward force (3,) before saturation, for ``state`` [x, y, psi, u, v, r].
+
+        ``pace`` (0..1) scales the reference's velocity and feedforward: a reference flown
+        slower than built (the expert giving way to traffic); None flies it as built.
 
         A state the tracker cannot read is answered without NaN: an unknown (non-finite)
         velocity counts as zero, and without a finite pose there is nothing to track, so the
@@ -119,6 +126,8 @@ class PDTracker:
         if not np.all(np.isfinite(state[:3])):
             return -self.kd * nu
         eta_ref, eta_dot_ref, tau_ff = reference.sample(t)
+        if pace is not None:
+            eta_dot_ref, tau_ff = pace * eta_dot_ref, pace * tau_ff
         psi = state[2]
         c, s = math.cos(psi), math.sin(psi)
         dx, dy = eta_ref[0] - state[0], eta_ref[1] - state[1]
@@ -135,9 +144,11 @@ class PDTracker:
             tau = tau + tau_ff
         return tau
 
-    def force(self, reference: Reference, t: float, state: np.ndarray) -> np.ndarray:
+    def force(
+        self, reference: Reference, t: float, state: np.ndarray, pace: float | None = None
+    ) -> np.ndarray:
         """Saturated generalised force (3,): :meth:`demand` clipped to the force limits."""
-        return self.vessel.saturate(self.demand(reference, t, state))
+        return self.vessel.saturate(self.demand(reference, t, state, pace))
 
 
 @dataclass(frozen=True)
@@ -154,6 +165,33 @@ class ReplanPolicy:
             raise ConfigurationError(
                 f"ReplanPolicy needs distance > 0 and cooldown >= 0 (finite), got "
                 f"distance={self.distance}, cooldown={self.cooldown}"
+            )
+
+
+@dataclass(frozen=True)
+class GiveWayPolicy:
+    """How the expert gives way to traffic (docs/traffic.md, "The expert").
+
+    Every step with traffic, the expert predicts the tracked vessels at constant velocity
+    (:class:`asv.traffic_tracker.TrafficTracker`) over ``horizon_s`` (every ``step_s``) and
+    compares two futures: going on along its reference, and waiting where it is. It goes on
+    when that keeps ``safe_m`` from every predicted hull; else it waits if waiting does;
+    else it takes the future with the larger gap. Waiting is flying the reference at a pace
+    of 0 (its clock stops, the PD holds the pose); the pace moves to its target at
+    ``rate_per_s``, so the vessel slows down and sets off smoothly.
+    """
+
+    horizon_s: float = 8.0
+    step_s: float = 0.5
+    safe_m: float = 0.6
+    rate_per_s: float = 0.5
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        values = (self.horizon_s, self.step_s, self.safe_m, self.rate_per_s)
+        if not all(math.isfinite(v) and v > 0 for v in values) or self.step_s > self.horizon_s:
+            raise ConfigurationError(
+                f"GiveWayPolicy needs positive finite values and step_s <= horizon_s, got {self}"
             )
 
 
@@ -177,6 +215,8 @@ class ExpertDiagnostics:
     reference_start: float = 0.0  # s, episode time at which the reference's t = 0 is
     replan_times: list[float] = field(default_factory=list)  # s, successful replans
     failed_replan_times: list[float] = field(default_factory=list)  # s, RRT* found no path
+    give_way_s: float = 0.0  # s of reference time given up to traffic: integral of 1 - pace
+    evasions: list[float] = field(default_factory=list)  # s, steps off a vessel's track
 
 
 class RrtStarPdExpert:
@@ -196,8 +236,11 @@ class RrtStarPdExpert:
         design: PDDesign | None = None,
         feedforward: bool = True,
         replan: ReplanPolicy | None = None,
+        give_way: GiveWayPolicy | None = None,
     ) -> None:
         self.model = vessel_model(vessel)
+        self.give_way = give_way or GiveWayPolicy()
+        self.traffic = TrafficTracker()
         self.planner_config = planner or PlannerConfig()
         self.reference_config = reference or ReferenceConfig()
         self.replan = replan or ReplanPolicy()
@@ -223,6 +266,11 @@ class RrtStarPdExpert:
         self._scenario, self._checker = scenario, checker
         self._initial_path = plan.points
         self._last_attempt = -math.inf
+        self.traffic.reset()
+        # Reference time while traffic is seen (None: the episode's time, as without traffic).
+        self._ref_clock: float | None = None
+        self._evading: int | None = None  # the track being evaded (GiveWayPolicy)
+        self._pace, self._last_t = 1.0, None
         self.diagnostics = ExpertDiagnostics(
             plan=plan, reference=reference, plan_seconds=time.perf_counter() - t0
         )
@@ -246,21 +294,132 @@ class RrtStarPdExpert:
         """The path planned at ``reset`` (replans are in :attr:`diagnostics`)."""
         return self._initial_path
 
+    def observe_traffic(self, obs) -> None:
+        """Take the step's :class:`asv.traffic.TrafficObservation`: from now on the reference
+        is flown at the pace that gives way (:class:`GiveWayPolicy`)."""
+        self.traffic.update(obs)
+        if self._ref_clock is None and self.give_way.enabled:
+            self._ref_clock = float(obs.t) - self.diagnostics.reference_start
+
     def act(self, t: float, state: np.ndarray) -> np.ndarray:
         diag = self.diagnostics
         if diag.reference is None:
             raise RuntimeError("act() before reset()")
         state = np.asarray(state, dtype=float).reshape(6)
-        if self.replan.enabled and self._off_reference(t, state):
+        pace = None
+        if self._ref_clock is not None:
+            self._keep_pace(t, state)
+            pace = self._pace
+        if self._evading is not None:
+            if self._passed(t, state):
+                self._evading = None
+                self._replan(t, state)
+        elif self.replan.enabled and self._off_reference(t, state):
             self._replan(t, state)
-        return self.tracker.force(diag.reference, t - diag.reference_start, state)
+        return self.tracker.force(diag.reference, self._ref_time(t), state, pace)
+
+    def _ref_time(self, t: float) -> float:
+        """Where on its reference the expert is at episode time ``t``."""
+        if self._ref_clock is None:
+            return t - self.diagnostics.reference_start
+        return self._ref_clock
+
+    def _keep_pace(self, t: float, state: np.ndarray) -> None:
+        """Advance the reference clock at the pace of the last step, then steer the pace
+        towards going on or waiting (:class:`GiveWayPolicy`)."""
+        dt = 0.0 if self._last_t is None else t - self._last_t
+        self._last_t = t
+        self._ref_clock += self._pace * dt
+        self.diagnostics.give_way_s += (1.0 - self._pace) * dt
+        if not np.all(np.isfinite(state[:3])):
+            return
+        policy = self.give_way
+        target = 1.0
+        if self._evading is None:
+            go = self._predicted_gap(t, state, go=True)
+            if go < policy.safe_m:
+                wait = self._predicted_gap(t, state, go=False)
+                if wait >= policy.safe_m:
+                    target = 0.0
+                elif not self._evade(t, state):
+                    target = 0.0 if wait > go else 1.0
+        step = policy.rate_per_s * max(dt, 1e-9)
+        self._pace = float(np.clip(target, self._pace - step, self._pace + step))
+
+    def _evade(self, t: float, state: np.ndarray) -> bool:
+        """Neither going on nor waiting keeps clear: step sideways off the track of the
+        nearest tracked vessel, at full thrust (a held pose), to its far side or, head-on,
+        to starboard. True when an evasion began (the step's straight line is clear)."""
+        tracks = self.traffic.tracks
+        key = min(tracks, key=lambda k: math.dist(tracks[k].position, state[:2]))
+        track = tracks[key]
+        speed = float(np.hypot(*track.velocity))
+        d = (
+            track.velocity / speed
+            if speed > 0.02
+            else np.array([math.cos(track.heading), math.sin(track.heading)])
+        )
+        n = np.array([-d[1], d[0]])
+        rel = float(n @ (state[:2] - track.position))
+        starboard = np.array([math.sin(state[2]), -math.cos(state[2])])  # the hull's right
+        head_on = float(d @ np.array([math.cos(state[2]), math.sin(state[2])])) < -0.9
+        side = float(np.sign(n @ starboard if head_on or abs(rel) < 0.1 else rel)) or 1.0
+        clear = 0.5 * track.size[1] + 0.5 * self._scenario.vessel_length + self.give_way.safe_m
+        for s in (side, -side):
+            goal = state[:2] + n * (s * clear - rel)
+            if self._checker.edge_valid(state[0], state[1], goal[0], goal[1]):
+                self._hold(t, (float(goal[0]), float(goal[1]), float(state[2])))
+                self._evading = key
+                return True
+        return False
+
+    def _hold(self, t: float, pose: tuple[float, float, float]) -> None:
+        """Track ``pose`` at rest from ``t`` (a reference of one pose)."""
+        eta = np.array([pose, pose], dtype=float)
+        zeros = np.zeros((2, 3))
+        diag = self.diagnostics
+        diag.reference = Reference(
+            t=np.array([0.0, 1.0]), eta=eta, eta_dot=zeros, nu=zeros, nu_dot=zeros,
+            tau_ff=zeros, config=self.reference_config,
+        )  # fmt: skip
+        diag.reference_start, self._ref_clock = float(t), 0.0
+        diag.evasions.append(float(t))
+
+    def _passed(self, t: float, state: np.ndarray) -> bool:
+        """The vessel evaded has gone by (or left), and waiting here keeps clear."""
+        track = self.traffic.tracks.get(self._evading)
+        if track is not None and t - self.diagnostics.reference_start < 30.0:
+            speed = float(np.hypot(*track.velocity))
+            if speed > 0.02:
+                ahead = float((state[:2] - track.position) @ track.velocity) / speed
+                if ahead > -(0.5 * track.size[0] + self._scenario.vessel_length):
+                    return False
+        return self._predicted_gap(t, state, go=False) >= self.give_way.safe_m
+
+    def _predicted_gap(self, t: float, state: np.ndarray, go: bool) -> float:
+        """Least predicted distance (m) from the hull to the tracked traffic over the policy's
+        horizon, going on along the reference (``go``) or waiting at ``state``."""
+        tracks = self.traffic.tracks
+        if not tracks:
+            return math.inf
+        policy, sc, ref = self.give_way, self._scenario, self.diagnostics.reference
+        lead = np.arange(policy.step_s, policy.horizon_s + 1e-9, policy.step_s)
+        boxes = self.traffic.predict(t + lead)  # (T, K, 5)
+        best = math.inf
+        for i, s in enumerate(lead):
+            pose = ref.sample(self._ref_clock + s)[0] if go else state[:3]
+            foot = sc.footprint(pose)
+            for box in boxes[i]:
+                hull = hull_polygon(2 * box[2], 2 * box[3], (box[0], box[1], box[4]))
+                best = min(best, float(foot.distance(hull)))
+        return best
 
     def _off_reference(self, t: float, state: np.ndarray) -> bool:
         """Farther than the policy's distance from the reference, and out of the cooldown."""
         if t - self._last_attempt < self.replan.cooldown or not np.all(np.isfinite(state[:3])):
             return False
         diag = self.diagnostics
-        eta_ref, _, _ = diag.reference.sample(t - diag.reference_start)
+        eta_ref, _, _ = diag.reference.sample(self._ref_time(t))
         return math.hypot(eta_ref[0] - state[0], eta_ref[1] - state[1]) > self.replan.distance
 
     def _replan(self, t: float, state: np.ndarray) -> None:
@@ -282,6 +441,8 @@ class RrtStarPdExpert:
             return
         diag.reference = self._reference(plan.points, here.spawn[2], self._checker)
         diag.plan, diag.reference_start = plan, float(t)
+        if self._ref_clock is not None:
+            self._ref_clock = 0.0
         diag.replan_times.append(float(t))
         diag.plan_seconds += time.perf_counter() - t0
 

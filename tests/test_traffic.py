@@ -275,3 +275,26 @@ def test_a_bad_traffic_table_in_a_harbour_file_names_it(tmp_path):
     path.write_text(_BUSY.replace("speed = 0.25", "speed = 25.0"))
     with pytest.raises(ConfigurationError, match=r"\[\[traffic\]\]\[0\].*speed"):
         load_harbour(path)
+
+
+# ---------------------------------------------------------------------------- the expert
+def test_the_expert_gives_way_to_a_vessel_that_will_not_and_docks_clear():
+    from asv.dataset import scenario_seed
+    from asv.expert import GiveWayPolicy, RrtStarPdExpert
+    from asv.metrics import min_traffic_distance
+    from benchmarks.traffic_encounters import crossing
+
+    scenario = make_scenario(scenario_seed(0, "test", 3))
+    blind = RrtStarPdExpert(give_way=GiveWayPolicy(enabled=False))
+    plant = PlantConfig(max_time=150.0)
+    free = run_episode(scenario, blind, plant)
+    busy = dataclasses.replace(scenario, traffic=(crossing(scenario, free),))
+    assert run_episode(busy, blind, plant).outcome == "traffic_collision"
+    seeing = RrtStarPdExpert()
+    episode = run_episode(busy, seeing, plant)
+    assert episode.outcome == "docked"
+    assert min_traffic_distance(busy, episode) >= 0.5
+    assert seeing.diagnostics.evasions  # it stepped off the vessel's track
+    # Without traffic the expert never looks for it: the same episode as the blind one.
+    again = run_episode(scenario, RrtStarPdExpert(), plant)
+    np.testing.assert_array_equal(again.eta, free.eta)
