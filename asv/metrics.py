@@ -185,6 +185,124 @@ def min_traffic_distance(scenario: Scenario, episode: Any) -> float | None:
     return best if math.isfinite(best) else None
 
 
+#: m, hull-to-hull distance within which a traffic vessel is met (an encounter).
+ENCOUNTER_M = 3.0
+#: m/s, slower than this a vessel is stopped (no crossing, no course).
+MOVING_MPS = 0.02
+
+
+@dataclass(frozen=True)
+class Encounter:
+    """One traffic vessel met in an episode (:func:`traffic_encounters`).
+
+    ``kind``: ``crossing-give-way`` (the vessel comes from the docking vessel's starboard
+    side: the docking vessel gives way), ``crossing-stand-on`` (from port), ``head-on``,
+    ``overtaking`` or ``stopped`` (one of the two was not under way when they met). ``kept``:
+    whether the docking vessel kept the rule, for the first two kinds that bind it
+    (``crossing-give-way``: it never crossed ahead of the vessel's bow, within 3 m of it;
+    ``head-on``: the vessel passed on its port side); None for the others.
+    """
+
+    vessel: int
+    t: float  # s, when they came within ENCOUNTER_M
+    kind: str
+    kept: bool | None
+
+
+def _course(xy: np.ndarray, k: int, dt: float, span: int) -> np.ndarray:
+    """Velocity (2,) at step k from the positions ``span`` steps either side (m/s)."""
+    a, b = max(k - span, 0), min(k + span, len(xy) - 1)
+    return (xy[b] - xy[a]) / max((b - a) * dt, 1e-9)
+
+
+def traffic_encounters(scenario: Scenario, episode: Any, dt: float) -> list[Encounter]:
+    """Every traffic vessel that came within :data:`ENCOUNTER_M` of the hull, classified by
+    the rules of the road at the moment they met (see :class:`Encounter`).
+
+    Courses are the recorded positions' differences over 1 s; the bearing of the vessel is
+    taken in the docking vessel's course frame (y > 0: port)."""
+    poses = getattr(episode, "traffic", None)
+    if poses is None or not scenario.traffic:
+        return []
+    eta, span = np.asarray(episode.eta), max(1, int(round(0.5 / dt)))
+    out = []
+    for m, vessel in enumerate(scenario.traffic):
+        gaps = np.array([
+            scenario.footprint(eta[k]).distance(vessel.hull(tuple(poses[k, m])))
+            if np.all(np.isfinite(poses[k, m])) else np.inf
+            for k in range(len(eta))
+        ])  # fmt: skip
+        near = np.flatnonzero(gaps < ENCOUNTER_M)
+        if not len(near):
+            continue
+        k0 = int(near[0])
+        mine, theirs = _course(eta[:, :2], k0, dt, span), _course(poses[:, m, :2], k0, dt, span)
+        out.append(_classify(m, k0 * dt, eta, poses[:, m], near, mine, theirs, scenario, vessel))
+    return out
+
+
+def _classify(m, t, eta, theirs_xy, near, mine, theirs, scenario, vessel) -> Encounter:
+    """The encounter's kind from the courses when they met, and whether the rule was kept."""
+    if min(np.hypot(*mine), np.hypot(*theirs)) < MOVING_MPS:
+        return Encounter(m, t, "stopped", None)
+    k0 = int(near[0])
+    c = mine / np.hypot(*mine)
+    rel = theirs_xy[k0, :2] - eta[k0, :2]
+    bearing = math.atan2(c[0] * rel[1] - c[1] * rel[0], c @ rel)  # > 0: port
+    cos_courses = float(c @ theirs) / float(np.hypot(*theirs))
+    if cos_courses < -math.cos(math.radians(30.0)) and abs(bearing) < math.radians(30.0):
+        closest = int(near[np.argmin([np.hypot(*(theirs_xy[k, :2] - eta[k, :2])) for k in near])])
+        rel = theirs_xy[closest, :2] - eta[closest, :2]
+        c_k = np.array([math.cos(eta[closest, 2]), math.sin(eta[closest, 2])])
+        port = c_k[0] * rel[1] - c_k[1] * rel[0] > 0
+        return Encounter(m, t, "head-on", bool(port))
+    if cos_courses > math.cos(math.radians(30.0)):
+        return Encounter(m, t, "overtaking", None)
+    if bearing >= 0:
+        return Encounter(m, t, "crossing-stand-on", None)
+    ahead = any(
+        scenario.footprint(eta[k]).intersects(_bow_zone(vessel, tuple(theirs_xy[k]))) for k in near
+    )
+    return Encounter(m, t, "crossing-give-way", not ahead)
+
+
+def _bow_zone(vessel, pose) -> Any:
+    """The water 3 m ahead of a traffic vessel's bow, as wide as its hull."""
+    x, y, psi = pose
+    c, s = math.cos(psi), math.sin(psi)
+    a, b, half = 0.5 * vessel.length, 0.5 * vessel.length + 3.0, 0.5 * vessel.beam
+    corners = ((a, -half), (b, -half), (b, half), (a, half))
+    return shapely.Polygon([(x + c * u - s * v, y + s * u + c * v) for u, v in corners])
+
+
+def give_way_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, Any]:
+    """The rules of the road over one episode: ``give_way_encounters`` (encounters that bind
+    the docking vessel: crossing from its starboard, head-on), ``give_way_kept`` (of those,
+    the rule kept), and ``give_way_s``: time stopped (speed below 0.05 m/s) while a traffic
+    vessel was within :data:`ENCOUNTER_M`, s (time lost to giving way). None without traffic.
+    """
+    if getattr(episode, "traffic", None) is None or not scenario.traffic:
+        return dict.fromkeys(("give_way_encounters", "give_way_kept", "give_way_s"))
+    binding = [e for e in traffic_encounters(scenario, episode, dt) if e.kept is not None]
+    eta, nu, poses = np.asarray(episode.eta), np.asarray(episode.nu), episode.traffic
+    stopped = 0
+    for k in range(len(eta) - 1):
+        if math.hypot(nu[k, 0], nu[k, 1]) >= 0.05:
+            continue
+        foot = scenario.footprint(eta[k])
+        if any(
+            np.all(np.isfinite(poses[k, m]))
+            and foot.distance(v.hull(tuple(poses[k, m]))) < ENCOUNTER_M
+            for m, v in enumerate(scenario.traffic)
+        ):
+            stopped += 1
+    return {
+        "give_way_encounters": len(binding),
+        "give_way_kept": sum(bool(e.kept) for e in binding),
+        "give_way_s": stopped * dt,
+    }
+
+
 def percentiles(values: np.ndarray) -> tuple[float | None, float | None, float | None]:
     """(median, 95th percentile, max) of ``values``; Nones when empty or all NaN."""
     values = np.asarray(values, dtype=float)
@@ -243,7 +361,8 @@ def episode_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, An
         ``solve_ms_median``, ``solve_ms_p95``, ``solve_ms_max`` (the solve time's are the
         ``act`` time's for a controller without one), and the harbour rules' measures
         (:func:`rule_metrics`, the default rules: :data:`RULE_METRIC_KEYS`), and
-        ``min_traffic_distance_m`` (:func:`min_traffic_distance`, None without traffic).
+        ``min_traffic_distance_m`` (:func:`min_traffic_distance`, None without traffic) and
+        the rules of the road (:func:`give_way_metrics`).
     """
     eta, nu = episode.eta, episode.nu
     pos_err, heading_err = scenario.target_errors(eta[-1])
@@ -277,6 +396,7 @@ def episode_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, An
         "solve_ms_max": solve_stats[2],
         **rule_metrics(scenario, episode.t, eta),
         "min_traffic_distance_m": min_traffic_distance(scenario, episode),
+        **give_way_metrics(scenario, episode, dt),
     }
 
 

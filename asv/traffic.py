@@ -16,6 +16,9 @@ The motion model (one :class:`TrafficVessel` per vessel; :class:`TrafficState` s
   its bow: a cautious skipper does not ram a vessel stopped in its way. A held vessel resumes
   where it was, so the motion stays deterministic: the same scenario and the same docking
   trajectory give the same traffic, step for step.
+* A yielding vessel that ``leave``-s a bay waits in it (before its second waypoint, the
+  mouth) while another hull is within :data:`LEAVE_CLEAR_M` of the mouth: a vessel leaving a
+  bay waits for the traffic in the waterway.
 * At the end of its path a vessel that ``vanish``-es has left the harbour (it is gone from
   collision checks and observations); one that does not stays there (it has moored).
 
@@ -51,6 +54,8 @@ MAX_WAYPOINTS = 32
 BLEND_M = 0.6
 #: m, the corridor ahead of a yielding vessel's bow in which another hull makes it hold.
 LOOKAHEAD_M = 1.0
+#: m, a vessel leaving a bay waits while another hull is this near its bay's mouth.
+LEAVE_CLEAR_M = 3.0
 #: m/s, the fastest a traffic vessel may be given (a file's value above it is refused).
 MAX_SPEED = 1.0
 #: s, the latest start and the longest pause a file may give.
@@ -133,6 +138,11 @@ class TrafficVessel:
     def path_length(self) -> float:
         """Arc length of the path, m."""
         return float(self._s[-1])
+
+    @property
+    def mouth_m(self) -> float:
+        """Arc length (m) of the second waypoint: for a ``leave`` vessel, its bay's mouth."""
+        return float(self._s[1])
 
     def progress_at(self, clock: float) -> float:
         """Arc length (m) covered when the vessel's own clock reads ``clock`` (s)."""
@@ -291,14 +301,26 @@ class TrafficState:
         others = list(hulls.values()) + ([ego] if ego is not None else [])
         for i in hulls:
             v, clock = self.vessels[i], self.clocks[i]
-            if v.yields and v.moving_at(clock):
-                corridor = v.corridor(v.pose_at_time(clock))
-                if any(h is not hulls[i] and shapely.intersects(corridor, h) for h in others):
-                    continue
+            if v.yields and self._holds(v, clock, hulls[i], others):
+                continue
             self.clocks[i] = clock + dt
         gone = [i for i in range(len(self.vessels)) if i not in hulls]
         self.clocks[gone] += dt  # gone for good: their clocks no longer matter
         self.t += dt
+
+    @staticmethod
+    def _holds(v: TrafficVessel, clock: float, own: Polygon, others: list[Polygon]) -> bool:
+        """A yielding vessel holds: under way with a hull in its corridor, or, leaving a bay
+        (before its second waypoint, the mouth), while a hull is within
+        :data:`LEAVE_CLEAR_M` of the mouth (it waits for the traffic in the waterway)."""
+        if v.kind == "leave" and v.progress_at(clock) < v.mouth_m and clock + 1e-9 >= v.start_s:
+            mouth = shapely.Point(v.path[1])
+            if any(h is not own and h.distance(mouth) < LEAVE_CLEAR_M for h in others):
+                return True
+        if not v.moving_at(clock):
+            return False
+        corridor = v.corridor(v.pose_at_time(clock))
+        return any(h is not own and shapely.intersects(corridor, h) for h in others)
 
     def distance_to(self, footprint: Polygon) -> float:
         """Least distance (m) from ``footprint`` to any present vessel's hull; inf if none."""

@@ -213,7 +213,7 @@ def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> Ep
     shared = ("n_steps", "duration_s", "time_to_dock_s", "path_length_m", "energy")
     shared += ("final_pos_err_m", "final_heading_err_deg", "min_clearance_m", "solver_failures")
     shared += ("longest_stall_s", "step_ms", "solve_ms", *RULE_METRIC_KEYS)
-    shared += ("min_traffic_distance_m",)
+    shared += ("min_traffic_distance_m", "give_way_encounters", "give_way_kept", "give_way_s")
     shared += tuple(f"{k}_ms_{s}" for k in ("step", "solve") for s in ("median", "p95", "max"))
     return EpisodeRecord(
         scenario=job.scenario,

@@ -93,6 +93,12 @@ class EpisodeRecord:
     # traffic_collision (status collision).
     traffic_vessels: int = 0
     min_traffic_distance_m: float | None = None
+    # The rules of the road (asv.metrics.give_way_metrics): encounters that bind the vessel
+    # (a vessel crossing from its starboard, head-on), those where it kept the rule, and
+    # the time it stood still near traffic, s.
+    give_way_encounters: int | None = None
+    give_way_kept: int | None = None
+    give_way_s: float | None = None
     ocp_time_s: float | None = None  # oracle only: duration of the OCP solution, s
     ocp_iterations: int | None = None  # oracle only: IPOPT iterations
     ocp_status: str | None = None  # oracle only: IPOPT return status

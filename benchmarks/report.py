@@ -53,6 +53,9 @@ CONTROLLER_KEYS = (
     "traffic_collisions",
     "min_traffic_distance_m_median",
     "min_traffic_distance_m_min",
+    "give_way_encounters",
+    "give_way_share",
+    "give_way_s_median",
     "solve_ms_median",
     "solve_ms_p95",
     "solve_ms_max",
@@ -88,6 +91,9 @@ EPISODE_COLUMNS = (
     "slow_zone_share",
     "mouth_heading_err_deg",
     "min_traffic_distance_m",
+    "give_way_encounters",
+    "give_way_kept",
+    "give_way_s",
     "solver_failures",
     "frechet_to_expert_m",
     "dtw_to_expert_m",
@@ -322,24 +328,36 @@ def _traffic_summary(records: Sequence[EpisodeRecord]) -> dict:
     """Collisions with traffic (every episode) and the least distance to it: the median over
     the episodes with traffic, docked or not, and the least of all."""
     distances = [r.min_traffic_distance_m for r in records if r.min_traffic_distance_m is not None]
+    met = sum(r.give_way_encounters or 0 for r in records)
+    kept = sum(r.give_way_kept or 0 for r in records)
     return {
         "traffic_collisions": sum(r.outcome == "traffic_collision" for r in records),
         "min_traffic_distance_m_median": metrics.median_or_none(distances),
         "min_traffic_distance_m_min": min(distances) if distances else None,
+        # Pooled over the episodes: kept / encounters that bind the vessel.
+        "give_way_encounters": met,
+        "give_way_share": kept / met if met else None,
+        "give_way_s_median": metrics.median_or_none(r.give_way_s for r in records),
     }
 
 
 def traffic_table(summary: dict) -> str:
     """Markdown: per controller, collisions with traffic and the least distance to it (median
     and least over the episodes)."""
-    head = "| controller | collisions with traffic | least distance to traffic, median / min (m) |"
-    lines = [head, "|---|---|---|"]
+    head = (
+        "| controller | collisions with traffic | least distance to traffic, median / min (m) "
+        "| give-way rule kept | stopped near traffic, median (s) |"
+    )
+    lines = [head, "|---|---|---|---|---|"]
     for name in summary["rows"]:
         s = summary["controllers"][name]
+        share = s["give_way_share"]
+        kept = "-" if share is None else f"{100 * share:.0f} % of {s['give_way_encounters']}"
         lines.append(
             f"| {name} | {s['traffic_collisions']}/{s['episodes']} | "
             f"{fmt_cell(s['min_traffic_distance_m_median'], 2)} / "
-            f"{fmt_cell(s['min_traffic_distance_m_min'], 2)} |"
+            f"{fmt_cell(s['min_traffic_distance_m_min'], 2)} | {kept} | "
+            f"{fmt_cell(s['give_way_s_median'], 1)} |"
         )
     return "\n".join(lines)
 

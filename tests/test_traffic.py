@@ -298,3 +298,15 @@ def test_the_expert_gives_way_to_a_vessel_that_will_not_and_docks_clear():
     # Without traffic the expert never looks for it: the same episode as the blind one.
     again = run_episode(scenario, RrtStarPdExpert(), plant)
     np.testing.assert_array_equal(again.eta, free.eta)
+
+
+def test_a_vessel_leaving_a_bay_waits_for_traffic_at_the_mouth():
+    leave = TrafficVessel("leave", ((0.0, 6.0), (0.0, 3.0), (5.0, 2.0)), 0.3, start_s=1.0)
+    near = hull_polygon(1.2, 0.3, (1.5, 2.5, 0.0))  # 1.5 m from the mouth (0, 3)
+    state = TrafficState((leave,))
+    for _ in range(100):
+        state.step(0.1, near)
+    assert state.poses()[0, :2] == pytest.approx((0.0, 6.0))  # still in its bay
+    for _ in range(50):
+        state.step(0.1, None)
+    assert state.poses()[0, 1] == pytest.approx(6.0 - 0.3 * 5.0)  # held at its start time, then off
