@@ -50,6 +50,8 @@ MAX_NAME_CHARS = 64
 #: Most ``[[condition]]`` tables in a conditions file: each one reruns the whole benchmark (the
 #: robustness suite has 10).
 MAX_CONDITIONS = 64
+#: Most traffic vessels a condition may draw into its scenarios (as ``bench --traffic``).
+MAX_CONDITION_TRAFFIC = 3
 #: The closed range of each field (SI units; ``gust_std`` bounds each of its three entries).
 #: Beyond it a condition makes no physical sense for CyberShip II (1.255 m, top speed
 #: 0.58 m/s, thrust at most 2 N) or overflows the plant: a current 3.4 times the top speed,
@@ -100,6 +102,9 @@ class Condition:
     heading_noise: float = 0.0  # rad, std of the measured psi
     velocity_noise: float = 0.0  # m/s, std of the measured u and v
     yaw_rate_noise: float = 0.0  # rad/s, std of the measured r
+    # Moving vessels drawn into each scenario (asv.traffic_draw), 0..MAX_CONDITION_TRAFFIC:
+    # not the plant's, but a condition of the harbour the suite runs the controllers in.
+    traffic: int = 0
 
     def __post_init__(self) -> None:
         name = self.name
@@ -118,8 +123,18 @@ class Condition:
                 f"{reprlib.repr(self.gust_std)}"
             )
         object.__setattr__(self, "gust_std", gust)
+        traffic = self.traffic
+        if isinstance(traffic, bool) or not isinstance(traffic, int):
+            raise ConfigurationError(
+                f"condition {self.name!r}: traffic must be an integer, got {reprlib.repr(traffic)}"
+            )
+        if not 0 <= traffic <= MAX_CONDITION_TRAFFIC:
+            raise ConfigurationError(
+                f"condition {self.name!r}: traffic must be in 0..{MAX_CONDITION_TRAFFIC}, got "
+                f"{traffic}"
+            )
         for f in dataclasses.fields(self):
-            if f.name in ("name", "gust_std"):
+            if f.name in ("name", "gust_std", "traffic"):
                 continue
             value = getattr(self, f.name)
             if value is None and f.name in ("current_direction_deg", "thrust_time_constant"):
@@ -242,7 +257,8 @@ PRESETS: dict[str, Condition] = {
 
 #: The robustness suite: calm; a current of 0.05, 0.10 and 0.15 m/s from a direction drawn per
 #: scenario; the gusts preset; thruster lag 0.3 and 0.6 s; the plant's mass and damping both
-#: x0.7 and x1.3; measurement noise (0.02 m, 1 deg, 0.01 m/s, :data:`YAW_RATE_NOISE`).
+#: x0.7 and x1.3; two traffic vessels in every scenario (docs/traffic.md); measurement noise
+#: (0.02 m, 1 deg, 0.01 m/s, :data:`YAW_RATE_NOISE`).
 ROBUSTNESS: tuple[Condition, ...] = (
     Condition("calm"),
     Condition("current-0.05", current_speed=0.05),
@@ -260,6 +276,7 @@ ROBUSTNESS: tuple[Condition, ...] = (
         velocity_noise=0.01,
         yaw_rate_noise=YAW_RATE_NOISE,
     ),
+    Condition("traffic-2", traffic=2),
 )
 
 #: The generalisation suite's conditions, each run on both harbour families (``asvdock bench

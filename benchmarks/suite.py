@@ -140,6 +140,8 @@ class SuiteConfig:
         if isinstance(cell, Condition):
             cell = Cell(cell)
         changes: dict = {"condition": cell.condition}
+        if cell.condition.traffic:  # a harbour condition: the vessels drawn into each scenario
+            changes["traffic"] = cell.condition.traffic
         if cell.family is not None:
             from asv.families import episode_time_limit
 

@@ -32,7 +32,9 @@ def test_the_robustness_suite_holds_the_issues_conditions():
         "mass-damping-0.7",
         "mass-damping-1.3",
         "noise",
+        "traffic-2",
     ]
+    assert by_name["traffic-2"].traffic == 2 and by_name["calm"].traffic == 0
     assert [by_name[f"current-{s}"].current_speed for s in ("0.05", "0.10", "0.15")] == [
         0.05,
         0.10,

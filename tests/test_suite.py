@@ -274,10 +274,10 @@ def test_the_command_line_builds_the_suite_it_says(tmp_path, monkeypatch, capsys
         '[[condition]]\nname = "c+l"\ncurrent_speed = 0.1\nthrust_time_constant = 0.3\n'
     )
     for argv, scenarios, n_conditions, oracle in [
-        (["--suite", "robustness", "--quick"], 5, 10, False),
-        (["--suite", "robustness"], 20, 10, False),
-        (["--suite", "robustness", "--scenarios", "7", "--oracle"], 7, 10, True),
-        (["--suite", "robustness", "--conditions", str(extra)], 20, 11, False),
+        (["--suite", "robustness", "--quick"], 5, 11, False),
+        (["--suite", "robustness"], 20, 11, False),
+        (["--suite", "robustness", "--scenarios", "7", "--oracle"], 7, 11, True),
+        (["--suite", "robustness", "--conditions", str(extra)], 20, 12, False),
         (["--conditions", str(extra), "--quick"], 5, 1, False),
     ]:
         assert main(["bench", *argv, "--no-progress", "--workers", "3"]) == 0
@@ -292,3 +292,17 @@ def test_the_command_line_builds_the_suite_it_says(tmp_path, monkeypatch, capsys
     clash.write_text('[[condition]]\nname = "calm"\n')
     assert main(["bench", "--suite", "robustness", "--conditions", str(clash)]) == 2
     assert "'calm' appears twice" in capsys.readouterr().err
+
+
+def test_the_traffic_condition_draws_its_vessels_into_the_cells_scenarios():
+    from asv.conditions import ROBUSTNESS
+    from benchmarks.config import scenario_of
+
+    config = SuiteConfig(ROBUSTNESS, BenchConfig(scenarios=2))
+    busy = config.config_of(next(c for c in ROBUSTNESS if c.name == "traffic-2"))
+    calm = config.config_of(ROBUSTNESS[0])
+    assert busy.traffic == 2 and calm.traffic == 0
+    assert len(scenario_of(busy, 0).traffic) == 2 and scenario_of(calm, 0).traffic == ()
+    for bad in (4, 1.5, True):
+        with pytest.raises(ConfigurationError, match="traffic"):
+            Condition("x", traffic=bad)
