@@ -443,3 +443,50 @@ def test_non_real_or_non_finite_actions_are_refused_not_truncated(action, match)
     # Real actions of any real dtype (ints, float32, a nested list) are fine.
     for ok in ([1, 0, 0], np.array([0.5, 0, 0], np.float32), [[0.1], [0.2], [0.3]]):
         env.step(ok)
+
+
+# ------------------------------------------------------------------------------- traffic
+@UNBOUNDED
+def test_gymnasium_check_env_passes_with_traffic():
+    check_env(gym.make(ENV_ID, max_time=3.0, traffic=2).unwrapped)
+
+
+def test_traffic_is_observed_nearest_first_in_the_vessels_body_frame():
+    from asv.harbour import make_scenario
+    from asv.traffic import TrafficVessel
+
+    env = DockingEnv(traffic=1)
+    base = make_scenario(4)
+    x, y, psi = base.spawn
+    # One vessel 3 m ahead of the bow, coming towards it at 0.2 m/s.
+    ahead = (x + 3 * math.cos(psi), y + 3 * math.sin(psi))
+    towards = (ahead[0] - 20 * math.cos(psi), ahead[1] - 20 * math.sin(psi))
+    vessel = TrafficVessel("transit", (ahead, towards), 0.2, vanish=False)
+    scenario = dataclasses.replace(base, traffic=(vessel,))
+    obs, _ = env.reset(options={"scenario": scenario})
+    assert obs["traffic"].shape == (1, 7)
+    np.testing.assert_allclose(obs["traffic"][0, :5], [1.0, 3.0, 0.0, -1.0, 0.0], atol=1e-9)
+    obs, *_ = env.step(np.zeros(3))
+    np.testing.assert_allclose(obs["traffic"][0, 5:], [-0.2, 0.0], atol=1e-9)
+    assert env.observation_space.contains(obs)
+    with pytest.raises(ConfigurationError, match="traffic"):
+        DockingEnv(traffic=4)
+
+
+def test_running_into_traffic_ends_the_episode_as_a_collision():
+    from asv.harbour import make_scenario
+    from asv.traffic import TrafficVessel
+
+    env = DockingEnv(traffic=1)
+    base = make_scenario(4)
+    x, y, psi = base.spawn
+    ahead = (x + 1.5 * math.cos(psi), y + 1.5 * math.sin(psi))
+    back = (x - 5 * math.cos(psi), y - 5 * math.sin(psi))
+    vessel = TrafficVessel("transit", (ahead, back), 0.4, yields=False)
+    env.reset(options={"scenario": dataclasses.replace(base, traffic=(vessel,))})
+    for _ in range(100):
+        _, reward, terminated, _, info = env.step(np.zeros(3))
+        if terminated:
+            break
+    assert info["outcome"] == "traffic_collision"
+    assert reward < -50  # the collision penalty

@@ -95,9 +95,16 @@ class EnvConfig:
     feature_maps: bool = False  # observe the reward model's feature maps too (a Dict space)
     family: str = "paper"  # harbour family of the scenarios (asv.families)
     harbour_spec: HarbourSpec | None = None  # a user's harbour instead of a family
+    # Moving vessels drawn into every scenario (asv.traffic_draw, seeded by the scenario),
+    # 0..3; with traffic the observation is a Dict with a "traffic" entry (TRAFFIC_FEATURES).
+    traffic: int = 0
 
     def __post_init__(self) -> None:
         self._read_harbour_files()
+        if isinstance(self.traffic, bool) or not isinstance(self.traffic, int):
+            raise ConfigurationError(f"traffic must be an integer, got {self.traffic!r:.60}")
+        if not 0 <= self.traffic <= MAX_ENV_TRAFFIC:
+            raise ConfigurationError(f"traffic must be in 0..{MAX_ENV_TRAFFIC}, got {self.traffic}")
         if not isinstance(self.harbour, HarbourConfig):
             raise ConfigurationError(
                 f"harbour must be an asv.harbour.HarbourConfig or the path of a TOML harbour "
@@ -204,10 +211,14 @@ class EnvConfig:
         return self.harbour.bounds
 
     def scenario(self, seed: int) -> Scenario:
-        """Scenario ``seed`` of the configured family or harbour (the benchmark's, index 0)."""
-        return scenario_for(
+        """Scenario ``seed`` of the configured family or harbour (the benchmark's, index 0),
+        with ``traffic`` vessels drawn into it."""
+        from asv.traffic_draw import with_traffic  # noqa: PLC0415
+
+        scenario = scenario_for(
             self.family, seed, harbour=self.harbour_spec, config=self.harbour, vessel=self.vessel
         )
+        return with_traffic(scenario, self.traffic)
 
     def plant(self, disturbance: str, seed: int) -> PlantConfig:
         """The plant of one episode: the benchmark's convention, gusts seeded by the scenario."""
@@ -257,6 +268,52 @@ def flat_observation(state: np.ndarray, target: tuple[float, float, float]) -> n
     return obs
 
 
+#: Per traffic slot of the observation: present (1/0), its position in the vessel's body frame
+#: (m), its heading relative to the vessel's (cos, sin), its velocity in the body frame (m/s,
+#: from its last two poses).
+TRAFFIC_FEATURES = (
+    "present",
+    "x_body",
+    "y_body",
+    "cos_heading",
+    "sin_heading",
+    "vx_body",
+    "vy_body",
+)
+#: Most traffic vessels the env draws into a scenario.
+MAX_ENV_TRAFFIC = 3
+
+
+def traffic_observation(
+    state: np.ndarray, poses: np.ndarray, previous: np.ndarray | None, dt: float, slots: int
+) -> np.ndarray:
+    """The ``traffic`` entry (slots, 7): the present vessels nearest first
+    (:data:`TRAFFIC_FEATURES`), empty slots all zero.
+
+    Parameters
+    ----------
+    state : (6,) the vessel's state
+    poses, previous : (M, 3) the traffic's poses now and a step before (NaN: gone)
+    dt : float, s between them
+    slots : int
+    """
+    out = np.zeros((slots, len(TRAFFIC_FEATURES)))
+    if not np.all(np.isfinite(state[:3])):
+        return out
+    present = [m for m in range(len(poses)) if np.all(np.isfinite(poses[m]))]
+    present.sort(key=lambda m: math.dist(poses[m, :2], state[:2]))
+    c, s = math.cos(state[2]), math.sin(state[2])
+    to_body = np.array([[c, s], [-s, c]])
+    for j, m in enumerate(present[:slots]):
+        vel = np.zeros(2)
+        if previous is not None and np.all(np.isfinite(previous[m])):
+            vel = (poses[m, :2] - previous[m, :2]) / dt
+        rel = wrap_angle(poses[m, 2] - state[2])
+        out[j] = [1.0, *(to_body @ (poses[m, :2] - state[:2])), math.cos(rel), math.sin(rel),
+                  *(to_body @ vel)]  # fmt: skip
+    return out
+
+
 def split_observation(obs: Any) -> tuple[np.ndarray, np.ndarray]:
     """State (6,) and target (3,) from either observation layout (flat or ``Dict``)."""
     if isinstance(obs, dict):
@@ -279,9 +336,10 @@ def shaped_reward(
     """The env's reward for one step from state ``before`` to ``after`` (6,) each.
 
     ``progress * (d0 - d1) + heading * (h0 - h1) - effort * mean(action**2) - time``, plus
-    ``docked`` when ``outcome == "docked"``, minus ``collision`` for ``"collision"`` or
-    ``"invalid_state"`` (then the progress terms are left out). ``learned`` (the reward model's
-    reward at the vessel's cell) replaces the two progress terms when given.
+    ``docked`` when ``outcome == "docked"``, minus ``collision`` for ``"collision"``,
+    ``"traffic_collision"`` or ``"invalid_state"`` (then the progress terms are left out).
+    ``learned`` (the reward model's reward at the vessel's cell) replaces the two progress
+    terms when given.
     """
     w = weights
     reward = -w.effort * float(np.mean(np.square(action))) - w.time
@@ -293,7 +351,7 @@ def shaped_reward(
         d0, h0 = scenario.target_errors(before[:3])
         d1, h1 = scenario.target_errors(after[:3])
         reward += w.progress * (d0 - d1) + w.heading * (h0 - h1)
-    if outcome == "collision":
+    if outcome in ("collision", "traffic_collision"):
         reward -= w.collision
     elif outcome == "docked":
         reward += w.docked
@@ -388,15 +446,19 @@ class DockingEnv(gym.Env):
             self._model = check_reward_model(model)
         elif config.feature_maps or config.reward == "learned":
             self._model = load_reward_model(config.reward_model)
-        if config.feature_maps:
-            size = self._model.grid.size
-            self.observation_space = spaces.Dict(
-                {
-                    "state": spaces.Box(state_low, state_high, dtype=np.float64),
-                    "target": spaces.Box(target_low, target_high, dtype=np.float64),
-                    "maps": spaces.Box(-np.inf, np.inf, shape=(9, size, size), dtype=np.float32),
-                }
-            )
+        if config.feature_maps or config.traffic:
+            entries = {
+                "state": spaces.Box(state_low, state_high, dtype=np.float64),
+                "target": spaces.Box(target_low, target_high, dtype=np.float64),
+            }
+            if config.feature_maps:
+                size = self._model.grid.size
+                shape = (9, size, size)
+                entries["maps"] = spaces.Box(-np.inf, np.inf, shape=shape, dtype=np.float32)
+            if config.traffic:
+                shape = (config.traffic, len(TRAFFIC_FEATURES))
+                entries["traffic"] = spaces.Box(-np.inf, np.inf, shape=shape, dtype=np.float64)
+            self.observation_space = spaces.Dict(entries)
         else:
             self.observation_space = spaces.Box(
                 np.concatenate([state_low, target_low]),
@@ -462,6 +524,7 @@ class DockingEnv(gym.Env):
         self._history = HistoryWindow(history_s, cfg.dt)
         self._history.push(state)
         self._trajectory = [state.copy()]
+        self._last_traffic = None  # the traffic's poses a step before (velocities)
         if self.render_mode == "human":
             self.render()
         return self._observation(), self._info(np.zeros(3))
@@ -475,6 +538,7 @@ class DockingEnv(gym.Env):
         a = np.clip(a, -1.0, 1.0)
         plant, sc, w = self.plant, self.scenario, self.config.weights
         before = self.plant.state.copy()
+        self._last_traffic = plant.traffic.poses() if self.config.traffic else None
         applied = plant.step(a * self.tau_max)
         state = plant.state
         self._trajectory.append(state.copy())
@@ -484,6 +548,8 @@ class DockingEnv(gym.Env):
             self.outcome, terminated = "invalid_state", True
         elif plant.in_collision():
             self.outcome, terminated = "collision", True
+        elif plant.in_traffic_collision():
+            self.outcome, terminated = "traffic_collision", True
         elif plant.is_docked():
             self.outcome, terminated = "docked", True
         elif plant.k >= plant.n_steps:
@@ -531,16 +597,20 @@ class DockingEnv(gym.Env):
     # ------------------------------------------------------------------------------ helpers
     def _observation(self):
         state = self.plant.state
-        if not self.config.feature_maps:
-            return flat_observation(state, self.scenario.target)
+        cfg = self.config
         obs = flat_observation(state, self.scenario.target)
-        maps = self._maps(state) if np.all(np.isfinite(state)) else None
-        size = self._model.grid.size
-        return {
-            "state": obs[:6],
-            "target": obs[6:],
-            "maps": maps if maps is not None else np.zeros((9, size, size), np.float32),
-        }
+        if not (cfg.feature_maps or cfg.traffic):
+            return obs
+        out = {"state": obs[:6], "target": obs[6:]}
+        if cfg.feature_maps:
+            maps = self._maps(state) if np.all(np.isfinite(state)) else None
+            size = self._model.grid.size
+            out["maps"] = maps if maps is not None else np.zeros((9, size, size), np.float32)
+        if cfg.traffic:
+            out["traffic"] = traffic_observation(
+                state, self.plant.traffic.poses(), self._last_traffic, cfg.dt, cfg.traffic
+            )
+        return out
 
     def _maps(self, state: np.ndarray) -> np.ndarray:
         # One feature stack per step, shared by the observation and the learned reward.
