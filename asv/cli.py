@@ -276,6 +276,7 @@ def _generate(args: argparse.Namespace) -> int:
         harbour_spec=spec,
         expert=args.expert,
         **({} if args.rules is None else {"rules": load_rules(args.rules)}),
+        traffic=args.traffic,
     )
     manifest = generate(args.out, config, workers=args.workers, progress=not args.no_progress)
     for split, info in manifest["splits"].items():
@@ -445,6 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--json", help="write the manifest here too")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_family_options(gen, ("paper", "varied", "mixed"))
+    add_traffic_option(gen)
     gen.add_argument(
         "--max-time",
         type=max_time_arg,

@@ -62,6 +62,7 @@ from asv.parallel import WorkerDied, run_jobs
 from asv.planner import PlannerConfig
 from asv.rules import DEFAULT_RULES, HarbourRules, rules_to_table
 from asv.sim import Episode, PlantConfig, run_episode
+from asv.traffic_draw import with_traffic
 from asv.vessel import CYBERSHIP_II, VesselParams
 
 SCHEMA_VERSION = 3
@@ -86,7 +87,13 @@ _WIDTH = {
     "path": 2,
     "noise_windows": 2,
     "replan_t": 1,
+    "traffic": 3 * 3,  # (N+1, 3 slots x [x, y, psi]), NaN where no vessel or gone
 }
+#: Arrays a split file holds only when some demonstration has them (files without traffic
+#: stay byte for byte what they were).
+_OPTIONAL = ("traffic",)
+#: Most traffic vessels per demonstration (``generate --traffic``).
+MAX_DATASET_TRAFFIC = 3
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
@@ -108,6 +115,8 @@ class Demonstration:
     tau_injected: np.ndarray | None = None
     noise_windows: np.ndarray | None = None  # (W, 2) start, end (s) of the noisy stretches
     replan_t: np.ndarray | None = None  # (R,) s, times at which the expert replanned
+    # (N+1, M, 3) every traffic vessel's pose at each step, NaN once gone; None: no traffic
+    traffic: np.ndarray | None = None
 
 
 #: The experts a dataset can be flown by (``asvdock generate --expert``).
@@ -135,8 +144,15 @@ class GenerationConfig:
     expert: str = "expert"
     # The rules the harbour-master keeps (a [rules] table, asv.rules); expert-rules only.
     rules: HarbourRules = DEFAULT_RULES
+    # Moving vessels drawn into every scenario (asv.traffic_draw, seeded by it), 0..3; the
+    # experts see them and give way (asv.expert.GiveWayPolicy).
+    traffic: int = 0
 
     def __post_init__(self) -> None:
+        if isinstance(self.traffic, bool) or not isinstance(self.traffic, int):
+            raise DatasetError(f"traffic must be an integer, got {self.traffic!r}")
+        if not 0 <= self.traffic <= MAX_DATASET_TRAFFIC:
+            raise DatasetError(f"traffic must be in 0..{MAX_DATASET_TRAFFIC}, got {self.traffic}")
         if self.expert not in EXPERTS:
             raise DatasetError(f"unknown expert {self.expert!r}; known: {', '.join(EXPERTS)}")
         if self.rules != DEFAULT_RULES and self.expert != "expert-rules":
@@ -155,7 +171,10 @@ class GenerationConfig:
 
     def fingerprint(self) -> str:
         """SHA-256 of everything the split files' contents depend on (not the worker count)."""
-        data = json.dumps(dataclasses.asdict(self), sort_keys=True, default=str)
+        fields = dataclasses.asdict(self)
+        if not self.traffic:  # datasets without traffic keep the fingerprints they had
+            fields.pop("traffic")
+        data = json.dumps(fields, sort_keys=True, default=str)
         return hashlib.sha256(data.encode()).hexdigest()
 
 
@@ -178,6 +197,7 @@ def _record_one(job: tuple[GenerationConfig, str, int]) -> tuple[dict, list[str]
         scenario = scenario_for(
             config.family, seed, index, config.harbour_spec, config.harbour, config.vessel
         )
+        scenario = with_traffic(scenario, config.traffic)
         episode = run_episode(scenario, expert, config.plant, config.vessel)
         if episode.outcome == "planner_failure":
             failures.append(episode.outcome)
@@ -195,7 +215,7 @@ def pack_episode(
 ) -> dict:
     """One demonstration as a split file's record: its meta (index, attempt, outcome, the
     scenario as a dict) and arrays (see :func:`write_dataset`)."""
-    return {
+    record = {
         "meta": {
             "index": index,
             "attempt": attempt,
@@ -212,13 +232,30 @@ def pack_episode(
         "noise_windows": episode.noise_windows,
         "replan_t": replan_t,
     }
+    if episode.traffic is not None:
+        if episode.traffic.shape[1] > MAX_DATASET_TRAFFIC:
+            raise DatasetError(
+                f"{episode.traffic.shape[1]} traffic vessels; a dataset holds at most "
+                f"{MAX_DATASET_TRAFFIC}"
+            )
+        wide = np.full((len(episode.traffic), _WIDTH["traffic"]), np.nan)
+        flat = episode.traffic.reshape(len(episode.traffic), -1)
+        wide[:, : flat.shape[1]] = flat
+        record["traffic"] = wide
+    return record
 
 
 def _write_split(path: Path, split: str, records: list[dict], config: Any) -> None:
     """``config``: what the file's header records (``seed``, ``fingerprint()``)."""
     arrays: dict[str, np.ndarray] = {}
-    for key in _ARRAYS:
-        parts = [np.asarray(r[key], dtype=np.float64) for r in records]
+    keys = [*_ARRAYS, *(k for k in _OPTIONAL if any(k in r for r in records))]
+    for key in keys:
+        parts = [
+            np.asarray(r[key], dtype=np.float64)
+            if key in r
+            else np.full((0, _WIDTH[key]), np.nan)  # a demonstration without that array
+            for r in records
+        ]
         lengths = np.array([len(p) for p in parts], dtype=np.int64)
         arrays[f"{key}_offsets"] = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
         width = _WIDTH[key]
@@ -328,6 +365,7 @@ def generate(
         "family": config.family,
         "expert": config.expert,
         "rules": rules_to_table(config.rules) if config.expert == "expert-rules" else None,
+        **({"traffic": config.traffic} if config.traffic else {}),
         "harbour_file": None if config.harbour_spec is None else spec_to_dict(config.harbour_spec),
         "plant": dataclasses.asdict(config.plant),
         "workers": workers,
@@ -472,7 +510,8 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
             _check_schema(path, header.get("schema_version"))
             _check_against_manifest(path, header, manifest, split)
             arrays = {}
-            for key in _ARRAYS:
+            keys = [*_ARRAYS, *(k for k in _OPTIONAL if f"{k}.npy" in names)]
+            for key in keys:
                 for name in (key, f"{key}_offsets"):
                     if f"{name}.npy" not in names:
                         raise DatasetError(f"{path}: missing array {name!r}")
@@ -498,7 +537,7 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
     metas = header.get("demonstrations", [])
     if header.get("split") != split or header.get("count") != len(metas):
         raise DatasetError(f"{path}: header does not match split {split!r} or its count")
-    for key in _ARRAYS:
+    for key in keys:
         data, offsets = arrays[key], arrays[f"{key}_offsets"]
         shape = (-1,) if _WIDTH[key] == 1 else (-1, _WIDTH[key])
         if data.ndim != len(shape) or (len(shape) == 2 and data.shape[1] != shape[1]):
@@ -516,11 +555,13 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
         for k, meta in enumerate(metas):
             part = {
                 key: arrays[key][arrays[f"{key}_offsets"][k] : arrays[f"{key}_offsets"][k + 1]]
-                for key in _ARRAYS
+                for key in keys
             }
+            scenario = scenario_from_dict(meta["scenario"])
+            part["traffic"] = _traffic_part(path, part.get("traffic"), scenario, len(part["t"]))
             demos.append(
                 Demonstration(
-                    scenario=scenario_from_dict(meta["scenario"]),
+                    scenario=scenario,
                     outcome=str(meta["outcome"]),
                     index=int(meta["index"]),
                     attempt=int(meta["attempt"]),
@@ -530,6 +571,16 @@ def load(directory: str | Path, split: str) -> list[Demonstration]:
     except (KeyError, TypeError, ValueError) as exc:
         raise DatasetError(f"{path}: malformed demonstration record ({exc})") from exc
     return demos
+
+
+def _traffic_part(path: Path, wide: np.ndarray | None, scenario: Scenario, steps: int):
+    """A demonstration's traffic poses (N+1, M, 3) from its padded rows, or None."""
+    m = len(scenario.traffic)
+    if not m:
+        return None
+    if wide is None or wide.shape != (steps, _WIDTH["traffic"]) or m > MAX_DATASET_TRAFFIC:
+        raise DatasetError(f"{path}: a demonstration's traffic poses do not match its scenario")
+    return wide[:, : 3 * m].reshape(steps, m, 3)
 
 
 def _check_against_manifest(path: Path, header: dict, manifest: dict, split: str) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 from pathlib import Path
@@ -459,3 +460,29 @@ def test_dart_noise_option_reaches_the_config_and_is_checked(tmp_path, monkeypat
     err = capsys.readouterr().err
     assert err.count("\n") == 2 and "fraction" in err.splitlines()[-1]
     assert not (tmp_path / "d").exists()
+
+
+def test_a_dataset_with_traffic_records_every_vessels_trajectory(tmp_path):
+    import hashlib
+    import json
+
+    from asv.dataset import GenerationConfig, generate, load
+    from asv.traffic_draw import with_traffic
+
+    config = GenerationConfig(n_train=2, n_test=0, traffic=2)
+    generate(tmp_path / "ds", config, progress=False)
+    demos = load(tmp_path / "ds", "train")
+    for demo in demos:
+        assert demo.traffic.shape == (len(demo.t), len(demo.scenario.traffic), 3)
+        # The recorded poses are the plans' where nothing held the vessels: at t = 0 exactly.
+        for m, vessel in enumerate(demo.scenario.traffic):
+            np.testing.assert_allclose(demo.traffic[0, m], vessel.pose_at_time(0.0))
+        assert demo.scenario == with_traffic(dataclasses.replace(demo.scenario, traffic=()), 2)
+    assert json.loads((tmp_path / "ds" / "manifest.json").read_text())["traffic"] == 2
+    # Without traffic the configuration's fingerprint is what it was before traffic existed.
+    plain = dataclasses.asdict(GenerationConfig())
+    plain.pop("traffic")
+    expected = hashlib.sha256(json.dumps(plain, sort_keys=True, default=str).encode()).hexdigest()
+    assert GenerationConfig().fingerprint() == expected
+    with pytest.raises(Exception, match="traffic"):
+        GenerationConfig(traffic=7)
