@@ -378,11 +378,13 @@ class CollisionAvoidance(ConstraintTerm):
 
     def __post_init__(self) -> None:
         if self.mode not in ("soft", "hard"):
-            raise ConfigurationError(f"collision mode must be 'soft' or 'hard', got {self.mode!r}")
+            raise ConfigurationError(
+                f"{self.name} mode must be 'soft' or 'hard', got {self.mode!r}"
+            )
         for key in ("slack_l1", "slack_l2"):
             value = getattr(self, key)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ConfigurationError(f"collision {key} must be >= 0, got {value!r}")
+                raise ConfigurationError(f"{self.name} {key} must be >= 0, got {value!r}")
 
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
         return (halfplane_param(context),)

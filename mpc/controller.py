@@ -609,8 +609,8 @@ def _constraints(cfg: ConstraintConfig, traffic: bool = False) -> list[Any]:
     if traffic and cfg.traffic_mode != "off":
         out.append(
             TrafficAvoidance(
-                cfg.traffic_mode, cfg.traffic_slots, cfg.traffic_margin, cfg.traffic_growth,
-                cfg.slack_l1, cfg.slack_l2,
+                cfg.traffic_mode, cfg.slack_l1, cfg.slack_l2, slots=cfg.traffic_slots,
+                margin=cfg.traffic_margin, growth=cfg.traffic_growth,
             )
         )  # fmt: skip
     if cfg.speed_limits is not None:

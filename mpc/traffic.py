@@ -30,7 +30,7 @@ import numpy as np
 from asv.errors import ConfigurationError
 from mpc.constraints import (
     FAR_BOX,
-    ConstraintTerm,
+    CollisionAvoidance,
     disc_centres_numpy,
     halfplane_rows,
     plane_rows,
@@ -43,38 +43,34 @@ MAX_SLOTS = 8
 
 
 @dataclass
-class TrafficAvoidance(ConstraintTerm):
-    """Hull discs stay on the free side of half-planes to the predicted traffic boxes.
+class TrafficAvoidance(CollisionAvoidance):
+    """Hull discs stay on the free side of half-planes to the predicted traffic boxes: the
+    collision rows (their mode, slack and penalties) against boxes that move.
 
     Parameters
     ----------
-    mode : "soft" or "hard"
+    mode, slack_l1, slack_l2
+        As :class:`mpc.constraints.CollisionAvoidance`.
     slots : int
         Traffic vessels kept apart from (1..:data:`MAX_SLOTS`).
     margin : float
         Clearance kept between the discs and a traffic box at the first stage, m.
     growth : float
         How fast the margin grows along the horizon, m/s of lead time.
-    slack_l1, slack_l2 : float
-        Penalty on the slack, as :class:`mpc.constraints.CollisionAvoidance`.
     """
 
-    mode: str = "soft"
     slots: int = 3
     margin: float = 0.3
     growth: float = 0.05
-    slack_l1: float = 0.0
-    slack_l2: float = 1.0e4
     name: ClassVar[str] = "traffic"
 
     def __post_init__(self) -> None:
-        if self.mode not in ("soft", "hard"):
-            raise ConfigurationError(f"traffic mode must be 'soft' or 'hard', got {self.mode!r}")
+        super().__post_init__()
         if isinstance(self.slots, bool) or not isinstance(self.slots, int):
             raise ConfigurationError(f"traffic slots must be an integer, got {self.slots!r}")
         if not 1 <= self.slots <= MAX_SLOTS:
             raise ConfigurationError(f"traffic slots must be in 1..{MAX_SLOTS}, got {self.slots}")
-        for key in ("margin", "growth", "slack_l1", "slack_l2"):
+        for key in ("margin", "growth"):
             value = getattr(self, key)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigurationError(f"traffic {key} must be >= 0, got {value!r}")
@@ -83,18 +79,12 @@ class TrafficAvoidance(ConstraintTerm):
         n = 3 * context.horizon * len(context.disc_offsets) * self.slots
         return (Param("traffic_planes", n),)
 
-    def n_slack(self, context: BuildContext) -> int:
-        return 1 if self.mode == "soft" else 0
-
     def stage(self, s: StageSymbols, slack: Any) -> Any:
         if s.k == 0:
             return None  # x_0 is measured, not decided
         ctx = s.context
         planes = halfplane_rows(s.params["traffic_planes"], s.k, ctx, self.slots)
         return plane_rows(planes, s.x, ctx.disc_offsets, self.slots, slack)
-
-    def slack_cost(self, slack: Any) -> Any:
-        return self.slack_l1 * slack[0] + self.slack_l2 * slack[0] ** 2
 
     def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
         return {"traffic_planes": self.planes(inputs).reshape(-1)}

@@ -10,13 +10,12 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
+from test_suite import GoStraight  # the suite tests' cheap controller
 
 from asv.conditions import GENERALISATION, ROBUSTNESS, SUITES, Condition
 from asv.controllers import register
 from asv.errors import ConfigurationError
-from asv.vessel import wrap_angle
 from benchmarks import settings
 from benchmarks.config import BenchConfig
 from benchmarks.records import EpisodeRecord
@@ -25,19 +24,6 @@ from benchmarks.suite_stats import overall_by_controller, wilson_interval, worst
 
 GO = "test-generalisation-go-straight"
 FAMILIES = settings.SUITE_FAMILIES["generalisation"]
-
-
-class GoStraight:
-    """Saturated PD law straight at the docking pose."""
-
-    def reset(self, scenario) -> None:
-        self.target = np.array(scenario.target, dtype=float)
-
-    def act(self, t, state):
-        c, s = math.cos(state[2]), math.sin(state[2])
-        dx, dy = self.target[:2] - state[:2]
-        err = np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(self.target[2] - state[2])])
-        return 3.0 * err - 15.0 * state[3:]
 
 
 @register(GO)

@@ -264,10 +264,8 @@ def rt_controller(collision: str = "hard", **mpc_changes):
     return ctl
 
 
-@pytest.fixture(scope="module")
-def warm_controller():
-    """An RTI controller after a few closed-loop steps of test scenario 3."""
-    ctl = rt_controller()
+def warmed(ctl):
+    """``ctl`` after a few closed-loop steps of test scenario 3: (ctl, scenario, state)."""
     scenario = make_scenario(scenario_seed(0, "test", 3))
     ctl.reset(scenario)
     state = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
@@ -278,9 +276,15 @@ def warm_controller():
     return ctl, scenario, state
 
 
-def test_converged_rti_iterates_equal_ipopts_solution(warm_controller):
-    """On the nonlinear OCP, RTI steps repeated at one state converge to IPOPT's optimum."""
-    ctl, scenario, state = warm_controller
+@pytest.fixture(scope="module")
+def warm_controller():
+    """An RTI controller after a few closed-loop steps of test scenario 3."""
+    return warmed(rt_controller())
+
+
+def converge_at_state(ctl, scenario, state):
+    """RTI steps repeated at ``state`` from the prepared QP against IPOPT's solution of the
+    same OCP: (the last RTI result, IPOPT's, the prepared QP, the bounds)."""
     prep = ctl.strategy._prepared.qp
     x0 = state.copy()
     x0[2] += 2 * math.pi * round((prep.w_bar[ctl._x_idx[0, 2]] - x0[2]) / (2 * math.pi))
@@ -295,6 +299,13 @@ def test_converged_rti_iterates_equal_ipopts_solution(warm_controller):
     assert not ref.failed
     np.testing.assert_allclose(w, ref.w, atol=1e-4)  # QP tolerance 1e-6 on the residuals
     assert res.cost == pytest.approx(ref.cost, rel=1e-7, abs=1e-9)
+    return res, ref, prep, (lbx, ubx)
+
+
+def test_converged_rti_iterates_equal_ipopts_solution(warm_controller):
+    """On the nonlinear OCP, RTI steps repeated at one state converge to IPOPT's optimum."""
+    ctl, scenario, state = warm_controller
+    _, ref, prep, (lbx, ubx) = converge_at_state(ctl, scenario, state)
     # A single step from the shifted plan is close already (what the controller applies).
     one = ctl.strategy.rti.feedback(prep, lbx, ubx)
     u0 = ctl.nlp.layout.u_index(0)
@@ -304,28 +315,9 @@ def test_converged_rti_iterates_equal_ipopts_solution(warm_controller):
 def test_converged_rti_iterates_with_soft_rows_equal_ipopts_solution():
     """Soft collision rows (a slack per stage, carried in the stage-wise state): RTI steps
     repeated at one state converge to IPOPT's optimum of the same problem."""
-    ctl = rt_controller("soft")
+    ctl, scenario, state = warmed(rt_controller("soft"))
     assert ctl.nlp.layout.n_slack == 1
-    scenario = make_scenario(scenario_seed(0, "test", 3))
-    ctl.reset(scenario)
-    state = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
-    model = PredictionModel(CYBERSHIP_II, 0.1, 2)
-    for k in range(5):
-        state = model.step(state, ctl.act(0.1 * k, state))
-    prep = ctl.strategy._prepared.qp
-    x0 = state.copy()
-    x0[2] += 2 * math.pi * round((prep.w_bar[ctl._x_idx[0, 2]] - x0[2]) / (2 * math.pi))
-    lbx, ubx = ctl.bounds(StepInputs(t=0.5, state=x0, scenario=scenario))
-    w, lam = prep.w_bar, prep.lam_g
-    for _ in range(12):
-        res = ctl.strategy.rti.feedback(ctl.strategy.rti.prepare(w, lam, prep.p), lbx, ubx)
-        assert not res.failed, res.message
-        w, lam = res.w, res.lam_g
-    zeros = np.zeros(ctl.nlp.layout.size)
-    ref = ipopt(ctl.nlp).solve(prep.w_bar, prep.p, lbx, ubx, zeros, np.zeros(lam.size), False)
-    assert not ref.failed
-    np.testing.assert_allclose(w, ref.w, atol=1e-4)
-    assert res.cost == pytest.approx(ref.cost, rel=1e-7, abs=1e-9)
+    converge_at_state(ctl, scenario, state)
 
 
 def test_feedback_uses_the_prepared_qp_and_the_measured_state_only(warm_controller):
