@@ -30,8 +30,9 @@ before the plant saturates it: false when the controller asked for more than the
 give), ``slack_max_m``, ``controller``, ``seed`` (the scenario seed), ``family`` (the
 scenario's family, or the user's harbour's name), ``max_time_s``, ``goal_bay``, ``figure``,
 ``mcap`` (with ``--mcap FILE``: the episode for Foxglove, :mod:`asv.logs.mcap_out`),
-``message``, and as in bench ``path_length_m`` and ``longest_stall_s`` (s sitting still away
-from the target). Every measure both commands report is :func:`asv.metrics.episode_metrics`',
+``message``, and as in bench ``path_length_m``, ``longest_stall_s`` (s sitting still away
+from the target), ``traffic_vessels`` and the traffic measures (:data:`TRAFFIC_KEYS`,
+docs/traffic.md). Every measure both commands report is :func:`asv.metrics.episode_metrics`',
 the same as in ``asvdock bench``'s rows; the disturbance is seeded by the scenario as there, so
 ``dock --index I`` (with the same ``--family``/``--harbour``) repeats the benchmark's episode
 on scenario ``I``.
@@ -48,6 +49,8 @@ from typing import Any
 __all__ = ["episode_summary", "plot_dock_episode", "register"]
 
 MAP_SNAPSHOT_EVERY_S = 1.0  # s between reward maps kept for the figure
+#: The traffic measures of asv.metrics.episode_metrics in the summary (None without traffic).
+TRAFFIC_KEYS = ("min_traffic_distance_m", "give_way_encounters", "give_way_kept", "give_way_s")
 MAP_PANELS = 4  # reward maps drawn
 
 
@@ -285,6 +288,8 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
         "tau_limits_ok": bool(np.all(max_abs <= tau_max + 1e-9)),
         "slack_max_m": float(np.max(diag["slack_max_m"])) if "slack_max_m" in diag else 0.0,
         "goal_bay": int(scenario.goal_bay),
+        "traffic_vessels": len(scenario.traffic),
+        **{k: m[k] for k in TRAFFIC_KEYS},
         "message": episode.message,
     }
 
