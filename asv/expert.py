@@ -48,9 +48,9 @@ import numpy as np
 from asv.controllers import register
 from asv.errors import ConfigurationError, PlanningFailure
 from asv.harbour import Scenario
-from asv.hull import hull_polygon
 from asv.planner import EdgeChecker, PlannedPath, PlannerConfig, make_edge_checker, plan_path
 from asv.reference import Reference, ReferenceConfig, build_reference
+from asv.rules_of_the_road import box_polygon, keep_out_boxes
 from asv.traffic_tracker import TrafficTracker
 from asv.vessel import CYBERSHIP_II, VesselModel, VesselParams, vessel_model, wrap_angle
 
@@ -404,14 +404,17 @@ class RrtStarPdExpert:
             return math.inf
         policy, sc, ref = self.give_way, self._scenario, self.diagnostics.reference
         lead = np.arange(policy.step_s, policy.horizon_s + 1e-9, policy.step_s)
-        boxes = self.traffic.predict(t + lead)  # (T, K, 5)
+        # The vessels' boxes grown by the rules of the road (asv.rules_of_the_road): a vessel
+        # crossing from starboard is passed astern, a head-on one port to port.
+        # The course: where the reference goes over the next second (also while waiting).
+        course = ref.sample(self._ref_clock + 1.0)[0][:2] - ref.sample(self._ref_clock)[0][:2]
+        boxes = keep_out_boxes(self.traffic, state[:2], course, t + lead)  # (T, K, 5)
         best = math.inf
         for i, s in enumerate(lead):
             pose = ref.sample(self._ref_clock + s)[0] if go else state[:3]
             foot = sc.footprint(pose)
             for box in boxes[i]:
-                hull = hull_polygon(2 * box[2], 2 * box[3], (box[0], box[1], box[4]))
-                best = min(best, float(foot.distance(hull)))
+                best = min(best, float(foot.distance(box_polygon(box))))
         return best
 
     def _off_reference(self, t: float, state: np.ndarray) -> bool:

@@ -20,6 +20,7 @@ import shapely
 import similaritymeasures
 
 from asv.harbour import Scenario
+from asv.rules_of_the_road import BOW_ZONE_M, encounter_kind
 
 #: Per-step diagnostics keys that report a solver failure, and the test that flags a failed step.
 #: Controllers report one of them from ``step_diagnostics()`` (asv.sim records every key).
@@ -187,17 +188,16 @@ def min_traffic_distance(scenario: Scenario, episode: Any) -> float | None:
 
 #: m, hull-to-hull distance within which a traffic vessel is met (an encounter).
 ENCOUNTER_M = 3.0
-#: m/s, slower than this a vessel is stopped (no crossing, no course).
-MOVING_MPS = 0.02
 
 
 @dataclass(frozen=True)
 class Encounter:
     """One traffic vessel met in an episode (:func:`traffic_encounters`).
 
-    ``kind``: ``crossing-give-way`` (the vessel comes from the docking vessel's starboard
-    side: the docking vessel gives way), ``crossing-stand-on`` (from port), ``head-on``,
-    ``overtaking`` or ``stopped`` (one of the two was not under way when they met). ``kept``:
+    ``kind``: :func:`asv.rules_of_the_road.encounter_kind` when they met:
+    ``crossing-give-way`` (the vessel comes from the docking vessel's starboard side: the
+    docking vessel gives way), ``crossing-stand-on`` (from port), ``head-on``, ``overtaking``
+    or ``stopped`` (one of the two was not under way). ``kept``:
     whether the docking vessel kept the rule, for the first two kinds that bind it
     (``crossing-give-way``: it never crossed ahead of the vessel's bow, within 3 m of it;
     ``head-on``: the vessel passed on its port side); None for the others.
@@ -243,34 +243,28 @@ def traffic_encounters(scenario: Scenario, episode: Any, dt: float) -> list[Enco
 
 def _classify(m, t, eta, theirs_xy, near, mine, theirs, scenario, vessel) -> Encounter:
     """The encounter's kind from the courses when they met, and whether the rule was kept."""
-    if min(np.hypot(*mine), np.hypot(*theirs)) < MOVING_MPS:
-        return Encounter(m, t, "stopped", None)
     k0 = int(near[0])
-    c = mine / np.hypot(*mine)
-    rel = theirs_xy[k0, :2] - eta[k0, :2]
-    bearing = math.atan2(c[0] * rel[1] - c[1] * rel[0], c @ rel)  # > 0: port
-    cos_courses = float(c @ theirs) / float(np.hypot(*theirs))
-    if cos_courses < -math.cos(math.radians(30.0)) and abs(bearing) < math.radians(30.0):
+    kind = encounter_kind(mine, theirs_xy[k0, :2] - eta[k0, :2], theirs)
+    if kind == "head-on":
         closest = int(near[np.argmin([np.hypot(*(theirs_xy[k, :2] - eta[k, :2])) for k in near])])
         rel = theirs_xy[closest, :2] - eta[closest, :2]
         c_k = np.array([math.cos(eta[closest, 2]), math.sin(eta[closest, 2])])
         port = c_k[0] * rel[1] - c_k[1] * rel[0] > 0
-        return Encounter(m, t, "head-on", bool(port))
-    if cos_courses > math.cos(math.radians(30.0)):
-        return Encounter(m, t, "overtaking", None)
-    if bearing >= 0:
-        return Encounter(m, t, "crossing-stand-on", None)
+        return Encounter(m, t, kind, bool(port))
+    if kind != "crossing-give-way":
+        return Encounter(m, t, kind, None)
     ahead = any(
         scenario.footprint(eta[k]).intersects(_bow_zone(vessel, tuple(theirs_xy[k]))) for k in near
     )
-    return Encounter(m, t, "crossing-give-way", not ahead)
+    return Encounter(m, t, kind, not ahead)
 
 
 def _bow_zone(vessel, pose) -> Any:
-    """The water 3 m ahead of a traffic vessel's bow, as wide as its hull."""
+    """The water :data:`~asv.rules_of_the_road.BOW_ZONE_M` ahead of a traffic vessel's bow, as
+    wide as its hull."""
     x, y, psi = pose
     c, s = math.cos(psi), math.sin(psi)
-    a, b, half = 0.5 * vessel.length, 0.5 * vessel.length + 3.0, 0.5 * vessel.beam
+    a, b, half = 0.5 * vessel.length, 0.5 * vessel.length + BOW_ZONE_M, 0.5 * vessel.beam
     corners = ((a, -half), (b, -half), (b, half), (a, half))
     return shapely.Polygon([(x + c * u - s * v, y + s * u + c * v) for u, v in corners])
 

@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from asv.errors import ConfigurationError
+from asv.rules_of_the_road import keep_out_boxes
 from mpc.constraints import (
     FAR_BOX,
     CollisionAvoidance,
@@ -109,7 +110,12 @@ class TrafficAvoidance(CollisionAvoidance):
         tracker = inputs.traffic
         if tracker is None or not tracker.tracks:
             return out
-        predicted = tracker.predict(inputs.t + lead)  # (N, K, 5)
+        # Each vessel's box, grown by the water the rules of the road keep the vessel out of;
+        # the vessel's course is its reference's over the next second (what it intends).
+        ref = np.asarray(inputs.reference, float)
+        ahead = min(len(ref) - 1, max(1, int(round(1.0 / inputs.context.dt))))
+        course = (ref[ahead, :2] - ref[0, :2]) / (ahead * inputs.context.dt)
+        predicted = keep_out_boxes(tracker, ref[0, :2], course, inputs.t + lead)  # (N, K, 5)
         if predicted.shape[1] > self.slots:
             ref = np.asarray(inputs.reference, float)[1:, None, :2]
             gap = np.linalg.norm(predicted[:, :, :2] - ref, axis=-1).min(axis=0)

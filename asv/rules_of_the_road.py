@@ -1,0 +1,106 @@
+"""The rules of the road between the docking vessel and traffic, written once.
+
+:func:`encounter_kind` says what kind of encounter two vessels are in, from their velocities
+and where the other one is. :mod:`asv.metrics` measures with it whether the rule was kept.
+:func:`keep_out_box` turns the rule into water to stay out of, so that the NMPC's traffic rows
+(:mod:`mpc.traffic`) and the expert (:class:`asv.expert.GiveWayPolicy`) keep it by keeping
+clear. Two cases bind the docking vessel:
+
+* **crossing from starboard** (``crossing-give-way``): the other vessel has right of way, so
+  the docking vessel passes astern of it. The water :data:`BOW_ZONE_M` ahead of its bow is
+  kept out of.
+* **head-on**: both turn to starboard and pass port to port. The other vessel's starboard
+  side, :data:`HEAD_ON_SIDE_M` wide, is kept out of: that is where the docking vessel would be
+  if it passed starboard to starboard.
+
+Classification, in the docking vessel's course frame (the bearing is positive to port):
+
+* ``stopped``: either vessel slower than :data:`MOVING_MPS`;
+* ``head-on``: courses within 30 deg of opposite, and the other vessel within 30 deg of dead
+  ahead;
+* ``overtaking``: courses within 30 deg of each other;
+* ``crossing-stand-on``: otherwise, with the other vessel to port;
+* ``crossing-give-way``: otherwise, with it to starboard.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+
+#: m/s, slower than this a vessel is stopped (no crossing, no course).
+MOVING_MPS = 0.02
+#: m ahead of a right-of-way vessel's bow that a give-way vessel keeps out of.
+BOW_ZONE_M = 3.0
+#: m beside a head-on vessel's starboard side that the docking vessel keeps out of.
+HEAD_ON_SIDE_M = 1.5
+_COS30 = math.cos(math.radians(30.0))
+
+
+def encounter_kind(mine: np.ndarray, relative: np.ndarray, theirs: np.ndarray) -> str:
+    """The kind of encounter (module docstring).
+
+    Parameters
+    ----------
+    mine, theirs : (2,) arrays
+        World-frame velocities of the docking vessel and of the other, m/s.
+    relative : (2,) array
+        The other vessel's position minus the docking vessel's, m.
+    """
+    mine, theirs, relative = (np.asarray(a, dtype=float) for a in (mine, theirs, relative))
+    speed, their_speed = float(np.hypot(*mine)), float(np.hypot(*theirs))
+    if min(speed, their_speed) < MOVING_MPS:
+        return "stopped"
+    c = mine / speed
+    bearing = math.atan2(c[0] * relative[1] - c[1] * relative[0], float(c @ relative))
+    cos_courses = float(c @ theirs) / their_speed
+    if cos_courses < -_COS30 and abs(bearing) < math.radians(30.0):
+        return "head-on"
+    if cos_courses > _COS30:
+        return "overtaking"
+    return "crossing-stand-on" if bearing >= 0 else "crossing-give-way"
+
+
+def keep_out_box(box: np.ndarray, kind: str) -> np.ndarray:
+    """The other vessel's box ``[cx, cy, half length, half beam, heading]`` grown by the
+    water the rule keeps the docking vessel out of (unchanged for the kinds that bind it to
+    nothing)."""
+    out = np.array(box, dtype=float)
+    c, s = math.cos(out[4]), math.sin(out[4])
+    if kind == "crossing-give-way":  # ahead of the bow
+        out[0] += c * BOW_ZONE_M / 2
+        out[1] += s * BOW_ZONE_M / 2
+        out[2] += BOW_ZONE_M / 2
+    elif kind == "head-on":  # its starboard side (body -y)
+        out[0] += s * HEAD_ON_SIDE_M / 2
+        out[1] -= c * HEAD_ON_SIDE_M / 2
+        out[3] += HEAD_ON_SIDE_M / 2
+    return out
+
+
+def box_polygon(box: np.ndarray) -> shapely.Polygon:
+    """The rectangle of a box ``[cx, cy, half length, half width, heading]``."""
+    cx, cy, hx, hy, psi = (float(v) for v in box)
+    c, s = math.cos(psi), math.sin(psi)
+    corners = ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))
+    return shapely.Polygon([(cx + c * u - s * v, cy + s * u + c * v) for u, v in corners])
+
+
+def keep_out_boxes(
+    tracker, position: np.ndarray, course: np.ndarray, times: np.ndarray
+) -> np.ndarray:
+    """The tracked vessels' boxes predicted at ``times`` (T, K, 5), each grown by the rule of
+    its encounter with the docking vessel at ``position`` (2,) on ``course`` (2,), the
+    velocity it intends (m/s: its plan's, so that a vessel that stops to give way still
+    knows whom it gives way to)."""
+    boxes = tracker.predict(times)
+    if not boxes.shape[1] or not np.all(np.isfinite(position)) or not np.all(np.isfinite(course)):
+        return boxes
+    for j, key in enumerate(sorted(tracker.tracks)):
+        track = tracker.tracks[key]
+        kind = encounter_kind(course, track.position - position, track.velocity)
+        if kind in ("crossing-give-way", "head-on"):
+            boxes[:, j] = [keep_out_box(b, kind) for b in boxes[:, j]]
+    return boxes

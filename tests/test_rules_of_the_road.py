@@ -1,0 +1,66 @@
+"""The rules of the road: encounter kinds and the water each rule keeps the vessel out of."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from asv.rules_of_the_road import (
+    BOW_ZONE_M,
+    HEAD_ON_SIDE_M,
+    box_polygon,
+    encounter_kind,
+    keep_out_box,
+    keep_out_boxes,
+)
+from asv.traffic import TrafficState, TrafficVessel
+from asv.traffic_tracker import TrafficTracker
+
+EAST = np.array([0.2, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("relative", "theirs", "kind"),
+    [
+        ((3.0, -3.0), (0.0, 0.3), "crossing-give-way"),  # from starboard, going north
+        ((3.0, 3.0), (0.0, -0.3), "crossing-stand-on"),  # from port
+        ((5.0, 0.5), (-0.3, 0.0), "head-on"),
+        ((5.0, 3.5), (-0.3, 0.0), "crossing-stand-on"),  # opposite courses, but well to port
+        ((-3.0, 0.5), (0.3, 0.02), "overtaking"),
+        ((3.0, -3.0), (0.0, 0.01), "stopped"),
+    ],
+)
+def test_encounter_kinds_against_hand_made_geometry(relative, theirs, kind):
+    assert encounter_kind(EAST, np.array(relative), np.array(theirs)) == kind
+    assert encounter_kind(np.zeros(2), np.array(relative), np.array(theirs)) == "stopped"
+
+
+def test_a_crossing_vessels_box_grows_ahead_of_its_bow_and_a_head_on_ones_to_its_starboard():
+    box = np.array([0.0, 0.0, 1.0, 0.4, math.pi / 2])  # 2 m x 0.8 m, bow north
+    ahead = box_polygon(keep_out_box(box, "crossing-give-way"))
+    assert ahead.contains(shapely.Point(0.0, 1.0 + BOW_ZONE_M - 0.01))
+    assert not ahead.contains(shapely.Point(0.0, 1.0 + BOW_ZONE_M + 0.01))
+    assert ahead.contains(shapely.Point(0.0, -0.99)) and not ahead.contains(shapely.Point(0, -1.01))
+    side = box_polygon(keep_out_box(box, "head-on"))  # bow north: starboard is east (+x)
+    assert side.contains(shapely.Point(0.4 + HEAD_ON_SIDE_M - 0.01, 0.0))
+    assert not side.contains(shapely.Point(-0.41, 0.0))
+    np.testing.assert_array_equal(keep_out_box(box, "overtaking"), box)
+
+
+def test_keep_out_boxes_grow_only_the_vessels_the_rules_bind_the_vessel_to():
+    vessels = (
+        TrafficVessel("transit", ((3.0, -6.0), (3.0, 6.0)), 0.3),  # crosses from starboard
+        TrafficVessel("transit", ((-6.0, 3.0), (6.0, 3.0)), 0.3),  # overtakes to port
+    )
+    state, tracker = TrafficState(vessels), TrafficTracker()
+    for _ in range(20):
+        tracker.update(state.observe())
+        state.step(0.1)
+    tracker.update(state.observe())
+    plain = tracker.predict([state.t])
+    grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.array([state.t]))
+    assert grown[0, 0, 2] == pytest.approx(plain[0, 0, 2] + BOW_ZONE_M / 2)
+    np.testing.assert_allclose(grown[0, 1], plain[0, 1])
