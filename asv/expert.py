@@ -47,7 +47,7 @@ import numpy as np
 
 from asv.controllers import register
 from asv.errors import ConfigurationError, PlanningFailure
-from asv.harbour import Scenario
+from asv.harbour import Obstacle, Scenario
 from asv.planner import EdgeChecker, PlannedPath, PlannerConfig, make_edge_checker, plan_path
 from asv.reference import Reference, ReferenceConfig, build_reference
 from asv.rules_of_the_road import box_polygon, keep_out_boxes
@@ -178,17 +178,22 @@ class GiveWayPolicy:
     when that keeps ``safe_m`` from every predicted hull; else it waits if waiting does;
     else it takes the future with the larger gap. Waiting is flying the reference at a pace
     of 0 (its clock stops, the PD holds the pose); the pace moves to its target at
-    ``rate_per_s``, so the vessel slows down and sets off smoothly.
+    ``rate_per_s``, so the vessel slows down and sets off smoothly. A vessel in the way that
+    does not move on (it has moored, or it waits for the vessel in turn) would be waited for
+    for ever: after ``wait_limit_s`` of waiting the expert plans again with RRT*, the vessels
+    within ``around_m`` as obstacles, and goes round them.
     """
 
     horizon_s: float = 8.0
     step_s: float = 0.5
     safe_m: float = 0.6
     rate_per_s: float = 0.5
+    wait_limit_s: float = 15.0
+    around_m: float = 6.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        values = (self.horizon_s, self.step_s, self.safe_m, self.rate_per_s)
+        values = (self.horizon_s, self.step_s, self.safe_m, self.rate_per_s, self.wait_limit_s)
         if not all(math.isfinite(v) and v > 0 for v in values) or self.step_s > self.horizon_s:
             raise ConfigurationError(
                 f"GiveWayPolicy needs positive finite values and step_s <= horizon_s, got {self}"
@@ -270,6 +275,7 @@ class RrtStarPdExpert:
         # Reference time while traffic is seen (None: the episode's time, as without traffic).
         self._ref_clock: float | None = None
         self._evading: int | None = None  # the track being evaded (GiveWayPolicy)
+        self._wait_start: float | None = None  # when the current wait for traffic began
         self._pace, self._last_t = 1.0, None
         self.diagnostics = ExpertDiagnostics(
             plan=plan, reference=reference, plan_seconds=time.perf_counter() - t0
@@ -345,6 +351,11 @@ class RrtStarPdExpert:
                     target = 0.0 if wait > go else 1.0
         step = policy.rate_per_s * max(dt, 1e-9)
         self._pace = float(np.clip(target, self._pace - step, self._pace + step))
+        if target > 0.0 or self._wait_start is None:
+            self._wait_start = None if target > 0.0 else t
+        elif t - self._wait_start >= policy.wait_limit_s and t - self._last_attempt >= 1.0:
+            self._wait_start = t
+            self._replan(t, state, around=True)
 
     def _evade(self, t: float, state: np.ndarray) -> bool:
         """Neither going on nor waiting keeps clear: step sideways off the track of the
@@ -417,6 +428,15 @@ class RrtStarPdExpert:
                 best = min(best, float(foot.distance(box_polygon(box))))
         return best
 
+    def _vessels_near(self, t: float, state: np.ndarray) -> tuple[Obstacle, ...]:
+        """The tracked vessels within :attr:`GiveWayPolicy.around_m` now, as obstacles."""
+        boxes = self.traffic.predict([t])[0]
+        return tuple(
+            Obstacle("anchored", box_polygon(b))
+            for b in boxes
+            if math.dist(b[:2], state[:2]) <= self.give_way.around_m
+        )
+
     def _off_reference(self, t: float, state: np.ndarray) -> bool:
         """Farther than the policy's distance from the reference, and out of the cooldown."""
         if t - self._last_attempt < self.replan.cooldown or not np.all(np.isfinite(state[:3])):
@@ -425,8 +445,10 @@ class RrtStarPdExpert:
         eta_ref, _, _ = diag.reference.sample(self._ref_time(t))
         return math.hypot(eta_ref[0] - state[0], eta_ref[1] - state[1]) > self.replan.distance
 
-    def _replan(self, t: float, state: np.ndarray) -> None:
-        """RRT* from the current pose to the same target; on failure keep the old reference."""
+    def _replan(self, t: float, state: np.ndarray, around: bool = False) -> None:
+        """RRT* from the current pose to the same target; on failure keep the old reference.
+        ``around``: the tracked vessels within :attr:`GiveWayPolicy.around_m` are obstacles of
+        this plan (only of this one: they move on)."""
         diag = self.diagnostics
         self._last_attempt = t
         n = len(diag.replan_times) + len(diag.failed_replan_times) + 1
@@ -436,13 +458,19 @@ class RrtStarPdExpert:
             seed=replan_seed(self._scenario.seed, n),
         )
         t0 = time.perf_counter()
+        checker = self._checker
         try:
-            plan = self._plan(here, self._checker)
+            if around:
+                here = dataclasses.replace(
+                    here, obstacles=here.obstacles + self._vessels_near(t, state)
+                )
+                checker = self._make_checker(here)
+            plan = self._plan(here, checker)
         except PlanningFailure:
             diag.failed_replan_times.append(float(t))
             diag.plan_seconds += time.perf_counter() - t0
             return
-        diag.reference = self._reference(plan.points, here.spawn[2], self._checker)
+        diag.reference = self._reference(plan.points, here.spawn[2], checker)
         diag.plan, diag.reference_start = plan, float(t)
         if self._ref_clock is not None:
             self._ref_clock = 0.0

@@ -19,6 +19,9 @@ The motion model (one :class:`TrafficVessel` per vessel; :class:`TrafficState` s
 * A yielding vessel that ``leave``-s a bay waits in it (before its second waypoint, the
   mouth) while another hull is within :data:`LEAVE_CLEAR_M` of the mouth: a vessel leaving a
   bay waits for the traffic in the waterway.
+* A yielding vessel held for :data:`GIVE_UP_S` in a row gives up and leaves the harbour
+  (it is gone from then on): a vessel that waits for another that waits for it, or that never
+  moves out of its way, would otherwise hold both for ever.
 * At the end of its path a vessel that ``vanish``-es has left the harbour (it is gone from
   collision checks and observations); one that does not stays there (it has moored).
 
@@ -56,6 +59,9 @@ BLEND_M = 0.6
 LOOKAHEAD_M = 1.0
 #: m, a vessel leaving a bay waits while another hull is this near its bay's mouth.
 LEAVE_CLEAR_M = 3.0
+#: s, a yielding vessel held this long in a row gives up and leaves the harbour (no deadlock
+#: with a vessel that does not move out of its way, or waits for it in turn).
+GIVE_UP_S = 30.0
 #: m/s, the fastest a traffic vessel may be given (a file's value above it is refused).
 MAX_SPEED = 1.0
 #: s, the latest start and the longest pause a file may give.
@@ -262,6 +268,8 @@ class TrafficState:
     def __init__(self, vessels: Sequence[TrafficVessel]) -> None:
         self.vessels = tuple(vessels)
         self.clocks = np.zeros(len(self.vessels))
+        self.held = np.zeros(len(self.vessels))  # s held in a row
+        self.gave_up = np.zeros(len(self.vessels), dtype=bool)
         self.t = 0.0
 
     def __len__(self) -> int:
@@ -269,7 +277,11 @@ class TrafficState:
 
     def present(self) -> list[int]:
         """Indices of the vessels in the harbour now."""
-        return [i for i, v in enumerate(self.vessels) if v.present_at(self.clocks[i])]
+        return [
+            i
+            for i, v in enumerate(self.vessels)
+            if v.present_at(self.clocks[i]) and not self.gave_up[i]
+        ]
 
     def poses(self) -> np.ndarray:
         """(M, 3) pose of every vessel now, NaN rows for those gone."""
@@ -302,7 +314,10 @@ class TrafficState:
         for i in hulls:
             v, clock = self.vessels[i], self.clocks[i]
             if v.yields and self._holds(v, clock, hulls[i], others):
+                self.held[i] += dt
+                self.gave_up[i] = self.held[i] >= GIVE_UP_S - 1e-9
                 continue
+            self.held[i] = 0.0
             self.clocks[i] = clock + dt
         gone = [i for i in range(len(self.vessels)) if i not in hulls]
         self.clocks[gone] += dt  # gone for good: their clocks no longer matter

@@ -310,3 +310,17 @@ def test_a_vessel_leaving_a_bay_waits_for_traffic_at_the_mouth():
     for _ in range(50):
         state.step(0.1, None)
     assert state.poses()[0, 1] == pytest.approx(6.0 - 0.3 * 5.0)  # held at its start time, then off
+
+
+def test_a_vessel_held_too_long_gives_up_and_leaves():
+    from asv.traffic import GIVE_UP_S
+
+    v = TrafficVessel("transit", ((0.0, 0.0), (20.0, 0.0)), 0.2, length=2.0, beam=0.8)
+    state = TrafficState((v,))
+    blocker = hull_polygon(1.0, 0.4, (1.5, 0.0, math.pi / 2))  # just ahead of the bow at x=0
+    for _ in range(int(round((GIVE_UP_S - 1.0) / 0.1))):
+        state.step(0.1, blocker)
+    assert state.present() == [0]
+    for _ in range(10):
+        state.step(0.1, blocker)
+    assert state.present() == [] and np.isnan(state.poses()[0]).all()
