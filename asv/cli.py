@@ -482,6 +482,10 @@ def command_modules() -> list[str]:
 INTERRUPTED = "asvdock: interrupted"
 _REARM_S = 0.25  # s between the watchdog's looks at a main thread that may have lost Ctrl-C
 _REARM_LOOKS = 2  # looks in a row without the interrupt in flight before it is raised again
+# The watchdog raises the interrupt again with a signal of its own: were it SIGINT, a user's
+# second Ctrl-C arriving with it would be merged into it (one pending signal, one handler
+# call) and taken for the watchdog's, and the process would not end (a CI flake).
+_REARM_SIGNAL = signal.SIGUSR2
 
 
 class _CtrlC:
@@ -496,8 +500,9 @@ class _CtrlC:
       while a controller is built, IPOPT turns it into a failed solve) is raised again: a
       watchdog thread looks every :data:`_REARM_S` whether the main thread still carries the
       ``KeyboardInterrupt`` (it does while it propagates through ``except``/``finally``
-      clean-up); after :data:`_REARM_LOOKS` looks without it, it sends SIGINT to the main
-      thread again, until :func:`main` has handled it.
+      clean-up); after :data:`_REARM_LOOKS` looks without it, it sends the main thread
+      :data:`_REARM_SIGNAL` (SIGUSR2, whose handler raises ``KeyboardInterrupt``), until
+      :func:`main` has handled it. Every SIGINT is the user's.
     * A second SIGINT (the user pressing Ctrl-C again during the clean-up, or at exit) prints
       the line, when it has not been printed, and ends the process at once with 130.
 
@@ -509,7 +514,6 @@ class _CtrlC:
         self.keep = keep  # leave the handler in place after main (the asvdock process itself)
         self.count = 0  # SIGINTs from outside
         self.announced = False
-        self._synthetic = False
         self._done = threading.Event()
         self._saved_fd: int | None = None
         self._saved_stderr = None
@@ -517,15 +521,18 @@ class _CtrlC:
         self._installed = threading.current_thread() is threading.main_thread()
         if self._installed:
             self._previous = signal.signal(signal.SIGINT, self._handle)
+            self._previous_rearm = signal.signal(_REARM_SIGNAL, self._rearm)
 
     @property
     def interrupted(self) -> bool:
         return self.count > 0
 
-    def _handle(self, signum: int, frame: object) -> None:
-        if self._synthetic:  # the watchdog's: the first interrupt again
-            self._synthetic = False
+    def _rearm(self, signum: int, frame: object) -> None:
+        """The watchdog's signal: the first interrupt again (never counted as a Ctrl-C)."""
+        if not self._done.is_set():
             raise KeyboardInterrupt
+
+    def _handle(self, signum: int, frame: object) -> None:
         self.count += 1
         if self.count > 1 or self._done.is_set():
             self._announce_raw()
@@ -544,8 +551,7 @@ class _CtrlC:
             looks = 0 if isinstance(current, KeyboardInterrupt) else looks + 1
             if looks >= _REARM_LOOKS:
                 looks = 0
-                self._synthetic = True
-                signal.pthread_kill(main_id, signal.SIGINT)
+                signal.pthread_kill(main_id, _REARM_SIGNAL)
 
     def _mute_stderr(self) -> None:
         # Both levels: fd 2 for what C code writes (and sys.stderr's file, normally), and
@@ -592,6 +598,7 @@ class _CtrlC:
             print(INTERRUPTED, file=sys.stderr, flush=True)
         if self._installed and not self.keep:
             signal.signal(signal.SIGINT, self._previous)
+            signal.signal(_REARM_SIGNAL, self._previous_rearm)
         return status
 
 

@@ -590,7 +590,10 @@ def test_overrides_set_weights_options_and_tables():
         (['solver.options.ipopt.output_file="/tmp/x"'], "is not an allowed option"),
         (['solver.jit_flags=["-wrapper"]'], "not an allowed compiler flag"),
         # The culprit is the assignment after which the spec stayed invalid.
-        (['solver.name="rti"', "mpc.horizon=5"], "with override 'solver.name=\"rti\"': solver"),
+        (
+            ['solver.name="fatrop"', "mpc.horizon=5"],
+            "with override 'solver.name=\"fatrop\"': solver",
+        ),
     ],
 )
 def test_bad_overrides_are_one_line_naming_the_assignment(assignments, message):
