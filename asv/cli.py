@@ -289,15 +289,13 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
-#: Most traffic vessels ``--traffic`` draws into a scenario (issue 22: 0-3).
-MAX_CLI_TRAFFIC = 3
-
-
 def add_traffic_option(parser: argparse.ArgumentParser) -> None:
     """``--traffic N``: N moving vessels drawn into every scenario (asv.traffic_draw)."""
+    from asv.traffic import MAX_DRAWN_TRAFFIC  # noqa: PLC0415
+
     parser.add_argument(
         "--traffic",
-        type=int_range(0, MAX_CLI_TRAFFIC),
+        type=int_range(0, MAX_DRAWN_TRAFFIC),
         default=0,
         metavar="N",
         help="moving vessels drawn into every scenario, seeded by it (0..3, default 0; "

@@ -32,6 +32,7 @@ import numpy as np
 
 from asv.errors import ConfigurationError
 from asv.sim import Disturbance, MeasurementNoise, PlantConfig
+from asv.traffic import drawn_count
 from asv.untrusted import check_shape, parse_toml, read_text
 
 #: Stream of the current's direction: ``default_rng((scenario seed, CURRENT_STREAM))``. The
@@ -50,8 +51,6 @@ MAX_NAME_CHARS = 64
 #: Most ``[[condition]]`` tables in a conditions file: each one reruns the whole benchmark (the
 #: robustness suite has 10).
 MAX_CONDITIONS = 64
-#: Most traffic vessels a condition may draw into its scenarios (as ``bench --traffic``).
-MAX_CONDITION_TRAFFIC = 3
 #: The closed range of each field (SI units; ``gust_std`` bounds each of its three entries).
 #: Beyond it a condition makes no physical sense for CyberShip II (1.255 m, top speed
 #: 0.58 m/s, thrust at most 2 N) or overflows the plant: a current 3.4 times the top speed,
@@ -102,7 +101,7 @@ class Condition:
     heading_noise: float = 0.0  # rad, std of the measured psi
     velocity_noise: float = 0.0  # m/s, std of the measured u and v
     yaw_rate_noise: float = 0.0  # rad/s, std of the measured r
-    # Moving vessels drawn into each scenario (asv.traffic_draw), 0..MAX_CONDITION_TRAFFIC:
+    # Moving vessels drawn into each scenario (asv.traffic_draw), 0..asv.traffic.MAX_DRAWN_TRAFFIC:
     # not the plant's, but a condition of the harbour the suite runs the controllers in.
     traffic: int = 0
 
@@ -123,16 +122,7 @@ class Condition:
                 f"{reprlib.repr(self.gust_std)}"
             )
         object.__setattr__(self, "gust_std", gust)
-        traffic = self.traffic
-        if isinstance(traffic, bool) or not isinstance(traffic, int):
-            raise ConfigurationError(
-                f"condition {self.name!r}: traffic must be an integer, got {reprlib.repr(traffic)}"
-            )
-        if not 0 <= traffic <= MAX_CONDITION_TRAFFIC:
-            raise ConfigurationError(
-                f"condition {self.name!r}: traffic must be in 0..{MAX_CONDITION_TRAFFIC}, got "
-                f"{traffic}"
-            )
+        drawn_count(self.traffic, f"condition {self.name!r}: traffic")
         for f in dataclasses.fields(self):
             if f.name in ("name", "gust_std", "traffic"):
                 continue

@@ -62,6 +62,7 @@ from asv.parallel import WorkerDied, run_jobs
 from asv.planner import PlannerConfig
 from asv.rules import DEFAULT_RULES, HarbourRules, rules_to_table
 from asv.sim import Episode, PlantConfig, run_episode
+from asv.traffic import MAX_DRAWN_TRAFFIC, drawn_count
 from asv.traffic_draw import with_traffic
 from asv.vessel import CYBERSHIP_II, VesselParams
 
@@ -87,13 +88,11 @@ _WIDTH = {
     "path": 2,
     "noise_windows": 2,
     "replan_t": 1,
-    "traffic": 3 * 3,  # (N+1, 3 slots x [x, y, psi]), NaN where no vessel or gone
+    "traffic": 3 * MAX_DRAWN_TRAFFIC,  # (N+1, slots x [x, y, psi]), NaN: no vessel or gone
 }
 #: Arrays a split file holds only when some demonstration has them (files without traffic
 #: stay byte for byte what they were).
 _OPTIONAL = ("traffic",)
-#: Most traffic vessels per demonstration (``generate --traffic``).
-MAX_DATASET_TRAFFIC = 3
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
@@ -149,10 +148,10 @@ class GenerationConfig:
     traffic: int = 0
 
     def __post_init__(self) -> None:
-        if isinstance(self.traffic, bool) or not isinstance(self.traffic, int):
-            raise DatasetError(f"traffic must be an integer, got {self.traffic!r}")
-        if not 0 <= self.traffic <= MAX_DATASET_TRAFFIC:
-            raise DatasetError(f"traffic must be in 0..{MAX_DATASET_TRAFFIC}, got {self.traffic}")
+        try:
+            drawn_count(self.traffic)
+        except ConfigurationError as exc:
+            raise DatasetError(str(exc)) from None
         if self.expert not in EXPERTS:
             raise DatasetError(f"unknown expert {self.expert!r}; known: {', '.join(EXPERTS)}")
         if self.rules != DEFAULT_RULES and self.expert != "expert-rules":
@@ -233,10 +232,10 @@ def pack_episode(
         "replan_t": replan_t,
     }
     if episode.traffic is not None:
-        if episode.traffic.shape[1] > MAX_DATASET_TRAFFIC:
+        if episode.traffic.shape[1] > MAX_DRAWN_TRAFFIC:
             raise DatasetError(
                 f"{episode.traffic.shape[1]} traffic vessels; a dataset holds at most "
-                f"{MAX_DATASET_TRAFFIC}"
+                f"{MAX_DRAWN_TRAFFIC}"
             )
         wide = np.full((len(episode.traffic), _WIDTH["traffic"]), np.nan)
         flat = episode.traffic.reshape(len(episode.traffic), -1)
@@ -578,7 +577,7 @@ def _traffic_part(path: Path, wide: np.ndarray | None, scenario: Scenario, steps
     m = len(scenario.traffic)
     if not m:
         return None
-    if wide is None or wide.shape != (steps, _WIDTH["traffic"]) or m > MAX_DATASET_TRAFFIC:
+    if wide is None or wide.shape != (steps, _WIDTH["traffic"]) or m > MAX_DRAWN_TRAFFIC:
         raise DatasetError(f"{path}: a demonstration's traffic poses do not match its scenario")
     return wide[:, : 3 * m].reshape(steps, m, 3)
 

@@ -65,7 +65,7 @@ from asv.harbour import (
     hull_polygon,
 )
 from asv.traffic import traffic_from_list, vessel_to_dict
-from asv.untrusted import check_shape, parse_toml, read_text
+from asv.untrusted import bounded_number, check_shape, parse_toml, read_text
 
 #: Most characters of a harbour's name, which becomes part of file and directory names; its
 #: characters are letters, digits and ``_ . -``, the first a letter or digit (no hidden file,
@@ -228,11 +228,8 @@ def _is_int(value) -> bool:
 
 
 def _is_number(value, limit: float = MAX_EXTENT_M) -> bool:
-    """A real number (not a bool) in [-limit, limit]: finite (nan and inf fail the comparison)
-    and compared exactly, so an integer beyond a float's range never overflows."""
-    return (
-        isinstance(value, numbers.Real) and not isinstance(value, bool) and -limit <= value <= limit
-    )
+    """:func:`asv.untrusted.bounded_number`, within the basin's extent by default."""
+    return bounded_number(value, limit)
 
 
 def _table(value, where: str) -> None:

@@ -171,19 +171,31 @@ def min_clearance(scenario: Scenario, eta: np.ndarray) -> float:
     return float(min(scenario.clearance(pose) for pose in np.asarray(eta)))
 
 
-def min_traffic_distance(scenario: Scenario, episode: Any) -> float | None:
-    """Least distance (m) from the footprint to any traffic vessel's hull over the episode
-    (the recorded poses, ``Episode.traffic``; 0 when they touched); None without traffic."""
+def traffic_gaps(scenario: Scenario, episode: Any) -> np.ndarray | None:
+    """Distance (m) from the footprint to each traffic vessel's hull at each step, (N+1, M),
+    from the recorded poses (``Episode.traffic``; 0 when they touch, inf once a vessel is
+    gone); None without traffic. Every traffic measure below is read from it."""
     poses = getattr(episode, "traffic", None)
     if poses is None or not scenario.traffic:
         return None
-    best = math.inf
+    gaps = np.full((len(episode.eta), len(scenario.traffic)), np.inf)
     for k, pose in enumerate(episode.eta):
         foot = scenario.footprint(pose)
-        for vessel, p in zip(scenario.traffic, poses[k], strict=True):
+        for m, (vessel, p) in enumerate(zip(scenario.traffic, poses[k], strict=True)):
             if np.all(np.isfinite(p)):
-                best = min(best, float(foot.distance(vessel.hull(tuple(p)))))
-    return best if math.isfinite(best) else None
+                gaps[k, m] = foot.distance(vessel.hull(tuple(p)))
+    return gaps
+
+
+def min_traffic_distance(
+    scenario: Scenario, episode: Any, gaps: np.ndarray | None = None
+) -> float | None:
+    """Least distance (m) from the footprint to any traffic vessel's hull over the episode
+    (:func:`traffic_gaps`, computed unless given); None without traffic."""
+    gaps = traffic_gaps(scenario, episode) if gaps is None else gaps
+    if gaps is None or not np.isfinite(gaps).any():
+        return None
+    return float(gaps.min())
 
 
 #: m, hull-to-hull distance within which a traffic vessel is met (an encounter).
@@ -215,24 +227,22 @@ def _course(xy: np.ndarray, k: int, dt: float, span: int) -> np.ndarray:
     return (xy[b] - xy[a]) / max((b - a) * dt, 1e-9)
 
 
-def traffic_encounters(scenario: Scenario, episode: Any, dt: float) -> list[Encounter]:
+def traffic_encounters(
+    scenario: Scenario, episode: Any, dt: float, gaps: np.ndarray | None = None
+) -> list[Encounter]:
     """Every traffic vessel that came within :data:`ENCOUNTER_M` of the hull, classified by
     the rules of the road at the moment they met (see :class:`Encounter`).
 
     Courses are the recorded positions' differences over 1 s; the bearing of the vessel is
     taken in the docking vessel's course frame (y > 0: port)."""
-    poses = getattr(episode, "traffic", None)
-    if poses is None or not scenario.traffic:
+    gaps = traffic_gaps(scenario, episode) if gaps is None else gaps
+    if gaps is None:
         return []
+    poses = episode.traffic
     eta, span = np.asarray(episode.eta), max(1, int(round(0.5 / dt)))
     out = []
     for m, vessel in enumerate(scenario.traffic):
-        gaps = np.array([
-            scenario.footprint(eta[k]).distance(vessel.hull(tuple(poses[k, m])))
-            if np.all(np.isfinite(poses[k, m])) else np.inf
-            for k in range(len(eta))
-        ])  # fmt: skip
-        near = np.flatnonzero(gaps < ENCOUNTER_M)
+        near = np.flatnonzero(gaps[:, m] < ENCOUNTER_M)
         if not len(near):
             continue
         k0 = int(near[0])
@@ -269,27 +279,22 @@ def _bow_zone(vessel, pose) -> Any:
     return shapely.Polygon([(x + c * u - s * v, y + s * u + c * v) for u, v in corners])
 
 
-def give_way_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, Any]:
+def give_way_metrics(
+    scenario: Scenario, episode: Any, dt: float, gaps: np.ndarray | None = None
+) -> dict[str, Any]:
     """The rules of the road over one episode: ``give_way_encounters`` (encounters that bind
     the docking vessel: crossing from its starboard, head-on), ``give_way_kept`` (of those,
     the rule kept), and ``give_way_s``: time stopped (speed below 0.05 m/s) while a traffic
     vessel was within :data:`ENCOUNTER_M`, s (time lost to giving way). None without traffic.
     """
-    if getattr(episode, "traffic", None) is None or not scenario.traffic:
+    gaps = traffic_gaps(scenario, episode) if gaps is None else gaps
+    if gaps is None:
         return dict.fromkeys(("give_way_encounters", "give_way_kept", "give_way_s"))
-    binding = [e for e in traffic_encounters(scenario, episode, dt) if e.kept is not None]
-    eta, nu, poses = np.asarray(episode.eta), np.asarray(episode.nu), episode.traffic
-    stopped = 0
-    for k in range(len(eta) - 1):
-        if math.hypot(nu[k, 0], nu[k, 1]) >= 0.05:
-            continue
-        foot = scenario.footprint(eta[k])
-        if any(
-            np.all(np.isfinite(poses[k, m]))
-            and foot.distance(v.hull(tuple(poses[k, m]))) < ENCOUNTER_M
-            for m, v in enumerate(scenario.traffic)
-        ):
-            stopped += 1
+    encounters = traffic_encounters(scenario, episode, dt, gaps)
+    binding = [e for e in encounters if e.kept is not None]
+    nu = np.asarray(episode.nu)[:-1]
+    still = np.hypot(nu[:, 0], nu[:, 1]) < 0.05
+    stopped = int(np.sum(still & (gaps[:-1] < ENCOUNTER_M).any(axis=1)))
     return {
         "give_way_encounters": len(binding),
         "give_way_kept": sum(bool(e.kept) for e in binding),
@@ -389,8 +394,16 @@ def episode_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, An
         "solve_ms_p95": solve_stats[1],
         "solve_ms_max": solve_stats[2],
         **rule_metrics(scenario, episode.t, eta),
-        "min_traffic_distance_m": min_traffic_distance(scenario, episode),
-        **give_way_metrics(scenario, episode, dt),
+        **_traffic_metrics(scenario, episode, dt),
+    }
+
+
+def _traffic_metrics(scenario: Scenario, episode: Any, dt: float) -> dict[str, Any]:
+    """``min_traffic_distance_m`` and :func:`give_way_metrics`, from one :func:`traffic_gaps`."""
+    gaps = traffic_gaps(scenario, episode)
+    return {
+        "min_traffic_distance_m": min_traffic_distance(scenario, episode, gaps),
+        **give_way_metrics(scenario, episode, dt, gaps),
     }
 
 

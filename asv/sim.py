@@ -507,7 +507,9 @@ def run_episode(
     """
     sim = Plant(plant, vessel)
     state = sim.reset(scenario)
-    record = _Record(states=[state.copy()], traffic=[sim.traffic.poses()])
+    record = _Record(
+        states=[state.copy()], traffic=[sim.traffic.poses()] if len(sim.traffic) else []
+    )
     outcome, message, path = "timeout", "", None
 
     t0 = time.perf_counter()
@@ -594,7 +596,8 @@ def _fly(controller: Controller, sim: Plant, record: _Record) -> tuple[str, str]
             record.cmds.append(cmd)
             record.taus.append(applied)
             record.states.append(sim.state.copy())
-            record.traffic.append(sim.traffic.poses())
+            if len(sim.traffic):
+                record.traffic.append(sim.traffic.poses())
             if not np.all(np.isfinite(sim.state)):
                 return "invalid_state", f"non-finite state at t={t + dt:.2f}"
     except _EpisodeEnd as end:

@@ -46,10 +46,14 @@ from shapely.geometry import Polygon
 
 from asv.errors import ConfigurationError
 from asv.hull import Pose, hull_polygon
+from asv.untrusted import bounded_number
 
 TRAFFIC_KINDS = ("transit", "leave", "enter")
 #: Most traffic vessels in one scenario (``--traffic``, a harbour file's ``[[traffic]]``).
 MAX_TRAFFIC = 8
+#: Most vessels drawn into a scenario by a count (``--traffic N``, a condition's or the
+#: env's ``traffic``, a dataset's): :func:`drawn_count`.
+MAX_DRAWN_TRAFFIC = 3
 #: Most waypoints of one vessel's path.
 MAX_WAYPOINTS = 32
 #: m, the heading blends over this arc length on each side of an inner waypoint (at most half
@@ -216,17 +220,28 @@ class TrafficVessel:
         return Polygon([(x + c * bx - s * by, y + s * bx + c * by) for bx, by in body])
 
 
+def drawn_count(value: object, where: str = "traffic") -> int:
+    """``value`` as a count of vessels to draw: an integer in 0..:data:`MAX_DRAWN_TRAFFIC`.
+
+    Raises
+    ------
+    ConfigurationError
+        Anything else, named by ``where``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigurationError(f"{where} must be an integer, got {value!r:.60}")
+    if not 0 <= value <= MAX_DRAWN_TRAFFIC:
+        raise ConfigurationError(
+            f"{where} must be an integer in 0..{MAX_DRAWN_TRAFFIC}, got {value}"
+        )
+    return value
+
+
 def _check(name: str, value, low: float, high: float, open_low: bool = False) -> None:
-    ok = isinstance(value, int | float) and not isinstance(value, bool)
-    if (
-        not ok
-        or not math.isfinite(value)
-        or value > high
-        or value < low
-        or (open_low and value <= low)
-    ):
+    ok = bounded_number(value, max(abs(low), abs(high)))  # a huge integer too: no overflow
+    if not ok or value > high or value < low or (open_low and value <= low):
         rule = f"{'>' if open_low else '>='} {low:g} and <= {high:g}"
-        raise ConfigurationError(f"traffic {name} must be a number {rule}, got {value!r}")
+        raise ConfigurationError(f"traffic {name} must be a number {rule}, got {value!r:.60}")
 
 
 @dataclass(frozen=True)
@@ -250,12 +265,6 @@ class TrafficObservation:
     poses: np.ndarray
     sizes: np.ndarray
 
-    def hulls(self) -> list[Polygon]:
-        """Hull outlines of the present vessels."""
-        return [
-            hull_polygon(L, B, tuple(p)) for (L, B), p in zip(self.sizes, self.poses, strict=True)
-        ]
-
 
 class TrafficState:
     """The traffic of one episode as it moves: each vessel's own clock (module docstring).
@@ -271,6 +280,9 @@ class TrafficState:
         self.held = np.zeros(len(self.vessels))  # s held in a row
         self.gave_up = np.zeros(len(self.vessels), dtype=bool)
         self.t = 0.0
+        # This step's poses and hulls: the plant, its collision check, the record and the
+        # observation all ask for them between two steps.
+        self._now: tuple[np.ndarray, dict[int, Polygon]] | None = None
 
     def __len__(self) -> int:
         return len(self.vessels)
@@ -283,19 +295,22 @@ class TrafficState:
             if v.present_at(self.clocks[i]) and not self.gave_up[i]
         ]
 
+    def _poses_and_hulls(self) -> tuple[np.ndarray, dict[int, Polygon]]:
+        if self._now is None:
+            poses, hulls = np.full((len(self.vessels), 3), np.nan), {}
+            for i in self.present():
+                poses[i] = self.vessels[i].pose_at_time(self.clocks[i])
+                hulls[i] = self.vessels[i].hull(tuple(poses[i]))
+            self._now = (poses, hulls)
+        return self._now
+
     def poses(self) -> np.ndarray:
         """(M, 3) pose of every vessel now, NaN rows for those gone."""
-        out = np.full((len(self.vessels), 3), np.nan)
-        for i in self.present():
-            out[i] = self.vessels[i].pose_at_time(self.clocks[i])
-        return out
+        return self._poses_and_hulls()[0].copy()
 
     def hulls(self) -> dict[int, Polygon]:
         """Hull outlines of the present vessels, by index."""
-        return {
-            i: self.vessels[i].hull(self.vessels[i].pose_at_time(self.clocks[i]))
-            for i in self.present()
-        }
+        return dict(self._poses_and_hulls()[1])
 
     def observe(self) -> TrafficObservation:
         """The observation of this step (no velocity, no plan)."""
@@ -319,9 +334,8 @@ class TrafficState:
                 continue
             self.held[i] = 0.0
             self.clocks[i] = clock + dt
-        gone = [i for i in range(len(self.vessels)) if i not in hulls]
-        self.clocks[gone] += dt  # gone for good: their clocks no longer matter
         self.t += dt
+        self._now = None
 
     @staticmethod
     def _holds(v: TrafficVessel, clock: float, own: Polygon, others: list[Polygon]) -> bool:
@@ -336,11 +350,6 @@ class TrafficState:
             return False
         corridor = v.corridor(v.pose_at_time(clock))
         return any(h is not own and shapely.intersects(corridor, h) for h in others)
-
-    def distance_to(self, footprint: Polygon) -> float:
-        """Least distance (m) from ``footprint`` to any present vessel's hull; inf if none."""
-        hulls = list(self.hulls().values())
-        return min((float(footprint.distance(h)) for h in hulls), default=math.inf)
 
 
 # ------------------------------------------------------------------------- files and dicts
@@ -386,8 +395,9 @@ def vessel_from_dict(data: object, where: str = "traffic") -> TrafficVessel:
     if not isinstance(path, list) or not 2 <= len(path) <= MAX_WAYPOINTS:
         raise ConfigurationError(f"{where}.path must be a list of 2..{MAX_WAYPOINTS} [x, y] pairs")
     for p in path:
-        if not (isinstance(p, list | tuple) and len(p) == 2 and all(_is_number(c) for c in p)):
-            raise ConfigurationError(f"{where}.path must hold [x, y] number pairs, got {p!r}")
+        pair = isinstance(p, list | tuple) and len(p) == 2
+        if not (pair and all(bounded_number(c, MAX_COORD_M) for c in p)):
+            raise ConfigurationError(f"{where}.path must hold [x, y] number pairs, got {p!r:.60}")
     kwargs = {k: v for k, v in data.items() if k != "path"}
     for key in ("kind", "speed"):
         if key not in kwargs:
@@ -396,12 +406,6 @@ def vessel_from_dict(data: object, where: str = "traffic") -> TrafficVessel:
         return TrafficVessel(path=tuple((float(x), float(y)) for x, y in path), **kwargs)
     except ConfigurationError as exc:
         raise ConfigurationError(f"{where}: {exc}") from None
-
-
-def _is_number(value) -> bool:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return False
-    return math.isfinite(value) and abs(value) <= MAX_COORD_M
 
 
 def traffic_from_list(items: object, where: str = "traffic") -> tuple[TrafficVessel, ...]:

@@ -6,11 +6,13 @@ reads it, a nesting deeper than :data:`MAX_DEPTH` (``tomllib`` recurses once per
 table nested 3,000 deep is a ``RecursionError``) and a string longer than
 :data:`MAX_STRING_CHARS`, each with one line that names the file.
 
-What a value may be is each loader's own business; this module only bounds the shape.
+What a value may be is each loader's own business; this module bounds the shape, and gives
+them one test of a number (:func:`bounded_number`).
 """
 
 from __future__ import annotations
 
+import numbers
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,14 @@ MAX_DEPTH = 16
 #: Longest string value or key (characters). A loader bounds names further (a harbour name
 #: becomes part of file names); this bound is for shape: descriptions run to a few hundred.
 MAX_STRING_CHARS = 1000
+
+
+def bounded_number(value: object, limit: float) -> bool:
+    """A real number (not a bool) in [-limit, limit]: finite (nan and inf fail the comparison)
+    and compared exactly, so an integer beyond a float's range never overflows."""
+    return (
+        isinstance(value, numbers.Real) and not isinstance(value, bool) and -limit <= value <= limit
+    )
 
 
 def check_shape(data: Any, where: str) -> None:

@@ -10,12 +10,10 @@ from typing import Any
 from asv.conditions import PRESETS, Condition
 from asv.errors import ConfigurationError
 from asv.families import HarbourSpec
+from asv.traffic import drawn_count
 from benchmarks.oracle import OracleConfig
 from benchmarks.records import EXPERT, ORACLE
 from benchmarks.settings import DEFAULT_CONTROLLERS, DISTURBANCES
-
-#: Most traffic vessels ``--traffic`` draws into a benchmark's scenarios (issue 22: 0-3).
-MAX_BENCH_TRAFFIC = 3
 
 
 @dataclass(frozen=True)
@@ -49,7 +47,7 @@ class BenchConfig:
     # (their effect is in the specs, and so in the rows' definitions).
     overrides: tuple[str, ...] = ()
     # Moving vessels drawn into every scenario (asv.traffic_draw.with_traffic, seeded by the
-    # scenario): 0..MAX_BENCH_TRAFFIC.
+    # scenario): 0..asv.traffic.MAX_DRAWN_TRAFFIC.
     traffic: int = 0
 
     def __post_init__(self) -> None:
@@ -67,11 +65,7 @@ class BenchConfig:
 
         if self.seed < 0:
             raise ConfigurationError(f"--seed must be >= 0, got {self.seed}")
-        bad_traffic = isinstance(self.traffic, bool) or not isinstance(self.traffic, int)
-        if bad_traffic or not 0 <= self.traffic <= MAX_BENCH_TRAFFIC:
-            raise ConfigurationError(
-                f"--traffic must be an integer in 0..{MAX_BENCH_TRAFFIC}, got {self.traffic!r}"
-            )
+        drawn_count(self.traffic, "--traffic")
         if self.scenarios < 1:
             raise ConfigurationError(f"--scenarios must be >= 1, got {self.scenarios}")
         if self.split not in SPLIT_IDS:

@@ -120,6 +120,9 @@ def test_observations_hold_only_present_vessels_and_no_velocity():
         ({"path": [[0, 0], [0, 0]]}, "equal waypoints"),
         ({"path": [[0, 0], ["a", 1]]}, "path"),
         ({"path": [[0, 0], [1e9, 0]]}, "path"),
+        ({"path": [[0, 0], [10**400, 0]]}, "path"),  # beyond a float: no OverflowError
+        ({"speed": 10**400}, "speed"),
+        ({"start_s": 1e308}, "start_s"),
         ({"pause_at_m": 99.0}, "pause_at_m"),
         ({"colour": "red"}, "unknown key"),
         ({"vanish": 1}, "vanish"),

@@ -39,6 +39,7 @@ from asv.harbour import HarbourConfig, Scenario
 from asv.history import HistoryWindow
 from asv.reward_models import check_reward_model, load_reward_model
 from asv.sim import Disturbance, Plant, PlantConfig
+from asv.traffic import drawn_count
 from asv.vessel import CYBERSHIP_II, VesselParams, wrap_angle
 
 REWARDS = ("shaped", "learned")
@@ -101,10 +102,7 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         self._read_harbour_files()
-        if isinstance(self.traffic, bool) or not isinstance(self.traffic, int):
-            raise ConfigurationError(f"traffic must be an integer, got {self.traffic!r:.60}")
-        if not 0 <= self.traffic <= MAX_ENV_TRAFFIC:
-            raise ConfigurationError(f"traffic must be in 0..{MAX_ENV_TRAFFIC}, got {self.traffic}")
+        drawn_count(self.traffic)
         if not isinstance(self.harbour, HarbourConfig):
             raise ConfigurationError(
                 f"harbour must be an asv.harbour.HarbourConfig or the path of a TOML harbour "
@@ -280,8 +278,6 @@ TRAFFIC_FEATURES = (
     "vx_body",
     "vy_body",
 )
-#: Most traffic vessels the env draws into a scenario.
-MAX_ENV_TRAFFIC = 3
 
 
 def traffic_observation(
