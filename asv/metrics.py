@@ -20,7 +20,7 @@ import shapely
 import similaritymeasures
 
 from asv.harbour import Scenario
-from asv.rules_of_the_road import BOW_ZONE_M, encounter_kind
+from asv.rules_of_the_road import BOW_ZONE_M, ENCOUNTER_M, encounter_kind
 
 #: Per-step diagnostics keys that report a solver failure, and the test that flags a failed step.
 #: Controllers report one of them from ``step_diagnostics()`` (asv.sim records every key).
@@ -198,10 +198,6 @@ def min_traffic_distance(
     return float(gaps.min())
 
 
-#: m, hull-to-hull distance within which a traffic vessel is met (an encounter).
-ENCOUNTER_M = 3.0
-
-
 @dataclass(frozen=True)
 class Encounter:
     """One traffic vessel met in an episode (:func:`traffic_encounters`).
@@ -279,25 +275,45 @@ def _bow_zone(vessel, pose) -> Any:
     return shapely.Polygon([(x + c * u - s * v, y + s * u + c * v) for u, v in corners])
 
 
+#: The rules-of-the-road measures of :func:`give_way_metrics`, in record order.
+GIVE_WAY_KEYS = (
+    "give_way_encounters",
+    "give_way_kept",
+    "head_on_encounters",
+    "head_on_kept",
+    "give_way_s",
+)
+#: Every traffic measure of :func:`episode_metrics` (None without traffic).
+TRAFFIC_METRIC_KEYS = ("min_traffic_distance_m", *GIVE_WAY_KEYS)
+
+
 def give_way_metrics(
     scenario: Scenario, episode: Any, dt: float, gaps: np.ndarray | None = None
 ) -> dict[str, Any]:
-    """The rules of the road over one episode: ``give_way_encounters`` (encounters that bind
-    the docking vessel: crossing from its starboard, head-on), ``give_way_kept`` (of those,
-    the rule kept), and ``give_way_s``: time stopped (speed below 0.05 m/s) while a traffic
-    vessel was within :data:`ENCOUNTER_M`, s (time lost to giving way). None without traffic.
+    """The rules of the road over one episode (:data:`GIVE_WAY_KEYS`).
+
+    ``give_way_encounters``: vessels that crossed from the docking vessel's starboard side
+    (it gives way: the issue's "crossing encounters"), ``give_way_kept``: of those, the ones
+    it never crossed ahead of; ``head_on_encounters``, ``head_on_kept``: vessels met head-on,
+    and those passed port to port; ``give_way_s``: time stopped (speed below 0.05 m/s) while
+    a traffic vessel was within :data:`ENCOUNTER_M`, s (time lost to giving way). None
+    without traffic. Head-on meetings are counted apart: the rules of the road treat them
+    apart from crossings (head-on: both turn; crossing: one gives way).
     """
     gaps = traffic_gaps(scenario, episode) if gaps is None else gaps
     if gaps is None:
-        return dict.fromkeys(("give_way_encounters", "give_way_kept", "give_way_s"))
+        return dict.fromkeys(GIVE_WAY_KEYS)
     encounters = traffic_encounters(scenario, episode, dt, gaps)
-    binding = [e for e in encounters if e.kept is not None]
+    crossing = [e for e in encounters if e.kind == "crossing-give-way"]
+    head_on = [e for e in encounters if e.kind == "head-on"]
     nu = np.asarray(episode.nu)[:-1]
     still = np.hypot(nu[:, 0], nu[:, 1]) < 0.05
     stopped = int(np.sum(still & (gaps[:-1] < ENCOUNTER_M).any(axis=1)))
     return {
-        "give_way_encounters": len(binding),
-        "give_way_kept": sum(bool(e.kept) for e in binding),
+        "give_way_encounters": len(crossing),
+        "give_way_kept": sum(bool(e.kept) for e in crossing),
+        "head_on_encounters": len(head_on),
+        "head_on_kept": sum(bool(e.kept) for e in head_on),
         "give_way_s": stopped * dt,
     }
 

@@ -34,6 +34,7 @@ class Track:
     size: np.ndarray  # (2,) length, beam
     t: float  # time of the last update
     updates: int = 1
+    rule: str = ""  # the encounter kind fixed with this vessel (asv.rules_of_the_road)
 
 
 class TrafficTracker:

@@ -41,7 +41,7 @@ import numpy as np
 
 from asv.atomic import check_output_dir
 from asv.errors import AsvError, ConfigurationError
-from asv.metrics import RULE_METRIC_KEYS
+from asv.metrics import RULE_METRIC_KEYS, TRAFFIC_METRIC_KEYS
 from asv.parallel import WorkerDied
 from asv.threads import limit_torch_threads
 from benchmarks import metrics, report
@@ -213,7 +213,7 @@ def _record(job: EpisodeJob, scenario, controller, episode, wall_s: float) -> Ep
     shared = ("n_steps", "duration_s", "time_to_dock_s", "path_length_m", "energy")
     shared += ("final_pos_err_m", "final_heading_err_deg", "min_clearance_m", "solver_failures")
     shared += ("longest_stall_s", "step_ms", "solve_ms", *RULE_METRIC_KEYS)
-    shared += ("min_traffic_distance_m", "give_way_encounters", "give_way_kept", "give_way_s")
+    shared += TRAFFIC_METRIC_KEYS
     shared += tuple(f"{k}_ms_{s}" for k in ("step", "solve") for s in ("median", "p95", "max"))
     return EpisodeRecord(
         scenario=job.scenario,

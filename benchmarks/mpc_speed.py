@@ -210,9 +210,13 @@ def _pct(values) -> dict[str, float]:
     }
 
 
-def run_realtime(variant: str, model: str, scenarios: list, disturbance: str = "calm") -> dict:
-    """Whole closed-loop episodes of one variant: step time split, outcomes, times to dock."""
+def run_realtime(
+    variant: str, model: str, scenarios: list, disturbance: str = "calm", traffic: int = 0
+) -> dict:
+    """Whole closed-loop episodes of one variant: step time split, outcomes, times to dock.
+    ``traffic`` vessels are drawn into each scenario (:func:`asv.traffic_draw.with_traffic`)."""
     from asv.sim import Disturbance, PlantConfig, run_episode  # noqa: PLC0415
+    from asv.traffic_draw import with_traffic  # noqa: PLC0415
     from mpc.controller import make_controller  # noqa: PLC0415
 
     t0 = time.perf_counter()
@@ -221,6 +225,7 @@ def run_realtime(variant: str, model: str, scenarios: list, disturbance: str = "
     parts: dict[str, list] = {p: [] for p in RT_PARTS}
     episodes = []
     for scenario in scenarios:
+        scenario = with_traffic(scenario, traffic) if traffic else scenario
         plant = PlantConfig(disturbance=Disturbance.named(disturbance, seed=scenario.seed))
         ep = run_episode(scenario, ctl, plant)
         d = ep.diagnostics
@@ -242,6 +247,7 @@ def run_realtime(variant: str, model: str, scenarios: list, disturbance: str = "
     return {
         "variant": variant,
         "disturbance": disturbance,
+        "traffic": traffic,
         "build_s": build_s,
         "ms": {p: _pct(v) for p, v in parts.items()},
         "episodes": episodes,
@@ -278,9 +284,9 @@ def suboptimality(model: str, scenarios: list, every: int = 5) -> dict:
 def realtime_table(results: list[dict]) -> str:
     """Markdown: step time split (median / p95 / max, ms) and docking per variant."""
     head = (
-        "| variant | disturbance | whole step | step CPU | preparation | feedback | solve/QP |"
-        " docked | collisions | median time to dock s | RTI steps | IPOPT fallbacks |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| variant | disturbance | traffic | whole step | step CPU | preparation | feedback |"
+        " solve/QP | docked | collisions | median time to dock s | RTI steps | IPOPT fallbacks |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
     for r in results:
@@ -296,12 +302,21 @@ def realtime_table(results: list[dict]) -> str:
         rti = sum(e["rti_steps"] for e in eps)
         total = sum(e["steps"] for e in eps)
         rows.append(
-            f"| {r['variant']} | {r['disturbance']} | " + " | ".join(cells) + f" | "
+            f"| {r['variant']} | {r['disturbance']} | {r.get('traffic', 0)} | "
+            + " | ".join(cells)
+            + f" | "
             f"{r['docked']} / {len(eps)} | {r['collisions']} | "
             f"{r['median_time_to_dock_s']:.1f} | {rti} / {total} | "
             f"{sum(e['ipopt_fallbacks'] for e in eps)} |"
         )
     return "\n".join(rows)
+
+
+def traffic_ratios(results: list[dict]) -> dict[str, float]:
+    """Per variant, the median whole step with traffic over the median without."""
+    steps = {(r["variant"], bool(r.get("traffic"))): r["ms"]["step"]["median"] for r in results}
+    busy = [v for v, with_traffic in steps if with_traffic and (v, False) in steps]
+    return {v: steps[v, True] / steps[v, False] for v in busy}
 
 
 def table(results: list[dict]) -> str:
@@ -338,12 +353,16 @@ def _realtime(args: argparse.Namespace, machine: dict) -> int:
     n = args.scenarios or 10
     scenarios = [make_scenario(scenario_seed(0, "test", i)) for i in range(n)]
     results = []
-    for variant in args.variants.split(","):
-        r = run_realtime(variant, args.model, scenarios, args.disturbance)
+    # With --traffic, each variant runs without and with traffic, one after the other, so
+    # that the ratio of their step times comes from the same process and the same load.
+    levels = (0, args.traffic) if args.traffic else (0,)
+    for variant, traffic in ((v, n) for v in args.variants.split(",") for n in levels):
+        r = run_realtime(variant, args.model, scenarios, args.disturbance, traffic)
         results.append(r)
         s = r["ms"]
         print(
-            f"{variant}: step {s['step']['median']:.2f} / {s['step']['p95']:.2f} / "
+            f"{variant} (traffic {traffic}): step {s['step']['median']:.2f} / "
+            f"{s['step']['p95']:.2f} / "
             f"{s['step']['max']:.1f} ms (CPU {s['step_cpu']['median']:.2f} / "
             f"{s['step_cpu']['p95']:.2f} / {s['step_cpu']['max']:.1f}), "
             f"docked {r['docked']} / {n}, median time to dock "
@@ -352,6 +371,10 @@ def _realtime(args: argparse.Namespace, machine: dict) -> int:
             flush=True,
         )
     payload = {"machine": machine, "args": vars(args), "realtime": results}
+    if args.traffic:
+        payload["traffic_step_ratio"] = ratios = traffic_ratios(results)
+        for variant, ratio in ratios.items():
+            print(f"{variant}: step with traffic / without, medians: {ratio:.2f}")
     if args.suboptimality:
         payload["suboptimality"] = sub = suboptimality(args.model, scenarios)
         print(f"RTI against IPOPT on {sub['states']} states: {sub}")
@@ -416,6 +439,13 @@ def main(argv: list[str] | None = None) -> int:
         "--disturbance", default="calm", help="real-time comparison: calm, current or gusts"
     )
     parser.add_argument(
+        "--traffic",
+        type=int,
+        default=0,
+        help="real-time comparison: also run every variant with this many drawn traffic "
+        "vessels (0-3) and print the ratio of the step medians",
+    )
+    parser.add_argument(
         "--suboptimality",
         action="store_true",
         help="also compare RTI steps with IPOPT on the same states (untimed)",
@@ -426,6 +456,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", help="run only cases whose label contains this text")
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)
+    from asv.errors import ConfigurationError  # noqa: PLC0415
+    from asv.traffic import drawn_count  # noqa: PLC0415
+
+    try:
+        drawn_count(args.traffic, "--traffic")
+    except ConfigurationError as exc:
+        parser.error(str(exc))
 
     import casadi  # noqa: PLC0415
     import torch  # noqa: PLC0415

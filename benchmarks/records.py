@@ -93,11 +93,13 @@ class EpisodeRecord:
     # traffic_collision (status collision).
     traffic_vessels: int = 0
     min_traffic_distance_m: float | None = None
-    # The rules of the road (asv.metrics.give_way_metrics): encounters that bind the vessel
-    # (a vessel crossing from its starboard, head-on), those where it kept the rule, and
-    # the time it stood still near traffic, s.
+    # The rules of the road (asv.metrics.give_way_metrics): vessels crossing from its
+    # starboard and those it gave way to, vessels met head-on and those passed port to port,
+    # and the time it stood still near traffic, s.
     give_way_encounters: int | None = None
     give_way_kept: int | None = None
+    head_on_encounters: int | None = None
+    head_on_kept: int | None = None
     give_way_s: float | None = None
     ocp_time_s: float | None = None  # oracle only: duration of the OCP solution, s
     ocp_iterations: int | None = None  # oracle only: IPOPT iterations

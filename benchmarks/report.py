@@ -55,6 +55,8 @@ CONTROLLER_KEYS = (
     "min_traffic_distance_m_min",
     "give_way_encounters",
     "give_way_share",
+    "head_on_encounters",
+    "head_on_share",
     "give_way_s_median",
     "solve_ms_median",
     "solve_ms_p95",
@@ -93,6 +95,8 @@ EPISODE_COLUMNS = (
     "min_traffic_distance_m",
     "give_way_encounters",
     "give_way_kept",
+    "head_on_encounters",
+    "head_on_kept",
     "give_way_s",
     "solver_failures",
     "frechet_to_expert_m",
@@ -328,17 +332,19 @@ def _traffic_summary(records: Sequence[EpisodeRecord]) -> dict:
     """Collisions with traffic (every episode) and the least distance to it: the median over
     the episodes with traffic, docked or not, and the least of all."""
     distances = [r.min_traffic_distance_m for r in records if r.min_traffic_distance_m is not None]
-    met = sum(r.give_way_encounters or 0 for r in records)
-    kept = sum(r.give_way_kept or 0 for r in records)
-    return {
+    out = {
         "traffic_collisions": sum(r.outcome == "traffic_collision" for r in records),
         "min_traffic_distance_m_median": metrics.median_or_none(distances),
         "min_traffic_distance_m_min": min(distances) if distances else None,
-        # Pooled over the episodes: kept / encounters that bind the vessel.
-        "give_way_encounters": met,
-        "give_way_share": kept / met if met else None,
-        "give_way_s_median": metrics.median_or_none(r.give_way_s for r in records),
     }
+    # Pooled over the episodes: kept / encounters of that kind.
+    for kind in ("give_way", "head_on"):
+        met = sum(getattr(r, f"{kind}_encounters") or 0 for r in records)
+        kept = sum(getattr(r, f"{kind}_kept") or 0 for r in records)
+        out[f"{kind}_encounters"] = met
+        out[f"{kind}_share"] = kept / met if met else None
+    out["give_way_s_median"] = metrics.median_or_none(r.give_way_s for r in records)
+    return out
 
 
 def traffic_table(summary: dict) -> str:
@@ -346,20 +352,26 @@ def traffic_table(summary: dict) -> str:
     and least over the episodes)."""
     head = (
         "| controller | collisions with traffic | least distance to traffic, median / min (m) "
-        "| give-way rule kept | stopped near traffic, median (s) |"
+        "| gave way to crossing vessels | passed head-on port to port "
+        "| stopped near traffic, median (s) |"
     )
-    lines = [head, "|---|---|---|---|---|"]
+    lines = [head, "|---|---|---|---|---|---|"]
     for name in summary["rows"]:
         s = summary["controllers"][name]
-        share = s["give_way_share"]
-        kept = "-" if share is None else f"{100 * share:.0f} % of {s['give_way_encounters']}"
+        shares = [_share(s, kind) for kind in ("give_way", "head_on")]
         lines.append(
             f"| {name} | {s['traffic_collisions']}/{s['episodes']} | "
             f"{fmt_cell(s['min_traffic_distance_m_median'], 2)} / "
-            f"{fmt_cell(s['min_traffic_distance_m_min'], 2)} | {kept} | "
+            f"{fmt_cell(s['min_traffic_distance_m_min'], 2)} | {shares[0]} | {shares[1]} | "
             f"{fmt_cell(s['give_way_s_median'], 1)} |"
         )
     return "\n".join(lines)
+
+
+def _share(summary: dict, kind: str) -> str:
+    """``"87 % of 15"`` for the ``kind`` (give_way, head_on) encounters, or ``-``."""
+    share = summary[f"{kind}_share"]
+    return "-" if share is None else f"{100 * share:.0f} % of {summary[f'{kind}_encounters']}"
 
 
 def summarise(records: Sequence[EpisodeRecord], config: BenchConfig) -> dict:

@@ -31,11 +31,11 @@ give), ``slack_max_m``, ``controller``, ``seed`` (the scenario seed), ``family``
 scenario's family, or the user's harbour's name), ``max_time_s``, ``goal_bay``, ``figure``,
 ``mcap`` (with ``--mcap FILE``: the episode for Foxglove, :mod:`asv.logs.mcap_out`),
 ``message``, and as in bench ``path_length_m``, ``longest_stall_s`` (s sitting still away
-from the target), ``traffic_vessels`` and the traffic measures (:data:`TRAFFIC_KEYS`,
-docs/traffic.md). Every measure both commands report is :func:`asv.metrics.episode_metrics`',
-the same as in ``asvdock bench``'s rows; the disturbance is seeded by the scenario as there, so
-``dock --index I`` (with the same ``--family``/``--harbour``) repeats the benchmark's episode
-on scenario ``I``.
+from the target), ``traffic_vessels`` and the traffic measures
+(:data:`asv.metrics.TRAFFIC_METRIC_KEYS`, docs/traffic.md). Every measure both commands
+report is :func:`asv.metrics.episode_metrics`', the same as in ``asvdock bench``'s rows; the
+disturbance is seeded by the scenario as there, so ``dock --index I`` (with the same
+``--family``/``--harbour``) repeats the benchmark's episode on scenario ``I``.
 """
 
 from __future__ import annotations
@@ -49,8 +49,6 @@ from typing import Any
 __all__ = ["episode_summary", "plot_dock_episode", "register"]
 
 MAP_SNAPSHOT_EVERY_S = 1.0  # s between reward maps kept for the figure
-#: The traffic measures of asv.metrics.episode_metrics in the summary (None without traffic).
-TRAFFIC_KEYS = ("min_traffic_distance_m", "give_way_encounters", "give_way_kept", "give_way_s")
 MAP_PANELS = 4  # reward maps drawn
 
 
@@ -250,7 +248,7 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
     """
     import numpy as np  # noqa: PLC0415
 
-    from asv.metrics import episode_metrics  # noqa: PLC0415
+    from asv.metrics import TRAFFIC_METRIC_KEYS, episode_metrics  # noqa: PLC0415
     from asv.vessel import CYBERSHIP_II  # noqa: PLC0415
 
     diag = episode.diagnostics
@@ -289,7 +287,7 @@ def episode_summary(scenario: Any, episode: Any, controller: Any, plant: Any) ->
         "slack_max_m": float(np.max(diag["slack_max_m"])) if "slack_max_m" in diag else 0.0,
         "goal_bay": int(scenario.goal_bay),
         "traffic_vessels": len(scenario.traffic),
-        **{k: m[k] for k in TRAFFIC_KEYS},
+        **{k: m[k] for k in TRAFFIC_METRIC_KEYS},
         "message": episode.message,
     }
 

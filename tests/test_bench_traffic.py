@@ -114,11 +114,14 @@ def test_a_vessel_crossing_from_starboard_is_given_way_when_passed_astern():
     assert counts["give_way_encounters"] == 0
 
 
-def test_head_on_vessels_pass_port_to_port():
-    port, _ = _met(lambda t: (6.0 - 0.2 * t, 1.0, math.pi))  # west along y = +1: our port
+def test_head_on_vessels_pass_port_to_port_and_are_counted_apart_from_crossings():
+    port, counts = _met(lambda t: (6.0 - 0.2 * t, 1.0, math.pi))  # west along y = +1: our port
     assert [(e.kind, e.kept) for e in port] == [("head-on", True)]
-    starboard, _ = _met(lambda t: (6.0 - 0.2 * t, -1.0, math.pi))
+    assert (counts["head_on_encounters"], counts["head_on_kept"]) == (1, 1)
+    assert counts["give_way_encounters"] == 0
+    starboard, counts = _met(lambda t: (6.0 - 0.2 * t, -1.0, math.pi))
     assert [(e.kind, e.kept) for e in starboard] == [("head-on", False)]
+    assert (counts["head_on_encounters"], counts["head_on_kept"]) == (1, 0)
 
 
 def test_a_stopped_vessel_binds_nothing_and_standing_still_near_traffic_is_counted():

@@ -9,8 +9,11 @@ import pytest
 import shapely
 
 from asv.rules_of_the_road import (
+    ANTICIPATE_S,
     BOW_ZONE_M,
     HEAD_ON_SIDE_M,
+    LATCH_M,
+    RELEASE_M,
     box_polygon,
     encounter_kind,
     keep_out_box,
@@ -62,5 +65,61 @@ def test_keep_out_boxes_grow_only_the_vessels_the_rules_bind_the_vessel_to():
     tracker.update(state.observe())
     plain = tracker.predict([state.t])
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.array([state.t]))
-    assert grown[0, 0, 2] == pytest.approx(plain[0, 0, 2] + BOW_ZONE_M / 2)
+    ahead = BOW_ZONE_M + ANTICIPATE_S * 0.3  # the bow zone and 4 s of its way at 0.3 m/s
+    assert grown[0, 0, 2] == pytest.approx(plain[0, 0, 2] + ahead / 2, abs=1e-6)
     np.testing.assert_allclose(grown[0, 1], plain[0, 1])
+
+
+def test_a_crossing_vessels_zone_also_takes_the_way_it_makes_in_the_anticipation_time():
+    box = np.array([0.0, 0.0, 1.0, 0.4, math.pi / 2])  # bow north
+    fast = box_polygon(keep_out_box(box, "crossing-give-way", speed=0.25))
+    edge = 1.0 + BOW_ZONE_M + ANTICIPATE_S * 0.25
+    assert fast.contains(shapely.Point(0.0, edge - 0.01))
+    assert not fast.contains(shapely.Point(0.0, edge + 0.01))
+    assert fast.contains(shapely.Point(0.0, -0.99)) and not fast.contains(shapely.Point(0, -1.01))
+    # Going astern or a negative speed estimate never shrinks the zone below the bow zone.
+    np.testing.assert_allclose(
+        keep_out_box(box, "crossing-give-way", speed=-1.0), keep_out_box(box, "crossing-give-way")
+    )
+
+
+def _tracked(x: float, y: float, vx: float, vy: float):
+    """A tracker holding one 2 m x 0.8 m vessel at (x, y), heading along (vx, vy)."""
+    from asv.traffic_tracker import Track
+
+    tracker = TrafficTracker()
+    heading = math.atan2(vy, vx) if vx or vy else 0.0
+    tracker.tracks[0] = Track(
+        np.array([x, y]), np.array([vx, vy]), heading, np.array([2.0, 0.8]), 0.0, updates=5
+    )
+    return tracker
+
+
+def test_an_encounter_kind_is_fixed_within_the_latch_distance_while_either_vessel_stops():
+    # Crossing from starboard, 3 m off the bow (hull 2.6 m from the vessel: latched).
+    tracker = _tracked(3.0, -3.0, 0.0, 0.3)
+    track = tracker.tracks[0]
+    grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))
+    assert track.rule == "crossing-give-way" and grown[0, 0, 2] > 1.0 + BOW_ZONE_M / 2
+    # The docking vessel stops to give way, and then the other vessel stops (it yields):
+    # the kind stays, so does the keep-out water ahead of its bow.
+    for mine, theirs in ((np.zeros(2), (0.0, 0.3)), (np.zeros(2), (0.0, 0.0))):
+        track.velocity = np.array(theirs)
+        grown = keep_out_boxes(tracker, np.zeros(2), mine, np.zeros(1))
+        assert track.rule == "crossing-give-way"
+        assert grown[0, 0, 2] >= 1.0 + BOW_ZONE_M / 2 - 1e-9
+    # Between the latch and the release distance it holds; beyond the release it is let go,
+    # and a stopped vessel is then kept out of by its hull alone.
+    between = 0.4 + 0.5 * (LATCH_M + RELEASE_M)  # from its port side (x = 3 - 0.4)
+    keep_out_boxes(tracker, np.array([3.0 - between, -3.0]), EAST, np.zeros(1))
+    assert track.rule == "crossing-give-way"
+    far = keep_out_boxes(tracker, np.array([3.0 - 0.4 - RELEASE_M - 0.1, -3.0]), EAST, np.zeros(1))
+    assert track.rule == "" and far[0, 0, 2] == pytest.approx(1.0)
+
+
+def test_a_binding_kind_far_away_is_not_fixed():
+    tracker = _tracked(12.0, -12.0, 0.0, 0.3)  # crossing from starboard, 16 m away
+    grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))
+    assert tracker.tracks[0].rule == "" and grown[0, 0, 2] > 1.0  # grown, but not fixed
+    tracker.tracks[0].velocity = np.zeros(2)
+    assert keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))[0, 0, 2] == pytest.approx(1.0)
