@@ -20,7 +20,11 @@ Channels, environment first (what :mod:`irl.network` expects):
 2. goal region: fraction of the cell inside the goal bay;
 3. past trajectory: 1 in the cells the vessel's recent history passed through, else 0;
 4-6. kinematics: world-frame velocity vx, vy (m/s) and yaw rate r (rad/s), uniform over the grid;
-7-8. position encoding: (x - c) / c and (y - c) / c of the cell index, in [-1, 1].
+7-8. position encoding: (x - c) / c and (y - c) / c of the cell index, in [-1, 1];
+9-11. traffic, only for a model trained with them (:data:`TRAFFIC_CHANNEL_NAMES`): fraction of
+   the cell covered by the traffic vessels' hull boxes predicted at constant velocity from their
+   observed positions, now, +2 s and +4 s (:data:`TRAFFIC_LEADS_S`). They are environment
+   features: a model puts them through the network's first stage (:func:`network_order`).
 
 Normalisation statistics (per-channel mean and std) come from the training split and travel
 with the model (:class:`FeatureNormaliser`). A model may see the velocity in another frame
@@ -38,6 +42,7 @@ import shapely
 
 from asv.errors import ConfigurationError
 from asv.harbour import Scenario, occupancy_grid
+from asv.rules_of_the_road import box_polygon
 
 N_ENV_CHANNELS = 4
 N_KIN_CHANNELS = 5
@@ -52,6 +57,10 @@ CHANNEL_NAMES = (
     "pos_x",
     "pos_y",
 )
+#: The traffic channels a model may be trained with (9-11, after the nine above).
+TRAFFIC_CHANNEL_NAMES = ("traffic_now", "traffic_2s", "traffic_4s")
+#: Lead times of the traffic channels' predictions, s.
+TRAFFIC_LEADS_S = (0.0, 2.0, 4.0)
 
 
 @dataclass(frozen=True)
@@ -114,6 +123,7 @@ def feature_maps(
     state: np.ndarray,
     history: np.ndarray | None,
     grid: GridSpec,
+    traffic: np.ndarray | None = None,
 ) -> np.ndarray:
     """The feature stack for one vessel state.
 
@@ -125,10 +135,14 @@ def feature_maps(
     history : (K, 2) array or None
         Past positions (m), oldest first, covering ``grid.history_s`` seconds.
     grid : GridSpec
+    traffic : (3, K, 5) array or None
+        The traffic boxes ``[cx, cy, half length, half beam, heading]`` predicted at
+        :data:`TRAFFIC_LEADS_S` (K may be 0). None: no traffic channels.
 
     Returns
     -------
-    (9, size, size) float32 array, channels as in the module docstring.
+    (9, size, size) float32 array, channels as in the module docstring; (12, size, size) with
+    the traffic channels when ``traffic`` is given.
     """
     state = np.asarray(state, dtype=float)
     if state.shape != (6,) or not np.all(np.isfinite(state)):
@@ -155,7 +169,60 @@ def feature_maps(
     enc = (np.arange(n) - (n - 1) / 2) / ((n - 1) / 2)
     maps[7] = enc[None, :]
     maps[8] = enc[:, None]
-    return maps
+    if traffic is None:
+        return maps
+    return np.concatenate([maps, traffic_maps(traffic, centre, grid)])
+
+
+def channel_names(traffic: bool) -> tuple[str, ...]:
+    """The channels of a stack, with or without the traffic channels."""
+    return CHANNEL_NAMES + TRAFFIC_CHANNEL_NAMES if traffic else CHANNEL_NAMES
+
+
+def to_network_order(x):
+    """A stack (..., C, H, W) in the network's order: environment channels first, then the
+    kinematic ones (:mod:`irl.network`). The traffic channels (9-11) are environment features,
+    so a 12-channel stack becomes 0-3, 9-11, 4-8; a 9-channel stack is returned as it is.
+    Works on numpy arrays and torch tensors."""
+    if x.shape[-3] == len(CHANNEL_NAMES):
+        return x
+    if x.shape[-3] != len(CHANNEL_NAMES) + len(TRAFFIC_CHANNEL_NAMES):
+        raise ConfigurationError(f"a feature stack has 9 or 12 channels, got {x.shape[-3]}")
+    return x[..., _NETWORK_ORDER, :, :]
+
+
+_NETWORK_ORDER = [*range(N_ENV_CHANNELS), 9, 10, 11, *range(N_ENV_CHANNELS, 9)]
+
+
+def traffic_maps(boxes: np.ndarray, centre: tuple[float, float], grid: GridSpec) -> np.ndarray:
+    """The traffic channels: for each lead, the fraction of each cell inside the predicted
+    boxes, rasterised as the obstacles are (:func:`asv.harbour.occupancy_grid`).
+
+    Parameters
+    ----------
+    boxes : (L, K, 5) array
+        ``[cx, cy, half length, half beam, heading]`` of K vessels at L lead times; rows
+        with a non-finite entry are left out.
+    centre : (x, y) of the grid, m
+
+    Returns
+    -------
+    (L, size, size) float32 array.
+    """
+    boxes = np.asarray(boxes, dtype=float)
+    if boxes.ndim != 3 or boxes.shape[-1] != 5:
+        raise ConfigurationError(f"traffic boxes must be (L, K, 5), got shape {boxes.shape}")
+    xs, ys = grid.cell_centres(centre)
+    out = np.zeros((len(boxes), grid.size, grid.size), dtype=np.float32)
+    reach = grid.extent / 2 + grid.resolution
+    for lead, row in enumerate(boxes):
+        row = row[np.all(np.isfinite(row), axis=1)]
+        # Only boxes that can reach the window: a box's half diagonal bounds its extent.
+        near = np.max(np.abs(row[:, :2] - centre), axis=1) <= reach + np.hypot(*row[:, 2:4].T)
+        if np.any(near):
+            hulls = shapely.union_all([box_polygon(b) for b in row[near]])
+            out[lead] = occupancy_grid(hulls, xs, ys, grid.subsamples)
+    return out
 
 
 def _trajectory_map(points: np.ndarray, centre, grid: GridSpec) -> np.ndarray:

@@ -22,14 +22,9 @@ Classification, in the docking vessel's course frame (the bearing is positive to
 * ``crossing-stand-on``: otherwise, with the other vessel to port;
 * ``crossing-give-way``: otherwise, with it to starboard.
 
-A controller decides with less than the metric sees, and it has to decide early. Two things
-make the keep-out water fit that (:func:`keep_out_boxes`):
+A controller decides with less than the metric sees, and it has to decide early
+(:func:`keep_out_boxes`):
 
-* **Anticipation.** The NMPC looks 4 s ahead. Crossing a 0.8 m lane at 0.2 m/s takes longer,
-  so a vessel that only kept out of the 3 m bow zone as predicted within its horizon would
-  enter a lane that the other vessel reaches before it is across (seen: varied test scenarios
-  0 and 2). A crossing vessel's zone therefore also covers the water it sweeps in
-  :data:`ANTICIPATE_S` more seconds.
 * **Latching.** An encounter's kind is fixed once the other hull is within :data:`LATCH_M`
   of the vessel, and released beyond :data:`RELEASE_M`. Without it the kind fell to
   ``stopped`` as soon as either vessel stopped, the docking vessel to give way or the other
@@ -52,8 +47,6 @@ BOW_ZONE_M = 3.0
 HEAD_ON_SIDE_M = 1.5
 #: m, hull-to-hull distance within which a traffic vessel is met (an encounter).
 ENCOUNTER_M = 3.0
-#: s of a crossing vessel's way ahead of its bow zone kept clear too (anticipation).
-ANTICIPATE_S = 4.0
 #: m from the vessel's position to the other hull within which an encounter's kind is fixed.
 LATCH_M = ENCOUNTER_M + 1.0
 #: m beyond which a fixed kind is released (1 m of hysteresis).
@@ -87,22 +80,20 @@ def encounter_kind(mine: np.ndarray, relative: np.ndarray, theirs: np.ndarray) -
     return "crossing-stand-on" if bearing >= 0 else "crossing-give-way"
 
 
-def keep_out_box(box: np.ndarray, kind: str, speed: float = 0.0) -> np.ndarray:
-    """The other vessel's box ``[cx, cy, half length, half beam, heading]`` grown by the
-    water the rule keeps the docking vessel out of (unchanged for the kinds that bind it to
-    nothing). A crossing vessel's bow zone also takes the way it makes at ``speed`` (m/s) in
-    :data:`ANTICIPATE_S`."""
+def keep_out_box(box: np.ndarray, kind: str) -> np.ndarray:
+    """The other vessel's box ``[cx, cy, half length, half beam, heading]`` (or boxes,
+    (..., 5)) grown by the water the rule keeps the docking vessel out of (unchanged for the
+    kinds that bind it to nothing)."""
     out = np.array(box, dtype=float)
-    c, s = math.cos(out[4]), math.sin(out[4])
+    c, s = np.cos(out[..., 4]), np.sin(out[..., 4])
     if kind == "crossing-give-way":  # ahead of the bow
-        ahead = BOW_ZONE_M + ANTICIPATE_S * max(float(speed), 0.0)
-        out[0] += c * ahead / 2
-        out[1] += s * ahead / 2
-        out[2] += ahead / 2
+        out[..., 0] += c * BOW_ZONE_M / 2
+        out[..., 1] += s * BOW_ZONE_M / 2
+        out[..., 2] += BOW_ZONE_M / 2
     elif kind == "head-on":  # its starboard side (body -y)
-        out[0] += s * HEAD_ON_SIDE_M / 2
-        out[1] -= c * HEAD_ON_SIDE_M / 2
-        out[3] += HEAD_ON_SIDE_M / 2
+        out[..., 0] += s * HEAD_ON_SIDE_M / 2
+        out[..., 1] -= c * HEAD_ON_SIDE_M / 2
+        out[..., 3] += HEAD_ON_SIDE_M / 2
     return out
 
 
@@ -128,8 +119,7 @@ def keep_out_boxes(
         track = tracker.tracks[key]
         kind = latched_kind(track, position, course)
         if kind in BINDING:
-            speed = float(np.hypot(*track.velocity))
-            boxes[:, j] = [keep_out_box(b, kind, speed) for b in boxes[:, j]]
+            boxes[:, j] = keep_out_box(boxes[:, j], kind)
     return boxes
 
 

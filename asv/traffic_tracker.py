@@ -106,3 +106,47 @@ class TrafficTracker:
     def speeds(self) -> dict[int, float]:
         """Estimated speed (m/s) of each track, by id."""
         return {k: float(math.hypot(*tr.velocity)) for k, tr in self.tracks.items()}
+
+
+def replayed_predictions(
+    poses: np.ndarray,
+    sizes: np.ndarray,
+    t: np.ndarray,
+    steps: np.ndarray,
+    leads: tuple[float, ...],
+) -> dict[int, np.ndarray]:
+    """What a controller's tracker would have predicted along a recorded episode.
+
+    A :class:`TrafficTracker` watches the recorded poses step by step, as a controller does
+    (positions only), and at each of ``steps`` predicts the boxes ``leads`` seconds ahead:
+    the traffic channels of a training sample (:mod:`irl.samples`) are those the NMPC sees.
+
+    Parameters
+    ----------
+    poses : (N+1, M, 3) array
+        Every traffic vessel's pose at each step, NaN once gone (``Episode.traffic``).
+    sizes : (M, 2) array
+        Hull length and beam of each vessel, m.
+    t : (N+1,) array
+        Time of each step, s.
+    steps : (S,) int array
+        The steps to predict at.
+    leads : tuple of float
+        Lead times, s.
+
+    Returns
+    -------
+    dict
+        Step -> (len(leads), K, 5) predicted boxes of the K vessels present then.
+    """
+    from asv.traffic import TrafficObservation  # noqa: PLC0415 - asv.traffic is heavier
+
+    poses, sizes = np.asarray(poses, dtype=float), np.asarray(sizes, dtype=float)
+    wanted = {int(k) for k in steps}
+    tracker, out = TrafficTracker(), {}
+    for k in range(max(wanted, default=-1) + 1):
+        ids = np.flatnonzero(np.all(np.isfinite(poses[k]), axis=1))
+        tracker.update(TrafficObservation(float(t[k]), ids, poses[k, ids], sizes[ids]))
+        if k in wanted:
+            out[k] = tracker.predict(float(t[k]) + np.asarray(leads, dtype=float))
+    return out

@@ -78,6 +78,11 @@ def register(sub) -> None:
         help="probability that a training sample's environment channels are blanked "
         "(Zhang's augmentation; default: TrainConfig's)",
     )
+    tr.add_argument(
+        "--traffic-channels",
+        action="store_true",
+        help="also read the predicted traffic occupancy (now, +2 s, +4 s; docs/traffic.md)",
+    )
     tr.add_argument("--seed", type=seed_arg, default=0)
     tr.add_argument("--threads", type=cpus_arg("--threads"), default=2, help="torch CPU threads")
     tr.add_argument("--json", help="write the training summary here")
@@ -174,15 +179,18 @@ def _train(args: argparse.Namespace) -> int:
     import torch
 
     from asv.dataset import load, load_manifest
+    from asv.features import N_ENV_CHANNELS, TRAFFIC_CHANNEL_NAMES
     from irl.model import save_checkpoint
     from irl.samples import samples_from_demos
     from irl.train import TrainConfig, split_by_demo, train
 
     torch.set_num_threads(args.threads)
     base = TrainConfig()
+    n_env = N_ENV_CHANNELS + (len(TRAFFIC_CHANNEL_NAMES) if args.traffic_channels else 0)
     config = dataclasses.replace(
         base,
-        network=dataclasses.replace(base.network, variant=args.variant),
+        network=dataclasses.replace(base.network, variant=args.variant, n_env_channels=n_env),
+        traffic_channels=args.traffic_channels,
         epochs=base.epochs if args.epochs is None else args.epochs,
         seed=args.seed,
         kinematic_frame=args.kinematic_frame,
@@ -193,7 +201,9 @@ def _train(args: argparse.Namespace) -> int:
     manifest = load_manifest(args.data)
     t0 = time.perf_counter()
     demos = load(args.data, "train")
-    samples = samples_from_demos(demos[: args.demos], config.grid, config.samples)
+    samples = samples_from_demos(
+        demos[: args.demos], config.grid, config.samples, config.traffic_channels
+    )
     fit, val = split_by_demo(samples, config.val_fraction, config.seed)
     feature_s = time.perf_counter() - t0
     model, info = train(fit, val, config, progress=not args.no_progress)
@@ -323,6 +333,8 @@ def _train_command(args: argparse.Namespace) -> str:
         parts.append(f"--drop-kinematics-p {args.drop_kinematics_p:g}")
     if args.drop_env_p is not None:
         parts.append(f"--drop-env-p {args.drop_env_p:g}")
+    if args.traffic_channels:
+        parts.append("--traffic-channels")
     return " ".join(parts)
 
 
@@ -372,11 +384,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     cfg = TrainConfig(seed=args.seed)
     # The hand-crafted baseline picks its weights on the same validation demonstrations the
     # learned models were selected on: never on the test split.
-    train_samples = samples_from_demos(train_demos, main.grid, cfg.samples)
+    traffic = main.traffic_channels  # every other model reads the first nine channels
+    train_samples = samples_from_demos(train_demos, main.grid, cfg.samples, traffic)
     _, val = split_by_demo(train_samples, cfg.val_fraction, cfg.seed)
     handcrafted, tuning = tune_handcrafted(val, main.grid, main.horizon, main.discount)
     models["hand-crafted"] = handcrafted
-    test = samples_from_demos(test_demos, main.grid, cfg.samples)
+    test = samples_from_demos(test_demos, main.grid, cfg.samples, traffic)
     table, scores = {}, {}
     for name, model in models.items():
         scores[name] = sample_scores(model, test, EvalConfig(rollouts=args.rollouts))

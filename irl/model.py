@@ -31,11 +31,14 @@ from asv.atomic import atomic_write
 from asv.errors import ConfigurationError
 from asv.features import (
     CHANNEL_NAMES,
+    TRAFFIC_CHANNEL_NAMES,
     FeatureNormaliser,
     GridSpec,
+    channel_names,
     check_kinematic_frame,
     encode_kinematics,
     feature_maps,
+    to_network_order,
 )
 from asv.harbour import Scenario
 from irl.mdp import expected_svf, soft_value_iteration, soft_value_last
@@ -120,8 +123,23 @@ class RewardModel:
         """Reward maps (N, H, W) for raw (not normalised) features (N, C, H, W)."""
         raise NotImplementedError
 
-    def features(self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None):
-        return feature_maps(scenario, state, history, self.grid)
+    #: Whether the model reads the traffic channels (asv.features.TRAFFIC_CHANNEL_NAMES).
+    traffic_channels: bool = False
+
+    def features(
+        self,
+        scenario: Scenario,
+        state: np.ndarray,
+        history: np.ndarray | None,
+        traffic: np.ndarray | None = None,
+    ):
+        """The feature stack the model reads. ``traffic``: the boxes (3, K, 5) predicted at
+        :data:`asv.features.TRAFFIC_LEADS_S`, read only by a model with traffic channels
+        (None there: no traffic)."""
+        if not self.traffic_channels:
+            return feature_maps(scenario, state, history, self.grid)
+        boxes = np.zeros((len(TRAFFIC_CHANNEL_NAMES), 0, 5)) if traffic is None else traffic
+        return feature_maps(scenario, state, history, self.grid, boxes)
 
     def map_parts(
         self,
@@ -129,12 +147,14 @@ class RewardModel:
         state: np.ndarray,
         history: np.ndarray | None,
         value_horizon: int | None = None,
+        traffic: np.ndarray | None = None,
     ) -> Generator[str, None, RewardMaps]:
         """The maps of ``state`` (6,) with past positions ``history`` (K, 2) m, in parts: a
         generator that yields ``"features"`` and ``"network"`` once each is done and returns
         the :class:`RewardMaps` after the soft value (``value_horizon`` moves to go; none
-        when None), so that a caller can time the parts or spread them over several steps."""
-        feats = self.features(scenario, state, history)
+        when None), so that a caller can time the parts or spread them over several steps.
+        ``traffic``: as in :meth:`features`."""
+        feats = self.features(scenario, state, history, traffic)
         yield "features"
         with torch.no_grad():
             reward = torch.as_tensor(self.reward_maps(feats[None]))[0].to(torch.float64).numpy()
@@ -196,7 +216,7 @@ class LearnedRewardModel(RewardModel):
     ``kinematic_frame`` says how the network sees the velocity channels
     (:func:`asv.features.encode_kinematics`; ``"world"``, the raw channels, for checkpoints
     written before the option existed); the normaliser's statistics are those of the encoded
-    features.
+    features. The model reads the traffic channels when its normaliser has 12 channels.
     """
 
     def __init__(
@@ -214,10 +234,13 @@ class LearnedRewardModel(RewardModel):
         self.normaliser = normaliser
         self.info = dict(info or {})
         self.kinematic_frame = check_kinematic_frame(kinematic_frame)
+        self.traffic_channels = len(normaliser.mean) == len(channel_names(True))
 
     def reward_maps(self, features):
-        raw = encode_kinematics(np.asarray(features), self.grid, self.kinematic_frame)
-        x = torch.as_tensor(self.normaliser.apply(raw))
+        # A stack may hold more channels than the model reads: the traffic ones come last.
+        raw = np.asarray(features)[:, : len(self.normaliser.mean)]
+        raw = encode_kinematics(raw, self.grid, self.kinematic_frame)
+        x = torch.as_tensor(to_network_order(self.normaliser.apply(raw)))
         return self.network(x)
 
 
@@ -266,7 +289,7 @@ def save_checkpoint(path: str | Path, model: LearnedRewardModel) -> None:
         "version": CHECKPOINT_VERSION,
         "network": dataclasses.asdict(cfg),
         "grid": dataclasses.asdict(model.grid),
-        "channels": list(CHANNEL_NAMES),
+        "channels": list(channel_names(model.traffic_channels)),
         "horizon": model.horizon,
         "discount": model.discount,
         "kinematic_frame": model.kinematic_frame,
@@ -423,10 +446,11 @@ def _check_declared_sizes(payload: dict, path: Path) -> None:
 
 def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRewardModel:
     _check_declared_sizes(payload, path)
-    if tuple(payload["channels"]) != CHANNEL_NAMES:
+    channels = tuple(payload["channels"])
+    if channels not in (channel_names(False), channel_names(True)):
         raise ConfigurationError(
             f"{path}: trained on feature channels {payload['channels']}, this code makes "
-            f"{list(CHANNEL_NAMES)}"
+            f"{list(CHANNEL_NAMES)}, optionally followed by {list(TRAFFIC_CHANNEL_NAMES)}"
         )
     saved_grid = GridSpec(**payload["grid"])
     if grid is not None and grid != saved_grid:
@@ -443,6 +467,12 @@ def _from_payload(payload: dict, path: Path, grid: GridSpec | None) -> LearnedRe
         ) from exc
     stats = payload["normaliser"]
     norm = FeatureNormaliser(tuple(stats["mean"]), tuple(stats["std"]))
+    inputs = network.config.n_env_channels + network.config.n_kin_channels
+    if not len(norm.mean) == len(norm.std) == len(channels) == inputs:
+        raise ConfigurationError(
+            f"{path}: {len(channels)} feature channels, a normaliser of {len(norm.mean)} and "
+            f"{len(norm.std)} and a network of {inputs} inputs do not agree"
+        )
     return LearnedRewardModel(
         network,
         norm,

@@ -17,8 +17,9 @@ import numpy as np
 
 from asv.dataset import Demonstration
 from asv.errors import ConfigurationError
-from asv.features import GridSpec, chain_cells, feature_maps
+from asv.features import TRAFFIC_LEADS_S, GridSpec, chain_cells, feature_maps
 from asv.history import HistoryWindow
+from asv.traffic_tracker import replayed_predictions
 
 
 @dataclass(frozen=True)
@@ -86,22 +87,28 @@ def samples_from_demos(
     demos: list[Demonstration],
     grid: GridSpec,
     config: SampleConfig,
+    traffic: bool = False,
 ) -> SampleSet:
-    """Cut samples from every docked demonstration (others are skipped)."""
+    """Cut samples from every docked demonstration (others are skipped). With ``traffic``
+    the stacks have the traffic channels: the boxes a tracker watching the recorded traffic
+    predicts (:func:`asv.traffic_tracker.replayed_predictions`; none for a demonstration
+    without traffic)."""
     feats, paths, demo_idx, step_idx, centres = [], [], [], [], []
     for d, demo in enumerate(demos):
         if demo.outcome != "docked" or len(demo.t) < 2:
             continue
         dt = float(demo.t[1] - demo.t[0])
         stride = max(1, int(round(config.every_s / dt)))
-        for k in range(0, len(demo.t) - 1, stride):
+        steps = range(0, len(demo.t) - 1, stride)
+        boxes = _traffic_boxes(demo, steps) if traffic else None
+        for k in steps:
             chain = future_chain(demo.eta, k, grid, config)
             if len(chain) < 2:
                 continue
             state = np.concatenate([demo.eta[k], demo.nu[k]])
-            feats.append(
-                feature_maps(demo.scenario, state, history_window(demo.eta, k, dt, grid), grid)
-            )
+            history = history_window(demo.eta, k, dt, grid)
+            seen = None if boxes is None else boxes[k]
+            feats.append(feature_maps(demo.scenario, state, history, grid, seen))
             paths.append(chain)
             demo_idx.append(d)
             step_idx.append(k)
@@ -115,3 +122,12 @@ def samples_from_demos(
         np.array(step_idx),
         np.array(centres, dtype=float),
     )
+
+
+def _traffic_boxes(demo: Demonstration, steps: range) -> dict[int, np.ndarray]:
+    """Per step, the traffic boxes (3, K, 5) predicted at :data:`TRAFFIC_LEADS_S`."""
+    vessels = demo.scenario.traffic
+    if demo.traffic is None or not vessels:
+        return {k: np.zeros((len(TRAFFIC_LEADS_S), 0, 5)) for k in steps}
+    sizes = np.array([[v.length, v.beam] for v in vessels])
+    return replayed_predictions(demo.traffic, sizes, demo.t, np.array(steps), TRAFFIC_LEADS_S)

@@ -29,9 +29,11 @@ from asv.errors import ConfigurationError
 from asv.features import (
     FeatureNormaliser,
     GridSpec,
+    channel_names,
     check_kinematic_frame,
     encode_kinematics,
     rotate_velocity,
+    to_network_order,
 )
 from irl.mdp import (
     demo_log_likelihood,
@@ -73,6 +75,9 @@ class TrainConfig:
     discount: float = 1.0
     seed: int = 0
     val_every: int = 0  # batches between validations; 0 = once per epoch
+    # Read the traffic channels (asv.features.TRAFFIC_CHANNEL_NAMES): network.n_env_channels
+    # then counts them too (7).
+    traffic_channels: bool = False
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "val_every", "seed"):
@@ -95,6 +100,12 @@ class TrainConfig:
             if not 0 <= value <= 1:
                 raise ConfigurationError(f"TrainConfig.{name} must be in [0, 1], got {value!r}")
         check_kinematic_frame(self.kinematic_frame)
+        channels = len(channel_names(self.traffic_channels))
+        if self.network.n_channels != channels:
+            raise ConfigurationError(
+                f"the network takes {self.network.n_channels} channels, the features with"
+                f"{'' if self.traffic_channels else 'out'} traffic are {channels}"
+            )
 
 
 @dataclass(frozen=True)
@@ -240,7 +251,7 @@ def _medirl_step(network, normaliser, batch, config: TrainConfig, opt, aug_rng, 
     minus the expected state visitation; returns the batch's mean NLL per step."""
     raw = augment_kinematics(batch.features, config, aug_rng)
     raw = encode_kinematics(raw, config.grid, config.kinematic_frame)
-    x = torch.from_numpy(normaliser.apply(raw))
+    x = torch.from_numpy(to_network_order(normaliser.apply(raw)))
     if config.drop_env_p > 0:
         x = drop_environment(x, config.network.n_env_channels, config.drop_env_p, gen)
     reward = network(x)

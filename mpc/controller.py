@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from asv.errors import ConfigurationError, SolverFailure
+from asv.features import TRAFFIC_LEADS_S
 from asv.harbour import Scenario
 from asv.history import HistoryWindow
 from asv.traffic_tracker import TrafficTracker
@@ -324,6 +325,13 @@ class NmpcController:
         """Take the step's :class:`asv.traffic.TrafficObservation` (before :meth:`act`)."""
         self.tracker.update(obs)
 
+    def _traffic_boxes(self, t: float) -> np.ndarray | None:
+        """The tracked traffic's boxes at :data:`asv.features.TRAFFIC_LEADS_S`, for a reward
+        model with traffic channels (None for the others, which do not read them)."""
+        if not getattr(self.reward_model, "traffic_channels", False):
+            return None
+        return self.tracker.predict(t + np.asarray(TRAFFIC_LEADS_S))
+
     def act(self, t: float, state: np.ndarray) -> np.ndarray:
         """Force (3,) N, N, N m for ``state`` [x, y, psi, u, v, r].
 
@@ -539,7 +547,9 @@ class NmpcController:
         values["weights"] = self._weights * gates
         if self.fields is not None:
             hist = (self._history if history is None else history).positions()
-            maps = self.fields.compute(self._scenario, state, hist, self.needs_value)
+            maps = self.fields.compute(
+                self._scenario, state, hist, self.needs_value, self._traffic_boxes(inputs.t)
+            )
             timing.update(maps.seconds)
             self._maps = maps
             for kind in self.map_kinds:

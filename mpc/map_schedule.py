@@ -71,11 +71,16 @@ class StagedFieldSource:
         self.refreshes = 0
 
     def compute(
-        self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool
+        self,
+        scenario: Scenario,
+        state: np.ndarray,
+        history: np.ndarray | None,
+        value: bool,
+        traffic: np.ndarray | None = None,
     ) -> FieldMaps:
         """The fields to use now; advances the refresh in progress by ``ceil(4 / every)`` parts."""
         if self._maps is None:
-            self._maps = self.source.compute(scenario, state, history, value)
+            self._maps = self.source.compute(scenario, state, history, value, traffic)
             self._drawn_xy = np.array(state[:2], dtype=float)
             self._calls, self._pending = 1, None
             self.refreshes += 1
@@ -83,7 +88,7 @@ class StagedFieldSource:
         spent = dict.fromkeys(self._maps.seconds, 0.0)
         if self._calls % self.every == 0:
             past = None if history is None else np.array(history, dtype=float, copy=True)
-            self._pending = self.source.stages(scenario, state, past, value)
+            self._pending = self.source.stages(scenario, state, past, value, traffic)
             self._pending_xy = np.array(state[:2], dtype=float)
         self._calls += 1
         # Enough parts per call that a refresh ends within its period.

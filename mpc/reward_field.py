@@ -82,16 +82,28 @@ class RewardFieldSource:
         """A new episode: nothing is kept between steps (see the staged source)."""
 
     def compute(
-        self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool
+        self,
+        scenario: Scenario,
+        state: np.ndarray,
+        history: np.ndarray | None,
+        value: bool,
+        traffic: np.ndarray | None = None,
     ) -> FieldMaps:
         """The maps and fitted fields for ``state`` (6,) with past positions ``history``
-        (K, 2) m; the soft value only when ``value``."""
+        (K, 2) m; the soft value only when ``value``. ``traffic``: the predicted traffic boxes
+        (3, K, 5) that a model with traffic channels reads (:meth:`irl.model.RewardModel.features`).
+        """
         from irl.model import run_parts  # noqa: PLC0415 - torch, with the model
 
-        return run_parts(self.stages(scenario, state, history, value))
+        return run_parts(self.stages(scenario, state, history, value, traffic))
 
     def stages(
-        self, scenario: Scenario, state: np.ndarray, history: np.ndarray | None, value: bool
+        self,
+        scenario: Scenario,
+        state: np.ndarray,
+        history: np.ndarray | None,
+        value: bool,
+        traffic: np.ndarray | None = None,
     ) -> Generator[str, None, FieldMaps]:
         """:meth:`compute` in four parts: a generator that yields the name of each of the
         first three parts once done (features, network, value) and returns the
@@ -100,7 +112,7 @@ class RewardFieldSource:
         (:class:`mpc.map_schedule.StagedFieldSource`)."""
         state = np.array(state, dtype=float)
         horizon = self.value_horizon if value else None
-        parts = self.model.map_parts(scenario, state, history, horizon)
+        parts = self.model.map_parts(scenario, state, history, horizon, traffic)
         t0 = time.perf_counter()
         next(parts)  # features
         t1 = time.perf_counter()

@@ -9,7 +9,6 @@ import pytest
 import shapely
 
 from asv.rules_of_the_road import (
-    ANTICIPATE_S,
     BOW_ZONE_M,
     HEAD_ON_SIDE_M,
     LATCH_M,
@@ -65,22 +64,15 @@ def test_keep_out_boxes_grow_only_the_vessels_the_rules_bind_the_vessel_to():
     tracker.update(state.observe())
     plain = tracker.predict([state.t])
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.array([state.t]))
-    ahead = BOW_ZONE_M + ANTICIPATE_S * 0.3  # the bow zone and 4 s of its way at 0.3 m/s
-    assert grown[0, 0, 2] == pytest.approx(plain[0, 0, 2] + ahead / 2, abs=1e-6)
+    assert grown[0, 0, 2] == pytest.approx(plain[0, 0, 2] + BOW_ZONE_M / 2)
     np.testing.assert_allclose(grown[0, 1], plain[0, 1])
 
 
-def test_a_crossing_vessels_zone_also_takes_the_way_it_makes_in_the_anticipation_time():
-    box = np.array([0.0, 0.0, 1.0, 0.4, math.pi / 2])  # bow north
-    fast = box_polygon(keep_out_box(box, "crossing-give-way", speed=0.25))
-    edge = 1.0 + BOW_ZONE_M + ANTICIPATE_S * 0.25
-    assert fast.contains(shapely.Point(0.0, edge - 0.01))
-    assert not fast.contains(shapely.Point(0.0, edge + 0.01))
-    assert fast.contains(shapely.Point(0.0, -0.99)) and not fast.contains(shapely.Point(0, -1.01))
-    # Going astern or a negative speed estimate never shrinks the zone below the bow zone.
-    np.testing.assert_allclose(
-        keep_out_box(box, "crossing-give-way", speed=-1.0), keep_out_box(box, "crossing-give-way")
-    )
+def test_a_stack_of_boxes_grows_row_by_row_as_one_box_does():
+    stack = np.array([[0.0, 0.0, 1.0, 0.4, 1.5], [1.0, 2.0, 0.9, 0.35, -0.4], [-3, 0.5, 1, 0.4, 3]])
+    for kind in ("crossing-give-way", "head-on", "overtaking"):
+        rows = [keep_out_box(b, kind) for b in stack]
+        np.testing.assert_allclose(keep_out_box(stack, kind), rows)
 
 
 def _tracked(x: float, y: float, vx: float, vy: float):
@@ -100,14 +92,15 @@ def test_an_encounter_kind_is_fixed_within_the_latch_distance_while_either_vesse
     tracker = _tracked(3.0, -3.0, 0.0, 0.3)
     track = tracker.tracks[0]
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))
-    assert track.rule == "crossing-give-way" and grown[0, 0, 2] > 1.0 + BOW_ZONE_M / 2
+    assert track.rule == "crossing-give-way"
+    assert grown[0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
     # The docking vessel stops to give way, and then the other vessel stops (it yields):
     # the kind stays, so does the keep-out water ahead of its bow.
     for mine, theirs in ((np.zeros(2), (0.0, 0.3)), (np.zeros(2), (0.0, 0.0))):
         track.velocity = np.array(theirs)
         grown = keep_out_boxes(tracker, np.zeros(2), mine, np.zeros(1))
         assert track.rule == "crossing-give-way"
-        assert grown[0, 0, 2] >= 1.0 + BOW_ZONE_M / 2 - 1e-9
+        assert grown[0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
     # Between the latch and the release distance it holds; beyond the release it is let go,
     # and a stopped vessel is then kept out of by its hull alone.
     between = 0.4 + 0.5 * (LATCH_M + RELEASE_M)  # from its port side (x = 3 - 0.4)
