@@ -128,8 +128,11 @@ def latched_kind(track, position: np.ndarray, course: np.ndarray) -> str:
     track (its ``rule``) from the moment its hull comes within :data:`LATCH_M` of
     ``position`` in a kind that binds, until it is beyond :data:`RELEASE_M` (module
     docstring, "Latching")."""
-    hull = box_polygon([*track.position, *(0.5 * track.size), track.heading])
-    distance = float(hull.distance(shapely.Point(*position)))
+    # The point's distance to the hull's box, in the box's frame.
+    c, s = math.cos(track.heading), math.sin(track.heading)
+    dx, dy = (float(v) for v in np.asarray(position, dtype=float) - track.position)
+    gap = np.maximum(np.abs([c * dx + s * dy, -s * dx + c * dy]) - 0.5 * track.size, 0.0)
+    distance = float(np.hypot(*gap))
     if track.rule and distance > RELEASE_M:
         track.rule = ""
     if track.rule:

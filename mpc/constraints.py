@@ -141,11 +141,23 @@ def _oriented(boxes: np.ndarray) -> np.ndarray:
 
 
 def _to_box_frame(boxes: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Points (..., 2) in each box's frame (..., K, 2), and the rotations (K, 2, 2) back."""
-    c, s = np.cos(boxes[:, 4]), np.sin(boxes[:, 4])
-    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # box -> world
-    rel = np.asarray(points, float)[..., None, :] - boxes[:, :2]
-    return np.einsum("kji,...kj->...ki", rot, rel), rot
+    """Points (..., 2) in each box's frame (..., K, 2), and each box's (cos, sin) (K, 2).
+
+    ``boxes`` may also be (N, K, 5) with points (N, D, 2): each leading index's points in its
+    own boxes' frames, (N, D, K, 2)."""
+    if boxes.ndim == 3:
+        boxes = boxes[:, None]  # (N, 1, K, 5) against points (N, D, 1, 2)
+    cs = np.stack([np.cos(boxes[..., 4]), np.sin(boxes[..., 4])], -1)
+    rel = np.asarray(points, float)[..., None, :] - boxes[..., :2]
+    return _rotate(rel, cs, inverse=True), cs
+
+
+def _rotate(v: np.ndarray, cs: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """Vectors (..., 2) turned by the angles whose (cos, sin) are ``cs`` (broadcast), or
+    back when ``inverse``."""
+    c, s = cs[..., 0], cs[..., 1]
+    s = -s if inverse else s
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
 
 
 def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: float) -> np.ndarray:
@@ -159,10 +171,11 @@ def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: flo
 
     Parameters
     ----------
-    boxes : (K, 5) or (K, 4) array
+    boxes : (K, 5) or (K, 4) array, or (N, K, 5)
         ``[cx, cy, hx, hy, theta]`` rows (m, rad; :func:`obstacle_boxes`), or axis-aligned
-        ``[cx, cy, hx, hy]``.
-    centres : (..., 2) array
+        ``[cx, cy, hx, hy]``. (N, K, 5): boxes per stage (moving obstacles), each stage's
+        against its own centres.
+    centres : (..., 2) array, or (N, D, 2) with (N, K, 5) boxes
         Reference disc centres, m.
     clearance : float
         Required distance of a disc centre from the box, m (disc radius plus margin).
@@ -171,11 +184,13 @@ def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: flo
     -------
     (..., K, 3) array
         ``[nx, ny, b]`` per box: the constraint is ``nx * cx + ny * cy >= b`` with
-        ``b = n . q + clearance``.
+        ``b = n . q + clearance``. (N, D, K, 3) for boxes per stage.
     """
-    boxes = _oriented(boxes)
-    local, rot = _to_box_frame(boxes, centres)  # (..., K, 2)
-    half = boxes[:, 2:4]
+    per_stage = np.ndim(boxes) == 3
+    boxes = np.asarray(boxes, float) if per_stage else _oriented(boxes)
+    local, cs = _to_box_frame(boxes, centres)  # (..., K, 2)
+    half = np.broadcast_to((boxes[:, None] if per_stage else boxes)[..., 2:4], local.shape)
+    middle = (boxes[:, None] if per_stage else boxes)[..., :2]
     q = np.clip(local, -half, half)
     d = local - q
     dist = np.linalg.norm(d, axis=-1, keepdims=True)
@@ -191,8 +206,8 @@ def separating_halfplanes(boxes: np.ndarray, centres: np.ndarray, clearance: flo
         q_in = np.where(n_in != 0, n_in * half, local)
         n = np.where(inside[..., None], n_in, n)
         q = np.where(inside[..., None], q_in, q)
-    n_world = np.einsum("kij,...kj->...ki", rot, n)
-    q_world = np.einsum("kij,...kj->...ki", rot, q) + boxes[:, :2]
+    n_world = _rotate(n, cs)
+    q_world = _rotate(q, cs) + middle
     b = np.sum(n_world * q_world, axis=-1) + clearance
     return np.concatenate([n_world, b[..., None]], axis=-1)
 

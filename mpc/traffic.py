@@ -97,12 +97,8 @@ class TrafficAvoidance(CollisionAvoidance):
         lead = ctx.dt * np.arange(1, n + 1)
         boxes = self.boxes(inputs, lead)  # (N, slots, 5)
         centres = disc_centres_numpy(ref[1:], ctx.disc_offsets)  # (N, discs, 2)
-        # One call for the whole horizon: every stage's discs against every stage's boxes
-        # (N x N pairs, a few thousand rows, cheaper than N calls), then each stage's own.
-        every = separating_halfplanes(boxes.reshape(-1, 5), centres, 0.0)
-        every = every.reshape(n, len(ctx.disc_offsets), n, self.slots, 3)
-        stages = np.arange(n)
-        out = every[stages, :, stages]  # (N, discs, slots, 3)
+        # One call for the whole horizon, each stage's discs against its own boxes.
+        out = separating_halfplanes(boxes, centres, 0.0)  # (N, discs, slots, 3)
         out[..., 2] += (ctx.disc_radius + self.margin + self.growth * lead)[:, None, None]
         return out
 

@@ -153,6 +153,19 @@ def test_separating_halfplane_from_inside_uses_nearest_face():
     np.testing.assert_allclose(planes[1, 0], [0.0, -1.0, 0.5 + 0.25])  # south face y = -0.5
 
 
+def test_boxes_per_stage_give_each_stage_the_planes_of_its_own_boxes():
+    rng = np.random.default_rng(3)
+    boxes = np.column_stack(
+        [rng.uniform(-2, 2, (6 * 3, 2)), rng.uniform(0.2, 1.0, (18, 2)), rng.uniform(-3, 3, 18)]
+    ).reshape(6, 3, 5)  # 6 stages of 3 moving boxes
+    centres = rng.uniform(-2.5, 2.5, (6, 4, 2))  # 4 discs a stage, some inside a box
+    centres[2, 1] = boxes[2, 0, :2]  # one exactly at a box's centre
+    batched = separating_halfplanes(boxes, centres, 0.3)
+    assert batched.shape == (6, 4, 3, 3)
+    for k in range(6):
+        np.testing.assert_allclose(batched[k], separating_halfplanes(boxes[k], centres[k], 0.3))
+
+
 def test_nearest_boxes_order_and_padding():
     boxes = np.array([[10.0, 0, 1, 1], [0.0, 3.0, 1, 1], [0.0, -20.0, 1, 1]])
     pts = np.array([[0.0, 0.0], [1.0, 0.0]])
