@@ -226,32 +226,32 @@ class NmpcController:
         #: The tracks of the observed traffic (:meth:`observe_traffic`).
         self.tracker = TrafficTracker()
         self._tau_max = np.asarray(vessel.tau_max, dtype=float)
-        # One problem without traffic rows, built now; the one with them when a scenario
-        # with traffic first comes (mpc.traffic): traffic-free episodes solve exactly the
+        # One problem without traffic rows, built now; one with rows for n vessels when a
+        # scenario with n first comes (mpc.traffic): traffic-free episodes solve exactly the
         # problem they solved before traffic existed.
-        self._problems: dict[bool, _Problem] = {}
-        self._use(self._problem(False))
+        self._problems: dict[int, _Problem] = {}
+        self._use(self._problem(0))
         self.build_seconds = time.perf_counter() - t0
         self._scenario: Scenario | None = None
         self.failures = 0
         self.consecutive_failures = 0
         self._diag: dict[str, float] = {}
 
-    def _problem(self, traffic: bool) -> _Problem:
-        """The NLP, its solver strategy and its index arrays, with or without the traffic
-        rows (built on first use, then kept)."""
-        if traffic not in self._problems:
+    def _problem(self, slots: int) -> _Problem:
+        """The NLP, its solver strategy and its index arrays, with traffic rows for
+        ``slots`` vessels (0: none; built on first use, then kept)."""
+        if slots not in self._problems:
             cfg = self.config
-            constraints = _constraints(cfg.constraints, traffic) + self._extra_constraints
+            constraints = _constraints(cfg.constraints, slots) + self._extra_constraints
             strategy = strategy_for(cfg.solver.name)
             nlp = build_nlp(
                 self.model, self.context, self.terms, constraints, strategy.transcription()
             )
-            self._problems[traffic] = _Problem.of(
+            self._problems[slots] = _Problem.of(
                 nlp, strategy(nlp, self.model, self.context, constraints, cfg), constraints, cfg,
                 self._tau_max,
             )  # fmt: skip
-        return self._problems[traffic]
+        return self._problems[slots]
 
     def _use(self, problem: _Problem) -> None:
         self.nlp, self.strategy, self.constraints = (
@@ -268,9 +268,13 @@ class NmpcController:
         """Start an episode in ``scenario``: clears the plan, history, counters, the
         disturbance estimate and the traffic tracks; takes the problem with traffic rows when
         the scenario has traffic (the plans of which it never reads: it sees the vessels
-        through :meth:`observe_traffic` only)."""
-        traffic = bool(scenario.traffic) and self.config.constraints.traffic_mode != "off"
-        self._use(self._problem(traffic))
+        through :meth:`observe_traffic` only). Its traffic rows cover as many vessels as the
+        scenario has, up to ``constraints.traffic_slots``: vessels leave but never come, and a
+        slot no vessel could fill would only add rows that never bind."""
+        slots = 0
+        if self.config.constraints.traffic_mode != "off":
+            slots = min(len(scenario.traffic), self.config.constraints.traffic_slots)
+        self._use(self._problem(slots))
         self.tracker.reset()
         self._scenario = scenario
         self._boxes = obstacle_boxes(scenario)
@@ -612,14 +616,15 @@ def _declared_maps(terms: dict[str, Any]) -> tuple[str, ...]:
     return tuple(kind for kind in MAP_KINDS if kind in declared)
 
 
-def _constraints(cfg: ConstraintConfig, traffic: bool = False) -> list[Any]:
+def _constraints(cfg: ConstraintConfig, slots: int = 0) -> list[Any]:
+    """The constraint terms of ``cfg``, with traffic rows for ``slots`` vessels."""
     out: list[Any] = []
     if cfg.collision != "off":
         out.append(CollisionAvoidance(cfg.collision, cfg.slack_l1, cfg.slack_l2))
-    if traffic and cfg.traffic_mode != "off":
+    if slots and cfg.traffic_mode != "off":
         out.append(
             TrafficAvoidance(
-                cfg.traffic_mode, cfg.slack_l1, cfg.slack_l2, slots=cfg.traffic_slots,
+                cfg.traffic_mode, cfg.slack_l1, cfg.slack_l2, slots=slots,
                 margin=cfg.traffic_margin, growth=cfg.traffic_growth,
             )
         )  # fmt: skip
