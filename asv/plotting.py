@@ -202,9 +202,10 @@ _KIND_LABELS = {"pier": "pier", "wall": "quay wall", "moored": "moored vessel", 
 
 
 def legend_handles(scenario: Scenario | None = None, outline_label: str | None = None) -> list:
-    """Legend entries of what :func:`draw_scenario` drew: bays, spawn, target and each obstacle
-    kind present in ``scenario`` (every kind when None); with ``outline_label``, an entry for
-    the hull outlines along the trajectories too."""
+    """Legend entries of what :func:`draw_scenario` drew: bays, spawn, target, each obstacle
+    kind present in ``scenario`` (every kind when None) and its traffic; with
+    ``outline_label``, an entry for the hull outlines along the trajectories too."""
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     kinds = {o.kind for o in scenario.obstacles} if scenario is not None else set(_KIND_LABELS)
@@ -219,6 +220,10 @@ def legend_handles(scenario: Scenario | None = None, outline_label: str | None =
     handles += [
         Patch(facecolor=_COLOURS[k], label=_KIND_LABELS[k]) for k in _KIND_LABELS if k in kinds
     ]
+    if scenario is not None and scenario.traffic:
+        label = f"traffic, every {TRAFFIC_MARK_S:.0f} s (labelled: time)"
+        handles.append(Patch(facecolor="#bdbdbd", edgecolor="#525252", alpha=0.6, label=label))
+        handles.append(Line2D([], [], ls=":", color="#7f7f7f", lw=1.0, label="traffic's path"))
     if outline_label:
         handles.append(Patch(facecolor="none", edgecolor="0.4", lw=0.6, label=outline_label))
     return handles

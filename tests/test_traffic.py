@@ -327,3 +327,14 @@ def test_a_vessel_held_too_long_gives_up_and_leaves():
     for _ in range(10):
         state.step(0.1, blocker)
     assert state.present() == [] and np.isnan(state.poses()[0]).all()
+
+
+def test_the_legend_names_the_traffic_only_where_there_is_some():
+    from asv.plotting import TRAFFIC_MARK_S, legend_handles
+
+    plain = make_scenario(0)
+    busy = dataclasses.replace(plain, traffic=(TrafficVessel("transit", ((0, 0), (5, 0)), 0.2),))
+    labels = [h.get_label() for h in legend_handles(busy)]
+    assert f"traffic, every {TRAFFIC_MARK_S:.0f} s (labelled: time)" in labels
+    assert "traffic's path" in labels
+    assert not [s for s in (h.get_label() for h in legend_handles(plain)) if "traffic" in s]
