@@ -419,7 +419,10 @@ class RrtStarPdExpert:
         # crossing from starboard is passed astern, a head-on one port to port.
         # The course: where the reference goes over the next second (also while waiting).
         course = ref.sample(self._ref_clock + 1.0)[0][:2] - ref.sample(self._ref_clock)[0][:2]
-        boxes = keep_out_boxes(self.traffic, state[:2], course, t + lead)  # (T, K, 5)
+        # Classified afresh each step, not latched as the NMPC's: with the latch the expert
+        # ran into a stopped vessel that it had met crossing (varied test 36: its step aside
+        # starts from inside the grown box; without the latch it docks or times out there).
+        boxes = keep_out_boxes(self.traffic, state[:2], course, t + lead, latch=False)
         best = math.inf
         for i, s in enumerate(lead):
             pose = ref.sample(self._ref_clock + s)[0] if go else state[:3]

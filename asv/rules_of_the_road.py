@@ -106,18 +106,22 @@ def box_polygon(box: np.ndarray) -> shapely.Polygon:
 
 
 def keep_out_boxes(
-    tracker, position: np.ndarray, course: np.ndarray, times: np.ndarray
+    tracker, position: np.ndarray, course: np.ndarray, times: np.ndarray, latch: bool = True
 ) -> np.ndarray:
     """The tracked vessels' boxes predicted at ``times`` (T, K, 5), each grown by the rule of
     its encounter with the docking vessel at ``position`` (2,) on ``course`` (2,), the
     velocity it intends (m/s: its plan's, so that a vessel that stops to give way still
-    knows whom it gives way to)."""
+    knows whom it gives way to). ``latch``: the kind is held on the track
+    (:func:`latched_kind`); else it is classified afresh."""
     boxes = tracker.predict(times)
     if not boxes.shape[1] or not np.all(np.isfinite(position)) or not np.all(np.isfinite(course)):
         return boxes
     for j, key in enumerate(sorted(tracker.tracks)):
         track = tracker.tracks[key]
-        kind = latched_kind(track, position, course)
+        if latch:
+            kind = latched_kind(track, position, course)
+        else:
+            kind = encounter_kind(course, track.position - position, track.velocity)
         if kind in BINDING:
             boxes[:, j] = keep_out_box(boxes[:, j], kind)
     return boxes

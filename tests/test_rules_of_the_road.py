@@ -116,3 +116,12 @@ def test_a_binding_kind_far_away_is_not_fixed():
     assert tracker.tracks[0].rule == "" and grown[0, 0, 2] > 1.0  # grown, but not fixed
     tracker.tracks[0].velocity = np.zeros(2)
     assert keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))[0, 0, 2] == pytest.approx(1.0)
+
+
+def test_without_the_latch_each_call_classifies_afresh():
+    tracker = _tracked(3.0, -3.0, 0.0, 0.3)  # crossing from starboard, within the latch
+    grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1), latch=False)
+    assert tracker.tracks[0].rule == "" and grown[0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
+    tracker.tracks[0].velocity = np.zeros(2)  # it stops: nothing binds any more
+    grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1), latch=False)
+    assert grown[0, 0, 2] == pytest.approx(1.0)
