@@ -112,7 +112,9 @@ class RewardFieldSource:
         (:class:`mpc.map_schedule.StagedFieldSource`)."""
         state = np.array(state, dtype=float)
         horizon = self.value_horizon if value else None
-        parts = self.model.map_parts(scenario, state, history, horizon, traffic)
+        # Only a model that reads traffic gets it: another model's map_parts may not take it.
+        extra = {} if traffic is None else {"traffic": traffic}
+        parts = self.model.map_parts(scenario, state, history, horizon, **extra)
         t0 = time.perf_counter()
         next(parts)  # features
         t1 = time.perf_counter()

@@ -406,7 +406,7 @@ class CountingSource:
     def __init__(self) -> None:
         self.parts: list[str] = []
 
-    def stages(self, scenario, state, history, value):
+    def stages(self, scenario, state, history, value, traffic=None):
         from mpc.reward_field import FieldMaps  # noqa: PLC0415
 
         for part in ("features", "network", "value"):
@@ -421,7 +421,7 @@ class CountingSource:
             seconds={"features": 1.0, "network": 1.0, "value": 1.0, "fit": 1.0},
         )  # fmt: skip
 
-    def compute(self, scenario, state, history, value):
+    def compute(self, scenario, state, history, value, traffic=None):
         gen = self.stages(scenario, state, history, value)
         while True:
             try:
