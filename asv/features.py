@@ -24,7 +24,7 @@ Channels, environment first (what :mod:`irl.network` expects):
 9-11. traffic, only for a model trained with them (:data:`TRAFFIC_CHANNEL_NAMES`): fraction of
    the cell covered by the traffic vessels' hull boxes predicted at constant velocity from their
    observed positions, now, +2 s and +4 s (:data:`TRAFFIC_LEADS_S`). They are environment
-   features: a model puts them through the network's first stage (:func:`network_order`).
+   features: a model puts them through the network's first stage (:func:`to_network_order`).
 
 Normalisation statistics (per-channel mean and std) come from the training split and travel
 with the model (:class:`FeatureNormaliser`). A model may see the velocity in another frame
@@ -191,7 +191,12 @@ def to_network_order(x):
     return x[..., _NETWORK_ORDER, :, :]
 
 
-_NETWORK_ORDER = [*range(N_ENV_CHANNELS), 9, 10, 11, *range(N_ENV_CHANNELS, 9)]
+_BASE = len(CHANNEL_NAMES)
+_NETWORK_ORDER = [
+    *range(N_ENV_CHANNELS),
+    *range(_BASE, _BASE + len(TRAFFIC_CHANNEL_NAMES)),
+    *range(N_ENV_CHANNELS, _BASE),
+]
 
 
 def traffic_maps(boxes: np.ndarray, centre: tuple[float, float], grid: GridSpec) -> np.ndarray:
