@@ -41,7 +41,7 @@ import numpy as np
 from asv.errors import ConfigurationError
 from mpc.config import SolverConfig
 from mpc.prediction import NX, PredictionModel
-from mpc.problem import NlpProblem
+from mpc.problem import NlpProblem, slack_groups
 from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult
 
 __all__ = ["MPPI_DEFAULTS", "MppiSolver"]
@@ -118,19 +118,10 @@ class MppiSolver:
         self._dist_slice = nlp.params.slices["disturbance"]
         # Rows that a stage's slack relaxes: (row indices, slack index in w), per stage.
         self._slack_groups: list[tuple[np.ndarray, int]] = []
-        blocks = dict(nlp.g_blocks)
         row_of = np.full(nlp.g.shape[0], -1)
         row_of[self._rows] = np.arange(len(self._rows))  # a row's place in mppi_g's output
-        position = 0
-        for kind, count in slacks:
-            if count > 1:
-                raise ConfigurationError(
-                    f"mppi: constraint {kind!r} has {count} slacks per stage (at most 1)"
-                )
-            for k, start, stop in blocks.get(kind, ()) if count else ():
-                if k >= 1:
-                    self._slack_groups.append((row_of[start:stop], lay.s_index(k)[position]))
-            position += count
+        for rows, s_index in slack_groups(nlp, tuple(slacks)):
+            self._slack_groups.append((row_of[rows], s_index))
         self._lbg = np.asarray(nlp.lbg, dtype=float)[self._rows]
         self._ubg = np.asarray(nlp.ubg, dtype=float)[self._rows]
         self._n_g = len(nlp.lbg)

@@ -410,3 +410,89 @@ def shift_rows(blocks, values: np.ndarray, fraction: float) -> np.ndarray:
                 continue
             out[s0:s1] = (1 - a) * values[a0:b0] + a * values[a1:b1]
     return out
+
+
+def slack_groups(
+    nlp: NlpProblem, slacks: tuple[tuple[str, int], ...], kinds: tuple[str, ...] | None = None
+) -> list[tuple[NDArray[np.intp], int]]:
+    """The rows each stage slack of a soft constraint relaxes.
+
+    Parameters
+    ----------
+    nlp : NlpProblem
+    slacks : tuple of (kind, n_slack)
+        Each constraint's row kind (its ``g_blocks`` name) and its slack count per stage, in
+        the order of the problem's constraints (their slacks' order in a stage's block).
+    kinds : tuple of str, optional
+        Only these kinds (default: every soft one).
+
+    Returns
+    -------
+    list of (rows, slack)
+        Per stage k >= 1 of each soft constraint: its row indices in ``nlp.g`` and the index
+        of the one slack that relaxes them all in ``w``.
+
+    Raises
+    ------
+    ConfigurationError
+        A constraint with more than one slack per stage.
+    """
+    blocks = dict(nlp.g_blocks)
+    out, position = [], 0
+    for kind, count in slacks:
+        if count > 1:
+            raise ConfigurationError(
+                f"constraint {kind!r} has {count} slacks per stage (at most 1)"
+            )
+        if count and (kinds is None or kind in kinds):
+            for k, start, stop in blocks.get(kind, ()):
+                if k >= 1:
+                    out.append((np.arange(start, stop), int(nlp.layout.s_index(k)[position])))
+        position += count
+    return out
+
+
+class FilledSlacks:
+    """A full solver whose initial guess has some stage slacks filled as the NLP would fill
+    them: each the least value that satisfies its rows (``max(0, max_r(lbg_r - g_r))``).
+
+    The shifted plan's slacks fit the rows it was solved with. When a row's data jump between
+    steps (a traffic vessel's keep-out water switches kind, :mod:`asv.rules_of_the_road`),
+    the old slack leaves the new row violated, and IPOPT, started from that infeasible point,
+    can fail for many steps in a row (varied test 2: 20 steps, 10.1-12.0 s, on the fallback
+    plan that knew nothing of the new water). Filled, the soft rows are met from the start.
+
+    Parameters
+    ----------
+    solver
+        Anything with :meth:`mpc.solver.NlpSolver.solve`'s call; every other attribute is
+        the solver's.
+    nlp : NlpProblem
+    groups : list of (rows, slack)
+        :func:`slack_groups`, not empty.
+    """
+
+    def __init__(self, solver: Any, nlp: NlpProblem, groups: list) -> None:
+        self.solver = solver
+        rows = np.concatenate([r for r, _ in groups])
+        self._g = ca.Function("filled_slack_rows", [nlp.w, nlp.p], [nlp.g[rows.tolist()]])
+        self._lbg = np.asarray(nlp.lbg, dtype=float)[rows]
+        ends = np.cumsum([len(r) for r, _ in groups])
+        self._groups = [(end - len(r), end, s) for end, (r, s) in zip(ends, groups, strict=True)]
+        self._slacks = np.array([s for _, s in groups])
+
+    def fill(self, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``w0`` (n_w,) with the slacks of the groups filled for parameters ``p``."""
+        w = np.array(w0, dtype=float, copy=True)
+        w[self._slacks] = 0.0
+        g = np.asarray(self._g(w, p)).reshape(-1)
+        for a, b, s in self._groups:
+            w[s] = max(0.0, float(np.max(self._lbg[a:b] - g[a:b])))
+        return w
+
+    def solve(self, x0: np.ndarray, p: np.ndarray, *args: Any, **kwargs: Any) -> Any:
+        """The solver's solve from ``x0`` with the slacks filled."""
+        return self.solver.solve(self.fill(x0, p), p, *args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.solver, name)

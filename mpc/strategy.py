@@ -41,10 +41,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from asv.vessel import angle_near
-from mpc.problem import NlpProblem, StepInputs, shift_rows
+from mpc.problem import FilledSlacks, NlpProblem, StepInputs, shift_rows, slack_groups
 from mpc.reward_field import MAP_PARTS
 from mpc.rti import PreparedQp, RtiSolver
 from mpc.solver import NlpSolver, SolveResult
+from mpc.traffic import TrafficAvoidance
 from mpc.transcription import MultipleShooting, StageWise
 
 if TYPE_CHECKING:
@@ -127,13 +128,19 @@ class FullSolve:
         constraints: list[Any],
         cfg: MpcConfig,
     ) -> None:
+        slacks = tuple((c.name, c.n_slack(context)) for c in constraints)
         if cfg.solver.name == "mppi":
             from mpc.mppi import MppiSolver  # noqa: PLC0415 - imports torch
 
-            slacks = tuple((c.name, c.n_slack(context)) for c in constraints)
             self.solver = MppiSolver(nlp, model, cfg.solver, slacks)
         else:
             self.solver = NlpSolver(nlp, cfg.solver)
+            # The traffic rows' data jump when a vessel's keep-out water changes kind: their
+            # slacks are filled at each warm start (FilledSlacks). Only theirs, so that a
+            # problem without traffic is solved exactly as before.
+            groups = slack_groups(nlp, slacks, kinds=(TrafficAvoidance.name,))
+            if groups:
+                self.solver = FilledSlacks(self.solver, nlp, groups)
 
     def reset(self) -> None:
         """Nothing is kept between episodes."""

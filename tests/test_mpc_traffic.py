@@ -168,3 +168,32 @@ def test_without_the_traffic_rows_the_vessel_is_run_down_and_with_them_it_docks_
     assert any(c.name == "traffic" for c in with_rows.constraints)
     with_rows.reset(make_scenario(3))
     assert not any(c.name == "traffic" for c in with_rows.constraints)
+
+
+def test_a_warm_start_meets_each_traffic_row_with_the_least_slack_and_leaves_others_alone():
+    # A vessel's keep-out water can jump between steps (a new kind); the shifted plan's
+    # slacks then leave the new rows violated, and IPOPT from that start failed 20 steps in a
+    # row (varied test 2). FilledSlacks fills them as the NLP would.
+    import casadi as ca
+
+    from mpc.problem import FilledSlacks, slack_groups
+
+    controller = make_controller("mpc-handcrafted")
+    assert not isinstance(controller.solver, FilledSlacks)  # no traffic: solved as before
+    controller.reset(_crossing_scenario())
+    solver, nlp = controller.solver, controller.nlp
+    assert isinstance(solver, FilledSlacks)
+    rng = np.random.default_rng(0)
+    w0, p = rng.normal(size=nlp.layout.size), rng.normal(size=nlp.p.shape[0])
+    w = solver.fill(w0, p)
+    g = np.asarray(ca.Function("g", [nlp.w, nlp.p], [nlp.g])(w, p)).reshape(-1)
+    slacks = tuple((c.name, c.n_slack(controller.context)) for c in controller.constraints)
+    traffic = slack_groups(nlp, slacks, kinds=("traffic",))
+    assert len(traffic) == controller.config.horizon
+    filled = [s for _, s in traffic]
+    for rows, s in traffic:
+        margin = g[rows] - nlp.lbg[rows]
+        assert margin.min() == pytest.approx(0.0, abs=1e-9) if w[s] > 0 else margin.min() >= 0
+    assert np.count_nonzero(w[filled]) > 0  # random planes: some stages were violated
+    others = np.setdiff1d(np.arange(len(w0)), filled)
+    np.testing.assert_array_equal(w[others], w0[others])  # the static rows' slacks too
