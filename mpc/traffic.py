@@ -15,8 +15,8 @@ error of a constant-velocity guess that grows with the lead time.
 and quadratic penalties: traffic that moves into the plan must not make the NLP infeasible.
 ``mode="hard"`` (the real-time form, whose stage-wise OCP has no slack) has none.
 
-Each vessel's box is grown by the water the rules of the road keep the vessel out of, as
-:data:`~asv.rules_of_the_road.PARTS` boxes (:func:`asv.rules_of_the_road.keep_out_boxes`).
+Each box is grown by the water the rules of the road keep the vessel out of, as
+:data:`asv.rules_of_the_road.PARTS` boxes per vessel (:func:`asv.rules_of_the_road.keep_out_boxes`).
 The rows cover ``slots`` vessels (the nearest to the reference when more are tracked);
 empty slots hold boxes far away (:data:`mpc.constraints.FAR_BOX`), whose rows are inactive.
 """
@@ -105,7 +105,7 @@ class TrafficAvoidance(CollisionAvoidance):
         boxes = self.boxes(inputs, lead)  # (N, n_boxes, 5)
         centres = disc_centres_numpy(ref[1:], ctx.disc_offsets)  # (N, discs, 2)
         # One call for the whole horizon, each stage's discs against its own boxes.
-        out = separating_halfplanes(boxes, centres, 0.0)  # (N, discs, n_boxes, 3)
+        out = separating_halfplanes(boxes, centres, 0.0)  # (N, discs, slots, 3)
         out[..., 2] += (ctx.disc_radius + self.margin + self.growth * lead)[:, None, None]
         return out
 
