@@ -422,8 +422,7 @@ class RrtStarPdExpert:
         # Classified afresh each step, not latched as the NMPC's: with the latch the expert
         # ran into a stopped vessel that it had met crossing (varied test 36: its step aside
         # starts from inside the grown box; without the latch it docks or times out there).
-        parts = keep_out_boxes(self.traffic, state[:2], course, t + lead, latch=False)
-        boxes = parts.reshape(len(lead), -1, 5)  # the water is the union of every part
+        boxes = keep_out_boxes(self.traffic, state[:2], course, t + lead, latch=False)
         best = math.inf
         for i, s in enumerate(lead):
             pose = ref.sample(self._ref_clock + s)[0] if go else state[:3]

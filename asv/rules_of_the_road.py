@@ -2,7 +2,7 @@
 
 :func:`encounter_kind` says what kind of encounter two vessels are in, from their velocities
 and where the other one is. :mod:`asv.metrics` measures with it whether the rule was kept.
-:func:`keep_out_parts` turns the rule into water to stay out of, so that the NMPC's traffic rows
+:func:`keep_out_box` turns the rule into water to stay out of, so that the NMPC's traffic rows
 (:mod:`mpc.traffic`) and the expert (:class:`asv.expert.GiveWayPolicy`) keep it by keeping
 clear. Two cases bind the docking vessel:
 
@@ -11,15 +11,7 @@ clear. Two cases bind the docking vessel:
   kept out of.
 * **head-on**: both turn to starboard and pass port to port. The other vessel's starboard
   side, :data:`HEAD_ON_SIDE_M` wide, is kept out of: that is where the docking vessel would be
-  if it passed starboard to starboard. So is its bow zone, as for a crossing: a vessel met
-  head-on comes at the docking vessel. Without it a head-on vessel's water ended at its bow,
-  and in varied test 2 the docking vessel, backing east towards a vessel coming west, turned
-  north across the water just ahead of it.
-
-The water of a vessel is two boxes (:data:`PARTS`), not one: the hull grown ahead, and the
-hull grown to starboard. One box round both would also cover the water ahead of it to
-starboard, which neither rule forbids; in varied test 2 the docking vessel was there, and the
-NMPC, asked to leave it, failed to solve.
+  if it passed starboard to starboard.
 
 Classification, in the docking vessel's course frame (the bearing is positive to port):
 
@@ -33,13 +25,11 @@ Classification, in the docking vessel's course frame (the bearing is positive to
 A controller decides with less than the metric sees, and it has to decide early
 (:func:`keep_out_boxes`):
 
-* **Latching.** An encounter binds from the moment the other hull is within :data:`LATCH_M`
-  of the vessel until it is beyond :data:`RELEASE_M`. Without it the kind fell to
+* **Latching.** An encounter's kind is fixed once the other hull is within :data:`LATCH_M`
+  of the vessel, and released beyond :data:`RELEASE_M`. Without it the kind fell to
   ``stopped`` as soon as either vessel stopped, the docking vessel to give way or the other
   because it yields, and the keep-out water vanished while they were closest (seen: varied
-  test scenarios 36 and 38, passed starboard to starboard at 0.4-0.5 m). While it binds,
-  the kind follows the fresh classification whenever that binds too: a head-on meeting
-  becomes a crossing when one vessel turns (varied test 2).
+  test scenarios 36 and 38, passed starboard to starboard at 0.4-0.5 m).
 """
 
 from __future__ import annotations
@@ -63,8 +53,6 @@ LATCH_M = ENCOUNTER_M + 1.0
 RELEASE_M = LATCH_M + 1.0
 #: The kinds that bind the docking vessel, and so grow the other vessel's box.
 BINDING = ("crossing-give-way", "head-on")
-#: Boxes of keep-out water per vessel (:func:`keep_out_parts`): ahead, and to starboard.
-PARTS = 2
 _COS30 = math.cos(math.radians(30.0))
 
 
@@ -92,23 +80,20 @@ def encounter_kind(mine: np.ndarray, relative: np.ndarray, theirs: np.ndarray) -
     return "crossing-stand-on" if bearing >= 0 else "crossing-give-way"
 
 
-def keep_out_parts(box: np.ndarray, kind: str) -> np.ndarray:
-    """The water the rule of ``kind`` keeps the docking vessel out of, as :data:`PARTS`
-    boxes ``[cx, cy, half length, half beam, heading]`` (..., PARTS, 5) from the other
-    vessel's box (or boxes, (..., 5)): the hull grown by the bow zone (the kinds that bind),
-    and the hull grown by the starboard strip (head-on). A part that its kind does not grow
-    is the hull itself."""
-    hull = np.asarray(box, dtype=float)
-    out = np.repeat(hull[..., None, :], PARTS, axis=-2)
-    c, s = np.cos(hull[..., 4]), np.sin(hull[..., 4])
-    if kind in BINDING:  # ahead of the bow
-        out[..., 0, 0] += c * BOW_ZONE_M / 2
-        out[..., 0, 1] += s * BOW_ZONE_M / 2
-        out[..., 0, 2] += BOW_ZONE_M / 2
-    if kind == "head-on":  # its starboard side (body -y)
-        out[..., 1, 0] += s * HEAD_ON_SIDE_M / 2
-        out[..., 1, 1] -= c * HEAD_ON_SIDE_M / 2
-        out[..., 1, 3] += HEAD_ON_SIDE_M / 2
+def keep_out_box(box: np.ndarray, kind: str) -> np.ndarray:
+    """The other vessel's box ``[cx, cy, half length, half beam, heading]`` (or boxes,
+    (..., 5)) grown by the water the rule keeps the docking vessel out of (unchanged for the
+    kinds that bind it to nothing)."""
+    out = np.array(box, dtype=float)
+    c, s = np.cos(out[..., 4]), np.sin(out[..., 4])
+    if kind == "crossing-give-way":  # ahead of the bow
+        out[..., 0] += c * BOW_ZONE_M / 2
+        out[..., 1] += s * BOW_ZONE_M / 2
+        out[..., 2] += BOW_ZONE_M / 2
+    elif kind == "head-on":  # its starboard side (body -y)
+        out[..., 0] += s * HEAD_ON_SIDE_M / 2
+        out[..., 1] -= c * HEAD_ON_SIDE_M / 2
+        out[..., 3] += HEAD_ON_SIDE_M / 2
     return out
 
 
@@ -123,14 +108,12 @@ def box_polygon(box: np.ndarray) -> shapely.Polygon:
 def keep_out_boxes(
     tracker, position: np.ndarray, course: np.ndarray, times: np.ndarray, latch: bool = True
 ) -> np.ndarray:
-    """The tracked vessels' boxes predicted at ``times``, each as the water the rule of its
-    encounter keeps the docking vessel out of (T, K, :data:`PARTS`, 5;
-    :func:`keep_out_parts`), with the docking vessel at ``position`` (2,) on ``course`` (2,), the
+    """The tracked vessels' boxes predicted at ``times`` (T, K, 5), each grown by the rule of
+    its encounter with the docking vessel at ``position`` (2,) on ``course`` (2,), the
     velocity it intends (m/s: its plan's, so that a vessel that stops to give way still
     knows whom it gives way to). ``latch``: the kind is held on the track
     (:func:`latched_kind`); else it is classified afresh."""
-    hulls = tracker.predict(times)
-    boxes = keep_out_parts(hulls, "")
+    boxes = tracker.predict(times)
     if not boxes.shape[1] or not np.all(np.isfinite(position)) or not np.all(np.isfinite(course)):
         return boxes
     for j, key in enumerate(sorted(tracker.tracks)):
@@ -140,15 +123,15 @@ def keep_out_boxes(
         else:
             kind = encounter_kind(course, track.position - position, track.velocity)
         if kind in BINDING:
-            boxes[:, j] = keep_out_parts(hulls[:, j], kind)
+            boxes[:, j] = keep_out_box(boxes[:, j], kind)
     return boxes
 
 
 def latched_kind(track, position: np.ndarray, course: np.ndarray) -> str:
-    """The encounter's kind with one track (:class:`asv.traffic_tracker.Track`), held on the
+    """The encounter's kind with one track (:class:`asv.traffic_tracker.Track`), fixed on the
     track (its ``rule``) from the moment its hull comes within :data:`LATCH_M` of
-    ``position`` in a kind that binds, until it is beyond :data:`RELEASE_M`; while held it
-    follows the fresh kind whenever that binds (module docstring, "Latching")."""
+    ``position`` in a kind that binds, until it is beyond :data:`RELEASE_M` (module
+    docstring, "Latching")."""
     # The point's distance to the hull's box, in the box's frame.
     c, s = math.cos(track.heading), math.sin(track.heading)
     dx, dy = (float(v) for v in np.asarray(position, dtype=float) - track.position)
@@ -156,7 +139,9 @@ def latched_kind(track, position: np.ndarray, course: np.ndarray) -> str:
     distance = float(np.hypot(*gap))
     if track.rule and distance > RELEASE_M:
         track.rule = ""
+    if track.rule:
+        return track.rule
     kind = encounter_kind(course, track.position - position, track.velocity)
-    if kind in BINDING and (track.rule or distance <= LATCH_M):
+    if kind in BINDING and distance <= LATCH_M:
         track.rule = kind
-    return track.rule or kind
+    return kind

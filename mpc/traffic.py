@@ -15,10 +15,8 @@ error of a constant-velocity guess that grows with the lead time.
 and quadratic penalties: traffic that moves into the plan must not make the NLP infeasible.
 ``mode="hard"`` (the real-time form, whose stage-wise OCP has no slack) has none.
 
-Each box is grown by the water the rules of the road keep the vessel out of, as
-:data:`asv.rules_of_the_road.PARTS` boxes per vessel (:func:`asv.rules_of_the_road.keep_out_boxes`).
 The rows cover ``slots`` vessels (the nearest to the reference when more are tracked);
-empty slots hold boxes far away (:data:`mpc.constraints.FAR_BOX`), whose rows are inactive.
+empty slots hold a box far away (:data:`mpc.constraints.FAR_BOX`), whose rows are inactive.
 """
 
 from __future__ import annotations
@@ -30,7 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from asv.errors import ConfigurationError
-from asv.rules_of_the_road import PARTS, keep_out_boxes
+from asv.rules_of_the_road import keep_out_boxes
 from mpc.constraints import (
     FAR_BOX,
     CollisionAvoidance,
@@ -79,30 +77,25 @@ class TrafficAvoidance(CollisionAvoidance):
                 raise ConfigurationError(f"traffic {key} must be >= 0, got {value!r}")
 
     def parameters(self, context: BuildContext) -> tuple[Param, ...]:
-        n = 3 * context.horizon * len(context.disc_offsets) * self.n_boxes
+        n = 3 * context.horizon * len(context.disc_offsets) * self.slots
         return (Param("traffic_planes", n),)
-
-    @property
-    def n_boxes(self) -> int:
-        """Boxes kept apart from per stage: each slot's vessel is :data:`PARTS` of them."""
-        return self.slots * PARTS
 
     def stage(self, s: StageSymbols, slack: Any) -> Any:
         if s.k == 0:
             return None  # x_0 is measured, not decided
         ctx = s.context
-        planes = halfplane_rows(s.params["traffic_planes"], s.k, ctx, self.n_boxes)
-        return plane_rows(planes, s.x, ctx.disc_offsets, self.n_boxes, slack)
+        planes = halfplane_rows(s.params["traffic_planes"], s.k, ctx, self.slots)
+        return plane_rows(planes, s.x, ctx.disc_offsets, self.slots, slack)
 
     def values(self, inputs: StepInputs) -> dict[str, np.ndarray]:
         return {"traffic_planes": self.planes(inputs).reshape(-1)}
 
     def planes(self, inputs: StepInputs) -> np.ndarray:
-        """The half-planes (N, n_discs, :attr:`n_boxes`, 3) of this step (``[nx, ny, b]``)."""
+        """The half-planes (N, n_discs, slots, 3) of this step (``[nx, ny, b]``)."""
         ctx, ref = inputs.context, inputs.reference
         n = ctx.horizon
         lead = ctx.dt * np.arange(1, n + 1)
-        boxes = self.boxes(inputs, lead)  # (N, n_boxes, 5)
+        boxes = self.boxes(inputs, lead)  # (N, slots, 5)
         centres = disc_centres_numpy(ref[1:], ctx.disc_offsets)  # (N, discs, 2)
         # One call for the whole horizon, each stage's discs against its own boxes.
         out = separating_halfplanes(boxes, centres, 0.0)  # (N, discs, slots, 3)
@@ -110,21 +103,21 @@ class TrafficAvoidance(CollisionAvoidance):
         return out
 
     def boxes(self, inputs: StepInputs, lead: np.ndarray) -> np.ndarray:
-        """Predicted keep-out boxes (N, :attr:`n_boxes`, 5) at ``t + lead``: the parts of the
-        ``slots`` tracks nearest to the reference, the other slots far away."""
-        out = np.tile(FAR_BOX, (len(lead), self.slots, PARTS, 1))
+        """Predicted traffic boxes (N, slots, 5) at ``t + lead``: the ``slots`` tracks nearest
+        to the reference, the other slots far away."""
+        out = np.tile(FAR_BOX, (len(lead), self.slots, 1))
         tracker = inputs.traffic
         if tracker is None or not tracker.tracks:
-            return out.reshape(len(lead), self.n_boxes, 5)
+            return out
         # Each vessel's box, grown by the water the rules of the road keep the vessel out of;
         # the vessel's course is its reference's over the next second (what it intends).
         ref = np.asarray(inputs.reference, float)
         ahead = min(len(ref) - 1, max(1, int(round(1.0 / inputs.context.dt))))
         course = (ref[ahead, :2] - ref[0, :2]) / (ahead * inputs.context.dt)
-        predicted = keep_out_boxes(tracker, ref[0, :2], course, inputs.t + lead)  # (N, K, P, 5)
+        predicted = keep_out_boxes(tracker, ref[0, :2], course, inputs.t + lead)  # (N, K, 5)
         if predicted.shape[1] > self.slots:
-            ref = np.asarray(inputs.reference, float)[1:, None, None, :2]
-            gap = np.linalg.norm(predicted[..., :2] - ref, axis=-1).min(axis=(0, 2))
+            ref = np.asarray(inputs.reference, float)[1:, None, :2]
+            gap = np.linalg.norm(predicted[:, :, :2] - ref, axis=-1).min(axis=0)
             predicted = predicted[:, np.argsort(gap, kind="stable")[: self.slots]]
         out[:, : predicted.shape[1]] = predicted
-        return out.reshape(len(lead), self.n_boxes, 5)
+        return out

@@ -12,7 +12,6 @@ import pytest
 from asv.errors import ConfigurationError
 from asv.harbour import make_scenario
 from asv.hull import hull_polygon
-from asv.rules_of_the_road import PARTS
 from asv.sim import PlantConfig, run_episode
 from asv.traffic import TrafficState, TrafficVessel
 from asv.traffic_tracker import TrafficTracker
@@ -76,7 +75,7 @@ def test_every_state_the_rows_allow_keeps_the_hull_clear_of_the_predicted_vessel
         traffic=tracker,
     )  # fmt: skip
     planes = term.planes(inputs)  # (N, discs, slots, 3)
-    assert planes.shape == (ctx.horizon, 3, 2 * PARTS, 3)  # each vessel: PARTS boxes
+    assert planes.shape == (ctx.horizon, 3, 2, 3)
     rng = np.random.default_rng(0)
     allowed = 0
     for k in range(ctx.horizon):
@@ -103,8 +102,6 @@ def test_empty_slots_and_no_traffic_give_inactive_rows():
     reference = np.zeros((ctx.horizon + 1, 6))
     inputs = StepInputs(t=0.0, state=reference[0], scenario=None, reference=reference, context=ctx)
     planes = term.planes(inputs)
-    # The NLP's parameter has room for every slot's parts, with or without tracks.
-    assert planes.shape == (ctx.horizon, 3, 3 * PARTS, 3)
     centres = disc_centres_numpy(reference[1:], ctx.disc_offsets)
     g = np.einsum("kdc,kdsc->kds", centres, planes[..., :2]) - planes[..., 2]
     assert np.all(g > 1e3)  # far away: rows that never bind

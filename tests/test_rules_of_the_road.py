@@ -15,8 +15,8 @@ from asv.rules_of_the_road import (
     RELEASE_M,
     box_polygon,
     encounter_kind,
+    keep_out_box,
     keep_out_boxes,
-    keep_out_parts,
 )
 from asv.traffic import TrafficState, TrafficVessel
 from asv.traffic_tracker import TrafficTracker
@@ -40,26 +40,16 @@ def test_encounter_kinds_against_hand_made_geometry(relative, theirs, kind):
     assert encounter_kind(np.zeros(2), np.array(relative), np.array(theirs)) == "stopped"
 
 
-def test_a_crossing_vessels_water_lies_ahead_of_its_bow_a_head_on_ones_also_to_starboard():
+def test_a_crossing_vessels_box_grows_ahead_of_its_bow_and_a_head_on_ones_to_its_starboard():
     box = np.array([0.0, 0.0, 1.0, 0.4, math.pi / 2])  # 2 m x 0.8 m, bow north
-    hull = box_polygon(box)
-
-    def water(kind):
-        return shapely.union_all([box_polygon(b) for b in keep_out_parts(box, kind)])
-
-    ahead = water("crossing-give-way")
+    ahead = box_polygon(keep_out_box(box, "crossing-give-way"))
     assert ahead.contains(shapely.Point(0.0, 1.0 + BOW_ZONE_M - 0.01))
     assert not ahead.contains(shapely.Point(0.0, 1.0 + BOW_ZONE_M + 0.01))
     assert ahead.contains(shapely.Point(0.0, -0.99)) and not ahead.contains(shapely.Point(0, -1.01))
-    assert ahead.area == pytest.approx(hull.area + 0.8 * BOW_ZONE_M)  # beam-wide, no wider
-    head_on = water("head-on")  # bow north: starboard is east (+x)
-    assert head_on.contains(shapely.Point(0.4 + HEAD_ON_SIDE_M - 0.01, 0.0))
-    assert head_on.contains(shapely.Point(0.0, 1.0 + BOW_ZONE_M - 0.01))  # its bow zone too
-    assert not head_on.contains(shapely.Point(-0.41, 0.0))
-    # The L of the two rules, not the box round them: ahead to starboard is free water.
-    assert not head_on.contains(shapely.Point(0.4 + HEAD_ON_SIDE_M / 2, 1.0 + BOW_ZONE_M / 2))
-    assert head_on.area == pytest.approx(hull.area + 0.8 * BOW_ZONE_M + 2.0 * HEAD_ON_SIDE_M)
-    np.testing.assert_array_equal(keep_out_parts(box, "overtaking"), [box, box])
+    side = box_polygon(keep_out_box(box, "head-on"))  # bow north: starboard is east (+x)
+    assert side.contains(shapely.Point(0.4 + HEAD_ON_SIDE_M - 0.01, 0.0))
+    assert not side.contains(shapely.Point(-0.41, 0.0))
+    np.testing.assert_array_equal(keep_out_box(box, "overtaking"), box)
 
 
 def test_keep_out_boxes_grow_only_the_vessels_the_rules_bind_the_vessel_to():
@@ -74,15 +64,15 @@ def test_keep_out_boxes_grow_only_the_vessels_the_rules_bind_the_vessel_to():
     tracker.update(state.observe())
     plain = tracker.predict([state.t])
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.array([state.t]))
-    assert grown[0, 0, 0, 2] == pytest.approx(plain[0, 0, 2] + BOW_ZONE_M / 2)
-    np.testing.assert_allclose(grown[0, 1], [plain[0, 1], plain[0, 1]])
+    assert grown[0, 0, 2] == pytest.approx(plain[0, 0, 2] + BOW_ZONE_M / 2)
+    np.testing.assert_allclose(grown[0, 1], plain[0, 1])
 
 
 def test_a_stack_of_boxes_grows_row_by_row_as_one_box_does():
     stack = np.array([[0.0, 0.0, 1.0, 0.4, 1.5], [1.0, 2.0, 0.9, 0.35, -0.4], [-3, 0.5, 1, 0.4, 3]])
     for kind in ("crossing-give-way", "head-on", "overtaking"):
-        rows = [keep_out_parts(b, kind) for b in stack]
-        np.testing.assert_allclose(keep_out_parts(stack, kind), rows)
+        rows = [keep_out_box(b, kind) for b in stack]
+        np.testing.assert_allclose(keep_out_box(stack, kind), rows)
 
 
 def _tracked(x: float, y: float, vx: float, vy: float):
@@ -103,53 +93,35 @@ def test_an_encounter_kind_is_fixed_within_the_latch_distance_while_either_vesse
     track = tracker.tracks[0]
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))
     assert track.rule == "crossing-give-way"
-    assert grown[0, 0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
+    assert grown[0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
     # The docking vessel stops to give way, and then the other vessel stops (it yields):
     # the kind stays, so does the keep-out water ahead of its bow.
     for mine, theirs in ((np.zeros(2), (0.0, 0.3)), (np.zeros(2), (0.0, 0.0))):
         track.velocity = np.array(theirs)
         grown = keep_out_boxes(tracker, np.zeros(2), mine, np.zeros(1))
         assert track.rule == "crossing-give-way"
-        assert grown[0, 0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
+        assert grown[0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
     # Between the latch and the release distance it holds; beyond the release it is let go,
     # and a stopped vessel is then kept out of by its hull alone.
     between = 0.4 + 0.5 * (LATCH_M + RELEASE_M)  # from its port side (x = 3 - 0.4)
     keep_out_boxes(tracker, np.array([3.0 - between, -3.0]), EAST, np.zeros(1))
     assert track.rule == "crossing-give-way"
     far = keep_out_boxes(tracker, np.array([3.0 - 0.4 - RELEASE_M - 0.1, -3.0]), EAST, np.zeros(1))
-    assert track.rule == "" and far[0, 0, 0, 2] == pytest.approx(1.0)
+    assert track.rule == "" and far[0, 0, 2] == pytest.approx(1.0)
 
 
 def test_a_binding_kind_far_away_is_not_fixed():
     tracker = _tracked(12.0, -12.0, 0.0, 0.3)  # crossing from starboard, 16 m away
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))
-    assert tracker.tracks[0].rule == "" and grown[0, 0, 0, 2] > 1.0  # grown, but not fixed
+    assert tracker.tracks[0].rule == "" and grown[0, 0, 2] > 1.0  # grown, but not fixed
     tracker.tracks[0].velocity = np.zeros(2)
-    assert keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))[0, 0, 0, 2] == pytest.approx(1.0)
+    assert keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))[0, 0, 2] == pytest.approx(1.0)
 
 
 def test_without_the_latch_each_call_classifies_afresh():
     tracker = _tracked(3.0, -3.0, 0.0, 0.3)  # crossing from starboard, within the latch
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1), latch=False)
-    assert tracker.tracks[0].rule == "" and grown[0, 0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
+    assert tracker.tracks[0].rule == "" and grown[0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
     tracker.tracks[0].velocity = np.zeros(2)  # it stops: nothing binds any more
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1), latch=False)
-    assert grown[0, 0, 0, 2] == pytest.approx(1.0)
-
-
-def test_a_latched_head_on_meeting_becomes_a_crossing_when_the_vessel_turns():
-    # Coming west, 3 m ahead and a little to port of a vessel heading east: head-on, latched.
-    tracker = _tracked(3.0, 0.3, -0.3, 0.0)
-    track = tracker.tracks[0]
-    keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1))
-    assert track.rule == "head-on"
-    # It turns north: the other vessel is now on its starboard side, crossing. The rule
-    # follows, so the water to keep out of is its bow zone alone (as varied test 2 needed).
-    grown = keep_out_boxes(tracker, np.zeros(2), np.array([0.0, 0.2]), np.zeros(1))
-    assert track.rule == "crossing-give-way"
-    assert grown[0, 0, 0, 2] == pytest.approx(1.0 + BOW_ZONE_M / 2)
-    np.testing.assert_allclose(grown[0, 0, 1], [3.0, 0.3, 1.0, 0.4, math.pi])
-    # Stopping does not release it: a kind that binds to nothing leaves the latch as it is.
-    track.velocity = np.zeros(2)
-    keep_out_boxes(tracker, np.zeros(2), np.array([0.0, 0.2]), np.zeros(1))
-    assert track.rule == "crossing-give-way"
+    assert grown[0, 0, 2] == pytest.approx(1.0)
