@@ -457,10 +457,12 @@ class FilledSlacks:
     them: each the least value that satisfies its rows (``max(0, max_r(lbg_r - g_r))``).
 
     The shifted plan's slacks fit the rows it was solved with. When a row's data jump between
-    steps (a traffic vessel's keep-out water switches kind, :mod:`asv.rules_of_the_road`),
-    the old slack leaves the new row violated, and IPOPT, started from that infeasible point,
-    can fail for many steps in a row (varied test 2: 20 steps, 10.1-12.0 s, on the fallback
-    plan that knew nothing of the new water). Filled, the soft rows are met from the start.
+    steps (a traffic vessel's keep-out water grows as its encounter's kind latches,
+    :mod:`asv.rules_of_the_road`), the old slack leaves the new row violated, and IPOPT,
+    started from that infeasible point, can fail for many steps in a row (seen with a tried
+    variant of the rules on varied test 2: 20 steps, 10.1-12.0 s, on the fallback plan that
+    knew nothing of the new water; docs/traffic.md). Filled, the soft rows are met from the
+    start.
 
     Parameters
     ----------
