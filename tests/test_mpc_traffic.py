@@ -194,3 +194,35 @@ def test_a_warm_start_meets_each_traffic_row_with_the_least_slack_and_leaves_oth
     assert np.count_nonzero(w[filled]) > 0  # random planes: some stages were violated
     others = np.setdiff1d(np.arange(len(w0)), filled)
     np.testing.assert_array_equal(w[others], w0[others])  # the static rows' slacks too
+
+
+@pytest.mark.slow
+def test_with_its_traffic_slacks_filled_ipopt_docks_past_a_vessel_already_across_its_way():
+    # Paper test scenario 3 of benchmarks.traffic_encounters: the crossing vessel's 1.8 m hull
+    # is across the way from the start. From the shifted plan's slacks IPOPT failed step
+    # after step and the vessel was run down at 3.5 s; with them filled it docks clear.
+    from asv.dataset import scenario_seed
+    from asv.metrics import min_traffic_distance
+    from benchmarks.traffic_encounters import crossing
+
+    scenario = make_scenario(scenario_seed(0, "test", 3))
+    on = make_controller("mpc-handcrafted")
+    cfg = on.spec.mpc
+    off = make_controller(
+        dataclasses.replace(
+            on.spec,
+            mpc=dataclasses.replace(
+                cfg, constraints=dataclasses.replace(cfg.constraints, traffic="off")
+            ),
+        )
+    )
+    plant = PlantConfig(max_time=60.0)
+    busy = dataclasses.replace(
+        scenario, traffic=(crossing(scenario, run_episode(scenario, off, plant)),)
+    )
+    filled = run_episode(busy, on, plant)
+    assert filled.outcome == "docked"
+    assert min_traffic_distance(busy, filled) >= 0.3
+    on.strategy.solver = on.solver.solver  # the same IPOPT, its warm start's slacks as shifted
+    plain = run_episode(busy, on, plant)
+    assert plain.outcome == "traffic_collision"
