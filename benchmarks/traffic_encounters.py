@@ -38,6 +38,15 @@ def crossing(scenario, episode) -> TrafficVessel:
     )
 
 
+def rows_off(controller):
+    """A controller of ``controller``'s variant with its traffic rows off."""
+    cfg = controller.spec.mpc
+    constraints = dataclasses.replace(cfg.constraints, traffic="off")
+    return make_controller(
+        dataclasses.replace(controller.spec, mpc=dataclasses.replace(cfg, constraints=constraints))
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--controller", default="mpc-handcrafted")
@@ -45,11 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-time", type=float, default=80.0)
     args = p.parse_args(argv)
     on = make_controller(args.controller)
-    cfg = on.spec.mpc
-    constraints = dataclasses.replace(cfg.constraints, traffic="off")
-    off = make_controller(
-        dataclasses.replace(on.spec, mpc=dataclasses.replace(cfg, constraints=constraints))
-    )
+    off = rows_off(on)
     plant = PlantConfig(max_time=args.max_time)
     for index in range(args.scenarios):
         scenario = make_scenario(scenario_seed(0, "test", index))

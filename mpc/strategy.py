@@ -135,7 +135,7 @@ class FullSolve:
             self.solver = MppiSolver(nlp, model, cfg.solver, slacks)
         else:
             self.solver = NlpSolver(nlp, cfg.solver)
-            # The traffic rows' data jump when a vessel's keep-out water changes kind: their
+            # The traffic rows' data jump when a vessel's keep-out water changes: their
             # slacks are filled at each warm start (FilledSlacks). Only theirs, so that a
             # problem without traffic is solved exactly as before.
             groups = slack_groups(nlp, slacks, kinds=(TrafficAvoidance.name,))

@@ -15,6 +15,7 @@ from asv.hull import hull_polygon
 from asv.sim import PlantConfig, run_episode
 from asv.traffic import TrafficState, TrafficVessel
 from asv.traffic_tracker import TrafficTracker
+from benchmarks.traffic_encounters import rows_off
 from mpc.config import ConstraintConfig, MpcConfig, SolverConfig
 from mpc.constraints import disc_centres_numpy, hull_discs
 from mpc.controller import make_controller
@@ -148,12 +149,7 @@ def _least_distance(scenario, episode) -> float:
 def test_without_the_traffic_rows_the_vessel_is_run_down_and_with_them_it_docks_clear():
     scenario = _crossing_scenario()
     with_rows = make_controller("mpc-handcrafted")
-    spec = with_rows.spec
-    cfg = spec.mpc
-    off = dataclasses.replace(cfg.constraints, traffic="off")
-    without = make_controller(
-        dataclasses.replace(spec, mpc=dataclasses.replace(cfg, constraints=off))
-    )
+    without = rows_off(with_rows)
     plant = PlantConfig(max_time=60.0)
     blind = run_episode(scenario, without, plant)
     assert blind.outcome == "traffic_collision"
@@ -168,9 +164,9 @@ def test_without_the_traffic_rows_the_vessel_is_run_down_and_with_them_it_docks_
 
 
 def test_a_warm_start_meets_each_traffic_row_with_the_least_slack_and_leaves_others_alone():
-    # A vessel's keep-out water can jump between steps (a new kind); the shifted plan's
-    # slacks then leave the new rows violated, and IPOPT from that start failed 20 steps in a
-    # row (varied test 2). FilledSlacks fills them as the NLP would.
+    # A vessel's keep-out water can jump between steps (its kind latches); the shifted plan's
+    # slacks then leave the new rows violated, and IPOPT from that start can fail many steps
+    # in a row (docs/traffic.md). FilledSlacks fills them as the NLP would.
     import casadi as ca
 
     from mpc.problem import FilledSlacks, slack_groups
@@ -207,15 +203,7 @@ def test_with_its_traffic_slacks_filled_ipopt_docks_past_a_vessel_already_across
 
     scenario = make_scenario(scenario_seed(0, "test", 3))
     on = make_controller("mpc-handcrafted")
-    cfg = on.spec.mpc
-    off = make_controller(
-        dataclasses.replace(
-            on.spec,
-            mpc=dataclasses.replace(
-                cfg, constraints=dataclasses.replace(cfg.constraints, traffic="off")
-            ),
-        )
-    )
+    off = rows_off(on)
     plant = PlantConfig(max_time=60.0)
     busy = dataclasses.replace(
         scenario, traffic=(crossing(scenario, run_episode(scenario, off, plant)),)
