@@ -27,6 +27,7 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from types import FrameType
 
 from asv.atomic import DISK_FULL_ERRNOS, atomic_write, check_output_dir, check_output_file
 from asv.errors import AsvError, ConfigurationError
@@ -486,6 +487,17 @@ _REARM_LOOKS = 2  # looks in a row without the interrupt in flight before it is 
 _REARM_SIGNAL = signal.SIGUSR2
 
 
+def _importing(frame: FrameType | None) -> bool:
+    """Whether ``frame`` (where a signal handler interrupted the main thread) runs inside an
+    import: a call of importlib's ``_find_and_load`` on its stack."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name == "_find_and_load" and code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 class _CtrlC:
     """Ctrl-C in one :func:`main` call: status 130 and the one line, whatever it interrupts.
 
@@ -501,6 +513,12 @@ class _CtrlC:
       clean-up); after :data:`_REARM_LOOKS` looks without it, it sends the main thread
       :data:`_REARM_SIGNAL` (SIGUSR2, whose handler raises ``KeyboardInterrupt``), until
       :func:`main` has handled it. Every SIGINT is the user's.
+    * An interrupt that comes during an import waits until the import has ended (the watchdog
+      raises it then): raised inside the initialisation of a native extension module (OMPL's
+      nanobind, torch's pybind11, whose C++ calls back into Python), the ``KeyboardInterrupt``
+      becomes a C++ exception that nothing may catch there, and the process aborts
+      (``std::terminate``, status -6, nothing printed); raised between its parts, it leaves a
+      module half made, whose C++ teardown at exit can abort too.
     * A second SIGINT (the user pressing Ctrl-C again during the clean-up, or at exit) prints
       the line, when it has not been printed, and ends the process at once with 130.
 
@@ -525,19 +543,20 @@ class _CtrlC:
     def interrupted(self) -> bool:
         return self.count > 0
 
-    def _rearm(self, signum: int, frame: object) -> None:
+    def _rearm(self, signum: int, frame: FrameType | None) -> None:
         """The watchdog's signal: the first interrupt again (never counted as a Ctrl-C)."""
-        if not self._done.is_set():
+        if not self._done.is_set() and not _importing(frame):
             raise KeyboardInterrupt
 
-    def _handle(self, signum: int, frame: object) -> None:
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.count += 1
         if self.count > 1 or self._done.is_set():
             self._announce_raw()
             os._exit(130)
         self._mute_stderr()
         threading.Thread(target=self._watch, name="asvdock-ctrl-c", daemon=True).start()
-        raise KeyboardInterrupt
+        if not _importing(frame):  # else the watchdog raises it once the import has ended
+            raise KeyboardInterrupt
 
     def _watch(self) -> None:
         main_id = threading.main_thread().ident

@@ -121,6 +121,44 @@ def test_an_interrupt_that_a_library_swallows_is_raised_again(tmp_path, capfd, m
     assert signal.getsignal(signal.SIGINT) is previous  # main(argv) leaves no handler behind
 
 
+SLOW_IMPORT = textwrap.dedent(
+    """
+    import os, signal, time
+
+    os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C while this module is being imported
+    end = time.monotonic() + 0.6  # bytecodes on which the handler would raise, 3 watchdog looks
+    while time.monotonic() < end:
+        time.sleep(0.01)
+    finished = True
+    """
+)
+
+
+def test_ctrl_c_during_an_import_lands_once_the_import_has_ended(tmp_path, capfd, monkeypatch):
+    """Raised inside a native module's initialisation, the interrupt aborts the process (a C++
+    exception through its init): it waits until the import has ended, then lands."""
+    import asv.dataset
+
+    (tmp_path / "asvdock_slow_import.py").write_text(SLOW_IMPORT)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "asvdock_slow_import", raising=False)
+    after_import = []
+
+    def imports_then_works(*args, **kwargs):
+        import asvdock_slow_import
+
+        after_import.append(asvdock_slow_import.finished)
+        time.sleep(10)  # where the interrupt lands, within the watchdog's half second
+        return {}
+
+    monkeypatch.setattr(asv.dataset, "generate", imports_then_works)
+    start = time.monotonic()
+    assert main(["generate", "--out", str(tmp_path / "ds")]) == 130
+    assert after_import == [True] and time.monotonic() - start < 5.0
+    assert sys.modules["asvdock_slow_import"].finished
+    assert capfd.readouterr().err == LINE
+
+
 def test_what_is_printed_after_ctrl_c_does_not_reach_stderr(tmp_path, capfd, monkeypatch):
     """A library's warning on its way out (CasADi prints one from C++ on fd 2) and the
     command's own error are silenced: the one line is all."""
