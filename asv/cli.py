@@ -487,15 +487,18 @@ _REARM_LOOKS = 2  # looks in a row without the interrupt in flight before it is 
 _REARM_SIGNAL = signal.SIGUSR2
 
 
-def _importing(frame: FrameType | None) -> bool:
-    """Whether ``frame`` (where a signal handler interrupted the main thread) runs inside an
-    import: a call of importlib's ``_find_and_load`` on its stack."""
+def _may_raise(frame: FrameType | None) -> bool:
+    """Whether the interrupt may be raised in ``frame`` (where a signal handler interrupted
+    the main thread): inside :func:`_run`, whose every exception :func:`main` catches, and
+    not inside an import (a call of importlib's ``_find_and_load`` on its stack)."""
+    inside_run = False
     while frame is not None:
         code = frame.f_code
         if code.co_name == "_find_and_load" and code.co_filename.startswith("<frozen importlib"):
-            return True
+            return False
+        inside_run = inside_run or code is _run.__code__
         frame = frame.f_back
-    return False
+    return inside_run
 
 
 class _CtrlC:
@@ -513,12 +516,18 @@ class _CtrlC:
       clean-up); after :data:`_REARM_LOOKS` looks without it, it sends the main thread
       :data:`_REARM_SIGNAL` (SIGUSR2, whose handler raises ``KeyboardInterrupt``), until
       :func:`main` has handled it. Every SIGINT is the user's.
-    * An interrupt that comes during an import waits until the import has ended (the watchdog
-      raises it then): raised inside the initialisation of a native extension module (OMPL's
-      nanobind, torch's pybind11, whose C++ calls back into Python), the ``KeyboardInterrupt``
-      becomes a C++ exception that nothing may catch there, and the process aborts
-      (``std::terminate``, status -6, nothing printed); raised between its parts, it leaves a
-      module half made, whose C++ teardown at exit can abort too.
+    * The interrupt is raised only inside :func:`_run` (the signal handlers look at the stack:
+      :func:`_may_raise`); elsewhere the watchdog raises it later, or :func:`main` is past the
+      run and returns 130 anyway. Not in :func:`main`'s own frame: the watchdog's signal
+      landed there once, between ``except KeyboardInterrupt`` and :meth:`finish`, and the
+      exception escaped (Python ended with SIGINT, status -2, nothing printed). Not during an
+      import, which it waits for: raised inside the initialisation of a native extension
+      module (OMPL's nanobind, torch's pybind11, whose C++ calls back into Python), the
+      ``KeyboardInterrupt`` becomes a C++ exception that nothing may catch there, and the
+      process aborts (``std::terminate``, status -6, nothing printed); raised between its
+      parts, it leaves a module half made, whose C++ teardown at exit can abort too. So
+      Ctrl-C while the heavy modules load takes effect once they are loaded (about 2 s on
+      the 2-core test machine); a second Ctrl-C ends the process at once.
     * A second SIGINT (the user pressing Ctrl-C again during the clean-up, or at exit) prints
       the line, when it has not been printed, and ends the process at once with 130.
 
@@ -545,7 +554,7 @@ class _CtrlC:
 
     def _rearm(self, signum: int, frame: FrameType | None) -> None:
         """The watchdog's signal: the first interrupt again (never counted as a Ctrl-C)."""
-        if not self._done.is_set() and not _importing(frame):
+        if not self._done.is_set() and _may_raise(frame):
             raise KeyboardInterrupt
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
@@ -555,7 +564,7 @@ class _CtrlC:
             os._exit(130)
         self._mute_stderr()
         threading.Thread(target=self._watch, name="asvdock-ctrl-c", daemon=True).start()
-        if not _importing(frame):  # else the watchdog raises it once the import has ended
+        if _may_raise(frame):  # else the watchdog raises it later (or main returns 130)
             raise KeyboardInterrupt
 
     def _watch(self) -> None:

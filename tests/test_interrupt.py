@@ -159,6 +159,22 @@ def test_ctrl_c_during_an_import_lands_once_the_import_has_ended(tmp_path, capfd
     assert capfd.readouterr().err == LINE
 
 
+def test_an_interrupt_that_lands_outside_the_run_is_not_raised_and_main_still_gives_130(capfd):
+    """The watchdog's signal once landed in main's own frame, between ``except
+    KeyboardInterrupt`` and ``finish``: raised there, it escaped main (status -2, nothing
+    printed). Outside ``_run`` neither handler raises; ``finish`` gives 130 and the line."""
+    from asv.cli import _CtrlC
+
+    ctrl_c = _CtrlC(keep=False)
+    try:
+        here = sys._getframe()
+        ctrl_c._handle(signal.SIGINT, here)  # neither raises: no _run on this stack
+        ctrl_c._rearm(signal.SIGUSR2, here)
+    finally:
+        status = ctrl_c.finish(130 if ctrl_c.interrupted else 0)
+    assert status == 130 and capfd.readouterr().err == LINE
+
+
 def test_what_is_printed_after_ctrl_c_does_not_reach_stderr(tmp_path, capfd, monkeypatch):
     """A library's warning on its way out (CasADi prints one from C++ on fd 2) and the
     command's own error are silenced: the one line is all."""
