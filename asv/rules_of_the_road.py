@@ -12,6 +12,16 @@ clear. Two cases bind the docking vessel:
 * **head-on**: both turn to starboard and pass port to port. The other vessel's starboard
   side, :data:`HEAD_ON_SIDE_M` wide, is kept out of: that is where the docking vessel would be
   if it passed starboard to starboard.
+* **head-on, keeping to its side** (``head-on-ahead``, a controller's kind: only with a plan,
+  :func:`keep_out_boxes`): while the docking vessel's plan keeps clear of the other vessel's
+  lane (as wide as its hull, ahead of its bow), its bow zone is kept out of instead, as for
+  a crossing. Seen in varied test 2: the docking vessel, beside the lane of a vessel met
+  head-on, turned away from it into its bay, and its stern swung through the water just
+  ahead of the other's bow (the metric, which classifies at :data:`ENCOUNTER_M`, calls
+  that a crossing). A plan that crosses the lane, or a lane nearer than the controller's
+  clearance, keeps the starboard strip: the bow zone there would stand across the way the
+  docking vessel has to go (tried: herded for 30 s ahead of the vessel in test 47, and in
+  test 38 pushed out through the zone's side into the hull).
 
 Classification, in the docking vessel's course frame (the bearing is positive to port):
 
@@ -52,7 +62,7 @@ LATCH_M = ENCOUNTER_M + 1.0
 #: m beyond which a fixed kind is released (1 m of hysteresis).
 RELEASE_M = LATCH_M + 1.0
 #: The kinds that bind the docking vessel, and so grow the other vessel's box.
-BINDING = ("crossing-give-way", "head-on")
+BINDING = ("crossing-give-way", "head-on", "head-on-ahead")
 _COS30 = math.cos(math.radians(30.0))
 
 
@@ -86,7 +96,7 @@ def keep_out_box(box: np.ndarray, kind: str) -> np.ndarray:
     kinds that bind it to nothing)."""
     out = np.array(box, dtype=float)
     c, s = np.cos(out[..., 4]), np.sin(out[..., 4])
-    if kind == "crossing-give-way":  # ahead of the bow
+    if kind in ("crossing-give-way", "head-on-ahead"):  # ahead of the bow
         out[..., 0] += c * BOW_ZONE_M / 2
         out[..., 1] += s * BOW_ZONE_M / 2
         out[..., 2] += BOW_ZONE_M / 2
@@ -106,20 +116,29 @@ def box_polygon(box: np.ndarray) -> shapely.Polygon:
 
 
 def keep_out_boxes(
-    tracker, position: np.ndarray, course: np.ndarray, times: np.ndarray, latch: bool = True
+    tracker,
+    position: np.ndarray,
+    course: np.ndarray,
+    times: np.ndarray,
+    latch: bool = True,
+    plan: np.ndarray | None = None,
+    clearance: float = 0.0,
 ) -> np.ndarray:
     """The tracked vessels' boxes predicted at ``times`` (T, K, 5), each grown by the rule of
     its encounter with the docking vessel at ``position`` (2,) on ``course`` (2,), the
     velocity it intends (m/s: its plan's, so that a vessel that stops to give way still
     knows whom it gives way to). ``latch``: the kind is held on the track
-    (:func:`latched_kind`); else it is classified afresh."""
+    (:func:`latched_kind`); else it is classified afresh. ``plan`` (T', 2), the docking
+    vessel's planned positions, and ``clearance`` (m), the least gap its reference point
+    keeps to a lane: with them, a vessel met head-on that the plan keeps to the side of is
+    kept out of ahead of its bow (``head-on-ahead``, module docstring); the latch only."""
     boxes = tracker.predict(times)
     if not boxes.shape[1] or not np.all(np.isfinite(position)) or not np.all(np.isfinite(course)):
         return boxes
     for j, key in enumerate(sorted(tracker.tracks)):
         track = tracker.tracks[key]
         if latch:
-            kind = latched_kind(track, position, course)
+            kind = latched_kind(track, position, course, plan, clearance)
         else:
             kind = encounter_kind(course, track.position - position, track.velocity)
         if kind in BINDING:
@@ -127,11 +146,18 @@ def keep_out_boxes(
     return boxes
 
 
-def latched_kind(track, position: np.ndarray, course: np.ndarray) -> str:
+def latched_kind(
+    track,
+    position: np.ndarray,
+    course: np.ndarray,
+    plan: np.ndarray | None = None,
+    clearance: float = 0.0,
+) -> str:
     """The encounter's kind with one track (:class:`asv.traffic_tracker.Track`), fixed on the
     track (its ``rule``) from the moment its hull comes within :data:`LATCH_M` of
     ``position`` in a kind that binds, until it is beyond :data:`RELEASE_M` (module
-    docstring, "Latching")."""
+    docstring, "Latching"). With a ``plan``, a head-on meeting whose lane the plan keeps
+    clear of by ``clearance`` is ``head-on-ahead`` (:func:`keep_out_boxes`)."""
     # The point's distance to the hull's box, in the box's frame.
     c, s = math.cos(track.heading), math.sin(track.heading)
     dx, dy = (float(v) for v in np.asarray(position, dtype=float) - track.position)
@@ -142,6 +168,31 @@ def latched_kind(track, position: np.ndarray, course: np.ndarray) -> str:
     if track.rule:
         return track.rule
     kind = encounter_kind(course, track.position - position, track.velocity)
+    track.keeps_side = (
+        kind == "head-on"
+        and plan is not None
+        and _keeps_to_its_side(track, position, plan, clearance)
+    )
+    if track.keeps_side:
+        kind = "head-on-ahead"
     if kind in BINDING and distance <= LATCH_M:
         track.rule = kind
     return kind
+
+
+def _keeps_to_its_side(track, position: np.ndarray, plan: np.ndarray, clearance: float) -> bool:
+    """Whether the docking vessel, at ``position`` and planning ``plan`` (T, 2), keeps to its
+    side of a vessel met head-on: the vessel's lane (as wide as its hull, along its course)
+    is at least ``clearance`` m away (more than 0 once it keeps to its side: the track's
+    ``keeps_side``), and no planned position ahead of the bow enters or crosses the lane."""
+    pts = np.vstack([np.asarray(position, float)[None, :2], np.asarray(plan, float)[:, :2]])
+    if not np.all(np.isfinite(pts)):
+        return False
+    c, s = math.cos(track.heading), math.sin(track.heading)
+    rel = pts - track.position
+    along, lateral = rel @ np.array([c, s]), rel @ np.array([-s, c])
+    half_beam = 0.5 * float(track.size[1])
+    if abs(lateral[0]) - half_beam < (0.0 if track.keeps_side else clearance) or not lateral[0]:
+        return False
+    ahead = along > 0.5 * float(track.size[0])
+    return not np.any(ahead & (lateral * np.sign(lateral[0]) <= half_beam))

@@ -35,6 +35,7 @@ class Track:
     t: float  # time of the last update
     updates: int = 1
     rule: str = ""  # the encounter kind fixed with this vessel (asv.rules_of_the_road)
+    keeps_side: bool = False  # the docking vessel keeps to its side of it (head-on)
 
 
 class TrafficTracker:

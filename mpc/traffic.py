@@ -110,11 +110,20 @@ class TrafficAvoidance(CollisionAvoidance):
         if tracker is None or not tracker.tracks:
             return out
         # Each vessel's box, grown by the water the rules of the road keep the vessel out of;
-        # the vessel's course is its reference's over the next second (what it intends).
+        # the vessel's course is its reference's over the next second (what it intends), and
+        # its plan the reference's positions: a vessel met head-on whose lane the plan keeps
+        # clear of, by the rows' clearance, is kept out of ahead of its bow.
         ref = np.asarray(inputs.reference, float)
         ahead = min(len(ref) - 1, max(1, int(round(1.0 / inputs.context.dt))))
         course = (ref[ahead, :2] - ref[0, :2]) / (ahead * inputs.context.dt)
-        predicted = keep_out_boxes(tracker, ref[0, :2], course, inputs.t + lead)  # (N, K, 5)
+        predicted = keep_out_boxes(
+            tracker,
+            ref[0, :2],
+            course,
+            inputs.t + lead,
+            plan=ref[1:, :2],
+            clearance=inputs.context.disc_radius + self.margin,
+        )  # (N, K, 5)
         if predicted.shape[1] > self.slots:
             ref = np.asarray(inputs.reference, float)[1:, None, :2]
             gap = np.linalg.norm(predicted[:, :, :2] - ref, axis=-1).min(axis=0)

@@ -125,3 +125,58 @@ def test_without_the_latch_each_call_classifies_afresh():
     tracker.tracks[0].velocity = np.zeros(2)  # it stops: nothing binds any more
     grown = keep_out_boxes(tracker, np.zeros(2), EAST, np.zeros(1), latch=False)
     assert grown[0, 0, 2] == pytest.approx(1.0)
+
+
+# A vessel coming west along y = 0, its bow at x = 5; the docking vessel north of its lane
+# (its starboard side), going east. The lane is 0.8 m wide; the clearance asked is 0.5 m.
+CLEAR = 0.5
+
+
+def _head_on(plan_y: tuple[float, ...], y0: float = 1.5):
+    tracker = _tracked(6.0, 0.0, -0.3, 0.0)
+    plan = np.array([[0.5 * (k + 1), y] for k, y in enumerate(plan_y)])
+    grown = keep_out_boxes(
+        tracker, np.array([0.0, y0]), EAST, np.zeros(1), plan=plan, clearance=CLEAR
+    )
+    return tracker.tracks[0], box_polygon(grown[0, 0])
+
+
+def test_a_vessel_met_head_on_whose_lane_the_plan_keeps_clear_of_is_kept_out_of_ahead():
+    """Varied test 2: the docking vessel turned away into its bay, and its stern swung
+    through the water just ahead of a vessel met head-on."""
+    track, water = _head_on((1.6, 1.8, 2.1, 2.5))  # turning away, north
+    assert encounter_kind(EAST, np.array([6.0, -1.5]), track.velocity) == "head-on"
+    assert track.keeps_side
+    assert water.contains(shapely.Point(5.0 - BOW_ZONE_M + 0.01, 0.39))  # ahead, lane-wide
+    assert not water.contains(shapely.Point(5.0 - BOW_ZONE_M - 0.01, 0.0))
+    assert not water.contains(shapely.Point(6.0, 0.41))  # not beside it: no starboard strip
+    assert not water.contains(shapely.Point(6.0, -0.41))
+
+
+@pytest.mark.parametrize(
+    ("plan_y", "y0", "why"),
+    [
+        ((1.0, 0.3, -0.5, -1.0), 1.5, "the plan crosses its lane ahead of it"),
+        ((1.4, 1.2, 0.3, 0.2), 1.5, "the plan runs into its lane ahead of it"),
+        ((0.9, 1.0, 1.2, 1.5), 0.8, "the lane is nearer than the clearance"),
+    ],
+)
+def test_a_vessel_met_head_on_keeps_its_starboard_strip_otherwise(plan_y, y0, why):
+    track, water = _head_on(plan_y, y0)
+    assert not track.keeps_side, why
+    assert water.contains(shapely.Point(6.0, 0.4 + HEAD_ON_SIDE_M - 0.01))  # the strip
+    assert not water.contains(shapely.Point(4.9, 0.0))  # and nothing ahead
+
+
+def test_once_it_keeps_to_its_side_the_lane_may_come_nearer_than_the_clearance():
+    tracker = _tracked(6.0, 0.0, -0.3, 0.0)
+    plan = np.array([[1.0, 1.6], [2.0, 1.8]])
+    for y0, keeps in ((0.8, False), (1.5, True), (0.8, True), (0.3, False)):
+        keep_out_boxes(tracker, np.array([0.0, y0]), EAST, np.zeros(1), plan=plan, clearance=CLEAR)
+        assert tracker.tracks[0].keeps_side is keeps, y0
+
+
+def test_without_a_plan_a_vessel_met_head_on_keeps_its_starboard_strip():
+    tracker = _tracked(6.0, 0.0, -0.3, 0.0)
+    grown = keep_out_boxes(tracker, np.array([0.0, 1.5]), EAST, np.zeros(1))
+    assert grown[0, 0, 3] == pytest.approx(0.4 + HEAD_ON_SIDE_M / 2)
