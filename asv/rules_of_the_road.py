@@ -159,9 +159,8 @@ def latched_kind(
     docstring, "Latching"). With a ``plan``, a head-on meeting whose lane the plan keeps
     clear of by ``clearance`` is ``head-on-ahead`` (:func:`keep_out_boxes`)."""
     # The point's distance to the hull's box, in the box's frame.
-    c, s = math.cos(track.heading), math.sin(track.heading)
-    dx, dy = (float(v) for v in np.asarray(position, dtype=float) - track.position)
-    gap = np.maximum(np.abs([c * dx + s * dy, -s * dx + c * dy]) - 0.5 * track.size, 0.0)
+    along, lateral = _in_its_frame(track, np.asarray(position, dtype=float)[None, :2])
+    gap = np.maximum(np.abs([along[0], lateral[0]]) - 0.5 * track.size, 0.0)
     distance = float(np.hypot(*gap))
     if track.rule and distance > RELEASE_M:
         track.rule = ""
@@ -188,11 +187,16 @@ def _keeps_to_its_side(track, position: np.ndarray, plan: np.ndarray, clearance:
     pts = np.vstack([np.asarray(position, float)[None, :2], np.asarray(plan, float)[:, :2]])
     if not np.all(np.isfinite(pts)):
         return False
-    c, s = math.cos(track.heading), math.sin(track.heading)
-    rel = pts - track.position
-    along, lateral = rel @ np.array([c, s]), rel @ np.array([-s, c])
+    along, lateral = _in_its_frame(track, pts)
     half_beam = 0.5 * float(track.size[1])
-    if abs(lateral[0]) - half_beam < (0.0 if track.keeps_side else clearance) or not lateral[0]:
+    if abs(lateral[0]) - half_beam < (0.0 if track.keeps_side else clearance):
         return False
     ahead = along > 0.5 * float(track.size[0])
     return not np.any(ahead & (lateral * np.sign(lateral[0]) <= half_beam))
+
+
+def _in_its_frame(track, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``points`` (n, 2) in the track's frame: along its heading and to its port side (m)."""
+    c, s = math.cos(track.heading), math.sin(track.heading)
+    dx, dy = (points - track.position).T
+    return c * dx + s * dy, -s * dx + c * dy

@@ -471,7 +471,7 @@ class FilledSlacks:
         the solver's.
     nlp : NlpProblem
     groups : list of (rows, slack)
-        :func:`slack_groups`, not empty.
+        :func:`slack_groups`, not empty (each group with rows).
     """
 
     def __init__(self, solver: Any, nlp: NlpProblem, groups: list) -> None:
@@ -479,8 +479,7 @@ class FilledSlacks:
         rows = np.concatenate([r for r, _ in groups])
         self._g = ca.Function("filled_slack_rows", [nlp.w, nlp.p], [nlp.g[rows.tolist()]])
         self._lbg = np.asarray(nlp.lbg, dtype=float)[rows]
-        ends = np.cumsum([len(r) for r, _ in groups])
-        self._groups = [(end - len(r), end, s) for end, (r, s) in zip(ends, groups, strict=True)]
+        self._starts = np.cumsum([0] + [len(r) for r, _ in groups[:-1]])  # each group's rows
         self._slacks = np.array([s for _, s in groups])
 
     def fill(self, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -488,8 +487,7 @@ class FilledSlacks:
         w = np.array(w0, dtype=float, copy=True)
         w[self._slacks] = 0.0
         g = np.asarray(self._g(w, p)).reshape(-1)
-        for a, b, s in self._groups:
-            w[s] = max(0.0, float(np.max(self._lbg[a:b] - g[a:b])))
+        w[self._slacks] = np.maximum(0.0, np.maximum.reduceat(self._lbg - g, self._starts))
         return w
 
     def solve(self, x0: np.ndarray, p: np.ndarray, *args: Any, **kwargs: Any) -> Any:

@@ -125,8 +125,7 @@ class TrafficAvoidance(CollisionAvoidance):
             clearance=inputs.context.disc_radius + self.margin,
         )  # (N, K, 5)
         if predicted.shape[1] > self.slots:
-            ref = np.asarray(inputs.reference, float)[1:, None, :2]
-            gap = np.linalg.norm(predicted[:, :, :2] - ref, axis=-1).min(axis=0)
+            gap = np.linalg.norm(predicted[:, :, :2] - ref[1:, None, :2], axis=-1).min(axis=0)
             predicted = predicted[:, np.argsort(gap, kind="stable")[: self.slots]]
         out[:, : predicted.shape[1]] = predicted
         return out
