@@ -36,7 +36,7 @@ from shapely.geometry import Point
 from asv.errors import ConfigurationError
 from mpc.constraints import disc_centres_expr, halfplane_param, halfplane_rows, halfplane_values
 from mpc.field import field_expr, outside_penalty_expr
-from mpc.problem import BuildContext, Param, StageSymbols, StepInputs
+from mpc.problem import BuildContext, FieldUse, Param, StageSymbols, StepInputs
 
 __all__ = [
     "TERMS",
@@ -134,6 +134,11 @@ class CostTerm:
         the prediction model's and the maps' come from the controller); none by default."""
         return {}
 
+    def field_uses(self, context: BuildContext) -> tuple[FieldUse, ...]:
+        """Where this term's cost is ``-R`` of a learned field (:class:`mpc.problem.FieldUse`;
+        its ``weight`` is set by :func:`mpc.problem.build_nlp`); none by default."""
+        return ()
+
     def gate(self, inputs: StepInputs) -> float:
         """Weight multiplier for this step (see ``active_within``)."""
         if self.active_within is None:
@@ -194,6 +199,10 @@ class LearnedReward(CostTerm):
         grid = s.context.reward_grid
         return _field_cost(s, grid, "reward_coeffs", "reward_centre", self.outside_weight)
 
+    def field_uses(self, context: BuildContext) -> tuple[FieldUse, ...]:
+        stages = tuple(range(context.horizon))
+        return (FieldUse("reward", stages, context.dt, context.reward_grid),)
+
 
 @dataclass(frozen=True)
 class SoftValueTerminal(CostTerm):
@@ -220,6 +229,9 @@ class SoftValueTerminal(CostTerm):
     def terminal(self, s: StageSymbols) -> Any:
         grid = s.context.value_grid
         return _field_cost(s, grid, "value_coeffs", "value_centre", self.outside_weight)
+
+    def field_uses(self, context: BuildContext) -> tuple[FieldUse, ...]:
+        return (FieldUse("value", (context.horizon,), 1.0, context.value_grid),)
 
 
 # ------------------------------------------------------------------------- geometric terms

@@ -63,6 +63,7 @@ __all__ = [
     "coeffs_symbol",
     "coeffs_to_vector",
     "field_expr",
+    "field_derivatives_numpy",
     "field_gradient_numpy",
     "field_numpy",
     "fit_coefficients",
@@ -224,6 +225,10 @@ def _weights_du(u: Any) -> list[Any]:
         -1.5 * u2 + u + 0.5,
         u2 / 2,
     ]
+
+
+def _weights_d2u(u: Any) -> list[Any]:
+    return [1 - u, 3 * u - 2, -3 * u + 1, u]
 
 
 # --------------------------------------------------------------------------------------------
@@ -409,10 +414,14 @@ def make_field_function(grid: FieldGrid, name: str = "field") -> ca.Function:
 # Numeric evaluation (same formulas, vectorised)
 
 
-def _basis_numpy(x: np.ndarray, a: float, length: float, n: int, order: int) -> np.ndarray:
-    """Extended basis matrix (len(x), n) at points ``x`` (m), or its x-derivative (order 1).
+def _local_basis(
+    x: np.ndarray, a: float, length: float, n: int
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The four basis functions that do not vanish at each point ``x`` (P,) (m): the index
+    of the first (P,) and their values and first and second x-derivatives, each (P, 4).
 
-    Mirrors :func:`_basis_casadi` exactly, so SX and numpy agree to round-off.
+    Mirrors :func:`_basis_casadi` exactly, so SX and numpy agree to round-off, derivatives
+    included: they are what CasADi's AD gives for that expression.
     """
     m = n - 3
     h = length / m
@@ -421,16 +430,43 @@ def _basis_numpy(x: np.ndarray, a: float, length: float, n: int, order: int) -> 
     i = np.minimum(np.floor(sc), m - 1).astype(np.intp)
     u = sc - i
     d = s - sc
-    if order == 0:
-        w = [wk + dk * d for wk, dk in zip(_weights(u), _weights_du(u), strict=True)]
-    else:
-        # d/dx of w(sc) + w'(sc) (s - sc): w'(sc) / h on both sides (sc' is 1 or 0).
-        w = [dk / h for dk in _weights_du(u)]
-    basis = np.zeros((s.size, n))
-    rows = np.arange(s.size)
-    for k in range(4):
-        basis[rows, i + k] = w[k]
+    powers = u[:, None] ** np.arange(4)
+    du = powers @ _POLY_DU
+    value = powers @ _POLY + du * d[:, None]
+    # d/dx of w(sc) + w'(sc) (s - sc) is w'(sc) / h on both sides (sc' is 1 or 0); the
+    # second derivative is w''(sc) / h^2 inside (sc' = 1) and zero outside, where the
+    # extension is linear.
+    inside = (d == 0.0) / (h * h)
+    return i, (value, du / h, (powers @ _POLY_D2U) * inside[:, None])
+
+
+def _polynomial(weights: Any) -> np.ndarray:
+    """Coefficients (4 powers of u, 4 basis functions) of cubic pieces ``weights(u)``,
+    recovered from their values at four points (so the pieces are written once)."""
+    nodes = np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0])
+    values = np.stack([np.asarray(w, dtype=float) for w in weights(nodes)], axis=-1)
+    return np.linalg.solve(nodes[:, None] ** np.arange(4), values)
+
+
+_POLY, _POLY_DU, _POLY_D2U = (_polynomial(f) for f in (_weights, _weights_du, _weights_d2u))
+
+
+def _basis_matrix(x: np.ndarray, a: float, length: float, n: int) -> np.ndarray:
+    """The (extended) basis at points ``x`` (P,) as a dense matrix (P, n)."""
+    i, (value, _, _) = _local_basis(x, a, length, n)
+    basis = np.zeros((value.shape[0], n))
+    np.put_along_axis(basis, i[:, None] + np.arange(4), value, axis=1)
     return basis
+
+
+def _windows(
+    coeffs: np.ndarray, iy: np.ndarray, ix: np.ndarray, which: np.ndarray | None = None
+) -> np.ndarray:
+    """The 4 x 4 coefficients (P, 4, 4) that act at each point (of coefficient matrix
+    ``which[p]`` of a stack)."""
+    four = np.arange(4)
+    rows, cols = (iy[:, None] + four)[:, :, None], (ix[:, None] + four)[:, None, :]
+    return coeffs[rows, cols] if which is None else coeffs[which[:, None, None], rows, cols]
 
 
 def _check_coeffs(coeffs: Any, grid: FieldGrid) -> np.ndarray:
@@ -440,34 +476,50 @@ def _check_coeffs(coeffs: Any, grid: FieldGrid) -> np.ndarray:
     return c
 
 
+def _coefficient_stack(coeffs: Any, grid: FieldGrid, which: Any) -> tuple[np.ndarray, Any]:
+    """``coeffs`` checked: one matrix (``which`` None) or a stack (F, n_y, n_x) with the
+    field index of each point."""
+    if which is None:
+        return _check_coeffs(coeffs, grid), None
+    c, which = np.asarray(coeffs, dtype=float), np.asarray(which, dtype=np.intp).ravel()
+    if c.ndim != 3 or c.shape[1:] != grid.shape:
+        raise ConfigurationError(
+            f"a coefficient stack must have shape (F, {grid.n_y}, {grid.n_x}), got {c.shape}"
+        )
+    return c, which
+
+
 def _eval_numpy(
-    px: Any, py: Any, coeffs: Any, grid: FieldGrid, order_x: int, order_y: int
+    px: Any, py: Any, coeffs: Any, grid: FieldGrid, order_x: int, order_y: int, which=None
 ) -> np.ndarray:
-    c = _check_coeffs(coeffs, grid)
-    bx_in, by_in = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
-    bx = _basis_numpy(bx_in, grid.x0, grid.width, grid.n_x, order_x)
-    by = _basis_numpy(by_in, grid.y0, grid.height, grid.n_y, order_y)
-    return np.einsum("pi,ij,pj->p", by, c, bx).reshape(bx_in.shape)
+    c, which = _coefficient_stack(coeffs, grid, which)
+    x, y = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
+    ix, bx = _local_basis(x, grid.x0, grid.width, grid.n_x)
+    iy, by = _local_basis(y, grid.y0, grid.height, grid.n_y)
+    window = _windows(c, iy, ix, which)
+    return np.einsum("pa,pab,pb->p", by[order_y], window, bx[order_x]).reshape(x.shape)
 
 
-def field_numpy(px: Any, py: Any, coeffs: Any, grid: FieldGrid) -> np.ndarray:
+def field_numpy(px: Any, py: Any, coeffs: Any, grid: FieldGrid, which: Any = None) -> np.ndarray:
     """The field at many points, vectorised; the same function as :func:`field_expr`.
 
     Parameters
     ----------
     px, py : array_like, broadcastable
         Points in the local frame, m.
-    coeffs : array_like, shape (n_y, n_x)
-        Coefficients from :func:`fit_coefficients`.
+    coeffs : array_like, shape (n_y, n_x), or (F, n_y, n_x) with ``which``
+        Coefficients from :func:`fit_coefficients`, or a stack of several fields'.
     grid : FieldGrid
         Window and coefficient counts.
+    which : array_like of int, optional
+        With a stack: the field each point (of the flattened broadcast points) is taken in.
 
     Returns
     -------
     ndarray, shape broadcast(px, py)
         Field values, reward units (linearly extended outside the window).
     """
-    return _eval_numpy(px, py, coeffs, grid, 0, 0)
+    return _eval_numpy(px, py, coeffs, grid, 0, 0, which)
 
 
 def field_gradient_numpy(px: Any, py: Any, coeffs: Any, grid: FieldGrid) -> np.ndarray:
@@ -490,6 +542,48 @@ def field_gradient_numpy(px: Any, py: Any, coeffs: Any, grid: FieldGrid) -> np.n
     gx = _eval_numpy(px, py, coeffs, grid, 1, 0)
     gy = _eval_numpy(px, py, coeffs, grid, 0, 1)
     return np.stack([gx, gy], axis=-1)
+
+
+def field_derivatives_numpy(
+    px: Any, py: Any, coeffs: Any, grid: FieldGrid, which: Any = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The field, its gradient and its Hessian at many points (the NMPC's real-time step
+    linearises the field with these instead of differentiating it symbolically).
+
+    Parameters
+    ----------
+    px, py : array_like, shape (P,)
+        Points in the local frame, m.
+    coeffs : array_like, shape (n_y, n_x), or (F, n_y, n_x) with ``which``
+        Coefficients, or a stack of several fields' coefficients on the same grid.
+    grid : FieldGrid
+        Window and coefficient counts.
+    which : array_like of int, shape (P,), optional
+        With a stack: the field each point is taken in.
+
+    Returns
+    -------
+    value : ndarray, shape (P,)
+        Reward units.
+    gradient : ndarray, shape (P, 2)
+        ``(dR/dx, dR/dy)``, reward units per m.
+    hessian : ndarray, shape (P, 3)
+        ``(d2R/dx2, d2R/dxdy, d2R/dy2)``, reward units per m^2; zero along an axis outside
+        the window, where the field is extended linearly (CasADi's AD of :func:`field_expr`
+        gives the same).
+    """
+    c, which = _coefficient_stack(coeffs, grid, which)
+    ix, bx = _local_basis(px, grid.x0, grid.width, grid.n_x)
+    iy, by = _local_basis(py, grid.y0, grid.height, grid.n_y)
+    window = _windows(c, iy, ix, which)
+    cx = [np.einsum("pab,pb->pa", window, b) for b in bx]  # C b_x, C b_x', C b_x''
+
+    def ev(oy: int, ox: int) -> np.ndarray:
+        return np.einsum("pa,pa->p", by[oy], cx[ox])
+
+    gradient = np.stack([ev(0, 1), ev(1, 0)], axis=-1)
+    hessian = np.stack([ev(0, 2), ev(1, 1), ev(2, 0)], axis=-1)
+    return ev(0, 0), gradient, hessian
 
 
 def outside_penalty_numpy(px: Any, py: Any, grid: FieldGrid, weight: float = 1.0) -> np.ndarray:
@@ -548,7 +642,7 @@ class _AxisSvd:
 
 @functools.lru_cache(maxsize=64)
 def _axis_svd(key: bytes, a: float, length: float, n: int) -> _AxisSvd:
-    b = _basis_numpy(np.frombuffer(key, dtype=float), a, length, n, 0)
+    b = _basis_matrix(np.frombuffer(key, dtype=float), a, length, n)
     u, s, vt = np.linalg.svd(b, full_matrices=False)
     out = _AxisSvd(ut=u.T.copy(), s=s, v=vt.T.copy())
     for arr in (out.ut, out.s, out.v):

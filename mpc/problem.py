@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -25,6 +25,7 @@ from mpc.transcription import DecisionLayout, MultipleShooting, StageWise
 
 __all__ = [
     "BuildContext",
+    "FieldUse",
     "NlpProblem",
     "Param",
     "ParamLayout",
@@ -157,6 +158,37 @@ class StepInputs:
     traffic: Any = None
 
 
+@dataclass(frozen=True)
+class FieldUse:
+    """Where a cost term is ``-R`` of a learned field (:mod:`mpc.field`).
+
+    The term's weighted cost is ``-weights[weight] * factor * R(x_k - c_x, y_k - c_y)``
+    summed over ``stages``, with ``R`` the spline of the parameters ``<kind>_coeffs`` (the
+    field's only appearance: the objective is linear in them) and ``c`` the parameter
+    ``<kind>_centre``. The real-time step differentiates this part numerically
+    (:mod:`mpc.qp_data`) instead of in the expression graph, where the dense basis costs a
+    third of the data function.
+
+    Attributes
+    ----------
+    kind : str
+        ``"reward"`` or ``"value"``.
+    stages : tuple of int
+        Stages k (0..N) whose position x_k, y_k the field is taken at.
+    factor : float
+        ``dt`` (s) for a stage cost, 1 for a terminal one.
+    grid : mpc.field.FieldGrid
+    weight : int
+        The term's entry in the ``weights`` parameter (set by :func:`build_nlp`).
+    """
+
+    kind: str
+    stages: tuple[int, ...]
+    factor: float
+    grid: Any
+    weight: int = -1
+
+
 # --------------------------------------------------------------------------------------------
 # The assembled NLP
 
@@ -203,6 +235,10 @@ class NlpProblem:
         Constraint rows by kind and stage, used to shift the constraint multipliers.
     term_costs : casadi.Function
         ``(w, p) -> (n_terms,)`` weighted cost of each term (for diagnostics and tests).
+    dynamics : casadi.Function or None
+        The prediction model's ``F(x, u, d)`` that the gaps are made of.
+    fields : tuple of FieldUse
+        The terms' learned fields (:class:`FieldUse`).
     """
 
     w: ca.SX
@@ -216,6 +252,8 @@ class NlpProblem:
     term_keys: tuple[str, ...]
     g_blocks: tuple[tuple[str, tuple[tuple[int, int, int], ...]], ...]
     term_costs: ca.Function
+    dynamics: ca.Function | None = None
+    fields: tuple[FieldUse, ...] = ()
 
 
 def declare_parameters(
@@ -295,9 +333,11 @@ class RowCollector:
         params: ParamLayout,
         terms: Mapping[str, Any],
         per_term: list[Any],
+        **extra: Any,
     ) -> NlpProblem:
         """The :class:`NlpProblem` of decision vector ``w``, parameters ``p``, objective ``f``
-        (with its per-term parts ``per_term``) and the rows collected here."""
+        (with its per-term parts ``per_term``) and the rows collected here; ``extra``: its
+        other fields."""
         return NlpProblem(
             w=w,
             p=p,
@@ -310,6 +350,7 @@ class RowCollector:
             term_keys=tuple(terms),
             g_blocks=tuple((kind, tuple(v)) for kind, v in self.blocks.items()),
             term_costs=ca.Function("term_costs", [w, p], [ca.vertcat(*per_term)]),
+            **extra,
         )
 
 
@@ -385,7 +426,14 @@ def build_nlp(
             if slack is not None:
                 f = f + c.slack_cost(slack)
 
-    return rows.problem(tr.w, p, f, tr.layout, params, terms, per_term)
+    fields = tuple(
+        replace(use, weight=i)
+        for i, term in enumerate(terms.values())
+        for use in (term.field_uses(context) if hasattr(term, "field_uses") else ())
+    )
+    return rows.problem(
+        tr.w, p, f, tr.layout, params, terms, per_term, dynamics=model.F, fields=fields
+    )
 
 
 def shift_rows(blocks, values: np.ndarray, fraction: float) -> np.ndarray:

@@ -26,9 +26,11 @@ import casadi as ca
 import numpy as np
 
 from asv.errors import ConfigurationError
+from mpc.buffered import BufferedFunction
 from mpc.config import QP_SOLVERS
 from mpc.problem import NlpProblem
-from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult, compile_functions
+from mpc.qp_data import StageWiseQpData
+from mpc.solver import STATUS_FAILED, STATUS_OK, SolveResult
 
 __all__ = ["PreparedQp", "RtiSolver", "path_rows_per_stage"]
 
@@ -51,9 +53,9 @@ class PreparedQp:
 
     w_bar: np.ndarray  # (n,) linearisation point
     p: np.ndarray  # parameters
-    h: ca.DM  # convexified Hessian of the Lagrangian (block-diagonal by stage)
+    h: np.ndarray  # nonzeros of the convexified Hessian of the Lagrangian (RtiSolver.h_sparsity)
     grad: np.ndarray  # objective gradient at w_bar
-    a: ca.DM  # constraint Jacobian at w_bar
+    a: np.ndarray  # nonzeros of the constraint Jacobian at w_bar (RtiSolver.a_sparsity)
     lba: np.ndarray  # lbg - g(w_bar)
     uba: np.ndarray  # ubg - g(w_bar)
     lam_g: np.ndarray  # multipliers the Hessian was taken with (QP warm start)
@@ -74,9 +76,8 @@ class RtiSolver:
     max_violation : float
         Largest constraint violation of an accepted iterate (m, m/s, rad, N).
     jit : bool
-        Compile the QP data and check functions to C (:func:`mpc.solver.compile_functions`,
-        cached on disk): about 10 times faster than CasADi's SX virtual machine for
-        ``mpc-learned-rt``'s problem, after a first compilation of minutes (docs/mpc.md).
+        Compile the QP data's dynamics and rest to C (:class:`mpc.qp_data.StageWiseQpData`,
+        cached on disk; seconds to compile, docs/mpc.md).
     jit_flags : tuple of str
         Compiler flags for ``jit`` (:data:`mpc.config.JIT_FLAGS`).
     """
@@ -93,33 +94,14 @@ class RtiSolver:
         self.problem = problem
         self.hessian_floor = float(hessian_floor)
         self.max_violation = float(max_violation)
-        w, p, f, g = problem.w, problem.p, problem.f, problem.g
-        lam = ca.SX.sym("lam", g.shape[0])
-        hess, _ = ca.hessian(f + ca.dot(lam, g), w)
-        self._data = ca.Function(
-            "rti_data",
-            [w, p, lam],
-            [ca.tril(hess), ca.gradient(f, w), g, ca.jacobian(g, w), f],
-        )
-        self._check = ca.Function("rti_check", [w, p], [g, f])
-        if jit:
-            self._data, self._check = compile_functions([self._data, self._check], jit_flags, "rti")
+        self._data = StageWiseQpData(problem, jit, jit_flags)
         lay = problem.layout
         n, size = lay.horizon, lay.size
         # Stage k's variables [z_k, u_k] are contiguous (the terminal block is z_N alone):
-        # the Hessian is block-diagonal by stage. Its nonzeros are scattered into a stack of
-        # (N+1) square blocks (the terminal one padded), convexified in one batched eigh,
-        # and gathered back into the QP's block-diagonal sparsity.
+        # the Hessian is block-diagonal by stage. Its (N+1) square blocks (the terminal one
+        # padded) are convexified in one batched eigh and gathered into the QP's
+        # block-diagonal sparsity.
         m = lay.block
-        self._n_blocks, self._m = n + 1, m
-        r, c = self._data.sparsity_out(0).get_triplet()
-        r, c = np.asarray(r), np.asarray(c)
-        if np.any(r // m != c // m):
-            raise ConfigurationError(
-                "the OCP's Hessian couples two stages: build it on mpc.transcription.StageWise"
-            )
-        self._h_lower = (r // m) * m * m + (r % m) * m + (c % m)
-        self._h_upper = (r // m) * m * m + (c % m) * m + (r % m)
         rows, cols = [], []
         for k in range(n + 1):
             width = min(m, size - k * m)
@@ -127,13 +109,13 @@ class RtiSolver:
                 for i in range(width):
                     rows.append(k * m + i)
                     cols.append(k * m + j)
-        self._h_sparsity = ca.Sparsity.triplet(size, size, rows, cols)
-        rr, cc = (np.asarray(v) for v in self._h_sparsity.get_triplet())
+        self.h_sparsity = ca.Sparsity.triplet(size, size, rows, cols)
+        rr, cc = (np.asarray(v) for v in self.h_sparsity.get_triplet())
         self._h_gather = (rr // m) * m * m + (rr % m) * m + (cc % m)
         self._pad = np.zeros((n + 1, m, m), dtype=bool)
         self._pad[n, size - n * m :, :] = True
         self._pad[n, :, size - n * m :] = True
-        self._a_sparsity = self._data.sparsity_out(3)
+        self.a_sparsity = self._data.a_sparsity
         if qp_solver not in QP_SOLVERS:
             raise ConfigurationError(f"unknown QP solver {qp_solver!r}; known: {QP_SOLVERS}")
         opts = {
@@ -148,33 +130,28 @@ class RtiSolver:
             "hpipm": {"iter_max": 50, "mode": "speed", "res_g_max": 1e-6, "res_b_max": 1e-6,
                       "res_d_max": 1e-6, "res_m_max": 1e-6},
         }  # fmt: skip
-        self.qp = ca.conic(
-            "rti_qp", qp_solver, {"h": self._h_sparsity, "a": self._a_sparsity}, opts
-        )
+        self.qp = ca.conic("rti_qp", qp_solver, {"h": self.h_sparsity, "a": self.a_sparsity}, opts)
+        self._qp = BufferedFunction(self.qp)  # no DM conversions: about 1 ms a step
 
     # --------------------------------------------------------------------------- phases
     def prepare(self, w_bar: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> PreparedQp:
         """Linearise at ``w_bar`` with multipliers ``lam_g`` and parameters ``p``."""
-        hess, grad, g, jac, f = self._data(w_bar, p, lam_g)
-        vals = np.array(hess.nonzeros())
-        blocks = np.zeros((self._n_blocks, self._m, self._m))
-        blocks.flat[self._h_upper] = vals
-        blocks.flat[self._h_lower] = vals
+        data = self._data.evaluate(w_bar, p, lam_g)
+        blocks = data.hessian_blocks
         blocks[self._pad] = 0.0
         eig, vec = np.linalg.eigh(blocks)
         convex = (vec * np.maximum(eig, self.hessian_floor)[:, None, :]) @ vec.transpose(0, 2, 1)
-        g = np.asarray(g).reshape(-1)
         nlp = self.problem
         return PreparedQp(
             w_bar=np.asarray(w_bar, dtype=float),
             p=np.asarray(p, dtype=float),
-            h=ca.DM(self._h_sparsity, convex.flat[self._h_gather]),
-            grad=np.asarray(grad).reshape(-1),
-            a=jac,
-            lba=nlp.lbg - g,
-            uba=nlp.ubg - g,
+            h=convex.flat[self._h_gather],
+            grad=data.gradient,
+            a=data.jacobian,
+            lba=nlp.lbg - data.g,
+            uba=nlp.ubg - data.g,
             lam_g=np.asarray(lam_g, dtype=float),
-            f_bar=float(f),
+            f_bar=data.f,
         )
 
     def feedback(self, prep: PreparedQp, lbx: np.ndarray, ubx: np.ndarray) -> SolveResult:
@@ -184,22 +161,20 @@ class RtiSolver:
         """
         start = time.perf_counter()
         try:
-            sol = self.qp(
-                h=prep.h, g=prep.grad, a=prep.a, lba=prep.lba, uba=prep.uba,
-                lbx=lbx - prep.w_bar, ubx=ubx - prep.w_bar,
-            )  # fmt: skip
+            dw, _, lam_a, lam_x = self._qp(
+                prep.h, prep.grad, prep.a, prep.lba, prep.uba, lbx - prep.w_bar, ubx - prep.w_bar
+            )
             error = ""
         except RuntimeError as exc:  # CasADi's errors from inside the QP solver
-            sol, error = None, f"{type(exc).__name__}: {exc}"
-        stats = self.qp.stats()
+            dw, error = None, f"{type(exc).__name__}: {exc}"
+        stats = self._qp.stats()
         iterations = int(stats.get("iter_count", 0) or 0)
-        if sol is None or not stats.get("success", False):
+        if dw is None or not stats.get("success", False):
             seconds = time.perf_counter() - start
             reason = error or f"QP failed: {stats.get('return_status', '')}"
             return SolveResult(STATUS_FAILED, reason, iterations=iterations, seconds=seconds)
-        w = prep.w_bar + np.asarray(sol["x"]).reshape(-1)
-        g, f = self._check(w, prep.p)
-        g = np.asarray(g).reshape(-1)
+        w = prep.w_bar + dw
+        g, f = self._data.check(w, prep.p)
         seconds = time.perf_counter() - start
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
             return SolveResult(STATUS_FAILED, "non-finite RTI iterate", seconds=seconds)
@@ -219,8 +194,8 @@ class RtiSolver:
             STATUS_OK,
             "rti",
             w=w,
-            lam_x=np.asarray(sol["lam_x"]).reshape(-1),
-            lam_g=np.asarray(sol["lam_a"]).reshape(-1),
+            lam_x=lam_x,
+            lam_g=lam_a,
             cost=float(f),
             iterations=iterations,
             seconds=seconds,

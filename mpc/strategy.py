@@ -186,7 +186,9 @@ class RealTimeIteration:
         constraints: list[Any],
         cfg: MpcConfig,
     ) -> None:
-        self.solver = NlpSolver(nlp, replace(cfg.solver, name="ipopt"))
+        # The fallback is rare: its functions stay uncompiled whatever `jit` says (the
+        # whole horizon compiles for minutes; the QP data, by parts, in seconds).
+        self.solver = NlpSolver(nlp, replace(cfg.solver, name="ipopt", jit=False))
         self.rti = RtiSolver(
             nlp,
             qp_solver=cfg.solver.qp_solver or "hpipm",

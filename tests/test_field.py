@@ -10,6 +10,7 @@ from mpc.field import (
     FieldGrid,
     coeffs_symbol,
     coeffs_to_vector,
+    field_derivatives_numpy,
     field_expr,
     field_gradient_numpy,
     field_numpy,
@@ -193,6 +194,39 @@ def test_sx_numpy_and_mx_agree(field_fn: ca.Function) -> None:
     assert float(direct(0.2)) == pytest.approx(
         float(field_numpy(0.2, 0.3, coeffs, GRID)), abs=1e-12
     )
+
+
+def test_numpy_derivatives_are_casadis_ad_of_the_expression() -> None:
+    """Value, gradient and Hessian of field_derivatives_numpy (the real-time step's
+    linearisation) against CasADi's AD of field_expr, inside, on the edges and outside,
+    for one field and for a stack of two with a field index per point."""
+    rng = np.random.default_rng(16)
+    stack = rng.normal(size=(2, *GRID.shape))
+    edge = 1.95
+    pts = np.vstack([rng.uniform(-3.0, 3.0, (300, 2)), [[-edge, -edge], [edge, 0.3], [9.0, 0.1]]])
+    p, c = ca.SX.sym("p", 2), ca.SX.sym("c", *GRID.shape)
+    expr = field_expr(p[0], p[1], c, GRID)
+    hess, grad = ca.hessian(expr, p)
+    ad = ca.Function("ad", [p, c], [expr, grad, ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])])
+    which = rng.integers(0, 2, len(pts))
+    value, gradient, hessian = field_derivatives_numpy(pts[:, 0], pts[:, 1], stack, GRID, which)
+    for i, (q, f) in enumerate(zip(pts, which, strict=True)):
+        v, gr, h = (np.asarray(o).ravel() for o in ad(q, stack[f]))
+        np.testing.assert_allclose(value[i], v[0], atol=1e-11)
+        np.testing.assert_allclose(gradient[i], gr, atol=1e-11)
+        if i < 300:  # on an edge CasADi's AD takes half of fmax's two sides (a knot of s)
+            np.testing.assert_allclose(hessian[i], h, atol=1e-10)
+    one = field_derivatives_numpy(pts[:, 0], pts[:, 1], stack[1], GRID)
+    for got, want in zip(
+        one, field_derivatives_numpy(*pts.T, stack, GRID, np.ones(len(pts))), strict=True
+    ):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_allclose(field_numpy(*pts.T, stack, GRID, which), value, atol=1e-12)
+    # Outside the window the extension is linear: no curvature along that axis.
+    _, _, far = field_derivatives_numpy([9.0], [0.1], stack[0], GRID)
+    assert far[0, 0] == 0.0 and far[0, 2] != 0.0
+    with pytest.raises(ValueError, match="stack"):
+        field_derivatives_numpy([0.0], [0.0], stack[0], GRID, [0])
 
 
 def test_gradient_matches_finite_differences(sx_derivatives: ca.Function) -> None:
