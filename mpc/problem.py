@@ -10,6 +10,7 @@ into an :class:`NlpProblem` that a solver strategy (:mod:`mpc.strategy`) solves.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -444,7 +445,18 @@ def shift_rows(blocks, values: np.ndarray, fraction: float) -> np.ndarray:
     rows; otherwise they keep their values.
     """
     out = np.array(values, dtype=float, copy=True)
-    j, a = int(math.floor(fraction)), fraction - math.floor(fraction)
+    j = int(math.floor(fraction))
+    a = fraction - j
+    rows, first, second = _shifted_rows(blocks, j)
+    out[rows] = (1 - a) * out[first] + a * out[second]
+    return out
+
+
+@functools.lru_cache(maxsize=32)
+def _shifted_rows(blocks, j: int) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """The rows :func:`shift_rows` moves by ``j`` whole stages and the two rows each takes
+    (built once per problem and shift: it runs every control step)."""
+    rows, first, second = [], [], []
     for _, stages in blocks:
         by_k = {k: (start, stop) for k, start, stop in stages}
         last = max(by_k)
@@ -456,8 +468,13 @@ def shift_rows(blocks, values: np.ndarray, fraction: float) -> np.ndarray:
             a1, b1 = by_k[k1]
             if b0 - a0 != s1 - s0 or b1 - a1 != s1 - s0:
                 continue
-            out[s0:s1] = (1 - a) * values[a0:b0] + a * values[a1:b1]
-    return out
+            rows.append(np.arange(s0, s1))
+            first.append(np.arange(a0, b0))
+            second.append(np.arange(a1, b1))
+    if not rows:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty, empty
+    return np.concatenate(rows), np.concatenate(first), np.concatenate(second)
 
 
 def slack_groups(

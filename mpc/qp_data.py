@@ -26,6 +26,7 @@ derivatives of the whole graph.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,7 +38,7 @@ from mpc.buffered import BufferedFunction
 from mpc.field import field_derivatives_numpy, field_numpy
 from mpc.prediction import NDIST, NU, NX
 from mpc.problem import FieldUse, NlpProblem
-from mpc.solver import compile_functions
+from mpc.solver import compile_functions, compiler_available
 
 __all__ = ["QpData", "StageWiseQpData"]
 
@@ -183,7 +184,15 @@ class StageWiseQpData:
         self._a_gather, self.a_sparsity = self._jacobian_layout(rest.sparsity_out(3))
 
         evaluate, check = self._fused(rest, rest_check, dyn.map(n), dyn_value.map(n))
-        if jit:
+        if jit and not compiler_available():
+            # The shipped real-time variants compile; without a compiler they still run,
+            # about 1.3 times slower a step (docs/mpc.md), and say so once.
+            warnings.warn(
+                "solver.jit: no C compiler found (set CC); the real-time QP data run uncompiled",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        elif jit:
             evaluate, check = compile_functions([evaluate, check], jit_flags, "rti")
         self._evaluate, self._check = BufferedFunction(evaluate), BufferedFunction(check)
         self._check_parts()

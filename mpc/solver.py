@@ -87,6 +87,11 @@ def compiled_functions(solver: ca.Function, flags: tuple[str, ...]) -> dict[str,
     return dict(zip(_NLP_FUNCTIONS, compiled, strict=True))
 
 
+def compiler_available() -> bool:
+    """Whether the C compiler of ``solver.jit`` (``$CC``, else gcc) is on the PATH."""
+    return shutil.which(os.environ.get("CC", "gcc")) is not None
+
+
 def compile_functions(
     functions: list[ca.Function], flags: tuple[str, ...], stem: str
 ) -> list[ca.Function]:
@@ -103,7 +108,7 @@ def compile_functions(
     """
     flags = check_jit_flags(flags)  # they reach the compiler's command line: allow-listed
     cc = os.environ.get("CC", "gcc")
-    if shutil.which(cc) is None:
+    if not compiler_available():
         raise ConfigurationError(f"solver.jit needs a C compiler; {cc!r} was not found (set CC)")
     with tempfile.TemporaryDirectory() as tmp:
         source_file = f"{stem}_functions.c"

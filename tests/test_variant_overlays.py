@@ -3,7 +3,8 @@
 The shipped variants are checked against their resolved specs as they were when each file was
 a complete copy (``tests/fixtures/variant_specs.json``, written by ``spec_to_dict`` from those
 files before they became overlays): the same specs, term and option order included, so every
-controller, and every stored benchmark row's definition, is unchanged.
+controller, and every stored benchmark row's definition, is unchanged. Entries changed on
+purpose since: ``mpc-learned-rt`` (``solver.jit = true``, its QP data compiled, 2026-12-24).
 """
 
 from __future__ import annotations
