@@ -174,3 +174,15 @@ def test_a_buffered_call_checks_its_argument_sizes_and_reports_its_stats():
     assert second[1].tolist() == [7.0] and isinstance(twice.stats(), dict)
     with pytest.raises(ConfigurationError, match="needs 2 values"):
         twice(np.zeros(3))
+
+
+def test_without_a_compiler_the_real_time_data_warn_and_run_uncompiled(monkeypatch):
+    """mpc-learned-rt ships with solver.jit = true: on a machine without a C compiler it
+    still runs (uncompiled), and says so; an IPOPT variant's jit stays an error
+    (tests/test_mpc_controller.py)."""
+    monkeypatch.setenv("CC", "no-such-compiler-here")
+    ctx = small_context()
+    problem = build_nlp(PredictionModel(dt=ctx.dt), ctx, learned_terms(), [], StageWise())
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        data = StageWiseQpData(problem, jit=True)
+    assert_same_data(problem, data, points=1)
