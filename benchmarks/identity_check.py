@@ -28,13 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-#: The rows of `make bench` (expert, oracle, the default NMPC rows) and the real-time variant.
+#: The rows of `make bench` (expert, oracle, the default NMPC rows, real-time iteration) and
+#: their IPOPT references.
 CONTROLLERS: tuple[str, ...] = (
     "expert",
     "oracle",
     "mpc-learned",
     "mpc-handcrafted",
-    "mpc-learned-rt",
+    "mpc-learned-ipopt",
+    "mpc-handcrafted-ipopt",
 )
 FAMILIES: tuple[str, ...] = ("paper", "varied")  # `make bench`'s two runs
 ARRAYS: tuple[str, ...] = ("t", "eta", "nu", "tau")

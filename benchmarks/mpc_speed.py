@@ -1,7 +1,7 @@
 """Per-step time of the NMPC variants, split into its parts, and what the solver options do.
 
 Run as ``python -m benchmarks.mpc_speed [--model M] [--json PATH]`` for the real-time
-comparison: whole closed-loop episodes of ``mpc-learned`` (IPOPT) and ``mpc-learned-rt``
+comparison: whole closed-loop episodes of ``mpc-learned-ipopt`` (IPOPT) and ``mpc-learned``
 (real-time iteration) on the same first ``--scenarios`` (10) test-split scenarios, one variant
 after the other in one process: the whole step's median / p95 / max, its preparation and
 feedback phases, and the docking results (``--suboptimality`` adds the RTI step's cost
@@ -85,42 +85,53 @@ def _both(*fns):
 
 
 BASE = [
-    Case("mpc-handcrafted", "mpc-handcrafted"),
-    Case("mpc-learned", "mpc-learned"),
+    Case("mpc-handcrafted-ipopt", "mpc-handcrafted-ipopt"),
+    Case("mpc-learned-ipopt", "mpc-learned-ipopt"),
     Case("mpc-learned-fast", "mpc-learned-fast"),  # compiles its NLP on the first run
 ]
 
 SWEEP = [
-    Case("learned: cold start (no warm start)", "mpc-learned", _mpc(solver={"warm_start": False})),
-    Case("learned: warm start, mu_init 1e-2", "mpc-learned", _mpc(solver={"mu_init": 1e-2})),
+    Case(
+        "learned: cold start (no warm start)",
+        "mpc-learned-ipopt",
+        _mpc(solver={"warm_start": False}),
+    ),
+    Case("learned: warm start, mu_init 1e-2", "mpc-learned-ipopt", _mpc(solver={"mu_init": 1e-2})),
     Case(
         "learned: L1 slack with bound s >= 0",
-        "mpc-learned",
+        "mpc-learned-ipopt",
         _mpc(constraints={"slack_l1": 1e3}),
     ),
-    Case("learned: hard collision", "mpc-learned", _mpc(constraints={"collision": "hard"})),
-    Case("learned: no collision constraint", "mpc-learned", _mpc(constraints={"collision": "off"})),
-    Case("learned: n_boxes 3", "mpc-learned", _mpc(constraints={"n_boxes": 3})),
+    Case("learned: hard collision", "mpc-learned-ipopt", _mpc(constraints={"collision": "hard"})),
+    Case(
+        "learned: no collision constraint",
+        "mpc-learned-ipopt",
+        _mpc(constraints={"collision": "off"}),
+    ),
+    Case("learned: n_boxes 3", "mpc-learned-ipopt", _mpc(constraints={"n_boxes": 3})),
     Case(
         "learned: limited-memory Hessian",
-        "mpc-learned",
+        "mpc-learned-ipopt",
         _mpc(solver={"hessian": "limited-memory"}),
         0.3,
     ),
-    Case("learned: reward field 12 x 12", "mpc-learned", _mpc(reward_field=(12, 12))),
-    Case("learned: value horizon K = 30", "mpc-learned", _mpc(value_horizon=30)),
-    Case("learned: horizon N = 30", "mpc-learned", _mpc(horizon=30)),
+    Case("learned: reward field 12 x 12", "mpc-learned-ipopt", _mpc(reward_field=(12, 12))),
+    Case("learned: value horizon K = 30", "mpc-learned-ipopt", _mpc(value_horizon=30)),
+    Case("learned: horizon N = 30", "mpc-learned-ipopt", _mpc(horizon=30)),
     Case(
         "learned: warm solves capped at 2 iterations",
-        "mpc-learned",
+        "mpc-learned-ipopt",
         _mpc(solver={"warm_max_iter": 2}),
     ),
     Case(
-        "handcrafted: sqpmethod + qrqp", "mpc-handcrafted", _mpc(solver={"name": "sqpmethod"}), 0.1
+        "handcrafted: sqpmethod + qrqp",
+        "mpc-handcrafted-ipopt",
+        _mpc(solver={"name": "sqpmethod"}),
+        0.1,
     ),
     Case(
         "handcrafted: fatrop (hard collision, no smoothness)",
-        "mpc-handcrafted",
+        "mpc-handcrafted-ipopt",
         _both(
             _drop("smoothness"), _mpc(solver={"name": "fatrop"}, constraints={"collision": "hard"})
         ),
@@ -128,14 +139,14 @@ SWEEP = [
     ),
     Case(
         "handcrafted: ipopt (hard collision, no smoothness)",
-        "mpc-handcrafted",
+        "mpc-handcrafted-ipopt",
         _both(_drop("smoothness"), _mpc(constraints={"collision": "hard"})),
     ),
 ]
 
 JIT = [
-    Case("handcrafted: jit", "mpc-handcrafted", _mpc(solver={"jit": True})),
-    Case("learned: jit", "mpc-learned", _mpc(solver={"jit": True})),
+    Case("handcrafted: jit", "mpc-handcrafted-ipopt", _mpc(solver={"jit": True})),
+    Case("learned: jit", "mpc-learned-ipopt", _mpc(solver={"jit": True})),
 ]
 
 
@@ -259,11 +270,11 @@ def run_realtime(
 
 def suboptimality(model: str, scenarios: list, every: int = 5) -> dict:
     """The RTI step's cost against IPOPT's on the same OCP, start, parameters and bounds,
-    at every ``every``-th RTI step of closed-loop episodes of ``mpc-learned-rt``."""
+    at every ``every``-th RTI step of closed-loop episodes of ``mpc-learned``."""
     from asv.sim import run_episode  # noqa: PLC0415
     from mpc.controller import make_controller  # noqa: PLC0415
 
-    ctl = make_controller("mpc-learned-rt", model=model)
+    ctl = make_controller("mpc-learned", model=model)
     ctl.strategy.reference_every = every  # the RTI strategy logs IPOPT beside it
     log = []
     for scenario in scenarios:
@@ -427,12 +438,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--parts",
         action="store_true",
-        help="time the parts of mpc-handcrafted, mpc-learned and mpc-learned-fast over "
+        help="time the parts of mpc-handcrafted-ipopt, mpc-learned-ipopt and mpc-learned-fast over "
         "--seconds of closed loop (instead of the real-time comparison)",
     )
     parser.add_argument(
         "--variants",
-        default="mpc-learned,mpc-learned-rt",
+        default="mpc-learned-ipopt,mpc-learned",
         help="real-time comparison: the variants, comma-separated",
     )
     parser.add_argument(

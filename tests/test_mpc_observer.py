@@ -116,18 +116,18 @@ def test_prediction_model_rollout_takes_the_disturbance():
 
 
 def test_the_observer_is_on_where_the_issue_asks_and_off_in_the_before_variants():
-    for name in ("mpc-learned", "mpc-handcrafted", "mpc-learned-rt"):
+    for name in ("mpc-learned", "mpc-handcrafted", "mpc-learned-ipopt", "mpc-handcrafted-ipopt"):
         assert VARIANTS[name].mpc.observer.enabled, name
     for name in ("mpc-learned-no-observer", "mpc-handcrafted-no-observer"):
         assert not VARIANTS[name].mpc.observer.enabled, name
-        twin = VARIANTS[name.removesuffix("-no-observer")]
+        twin = VARIANTS[name.removesuffix("-no-observer") + "-ipopt"]
         # The before variants differ in the observer and nothing else.
         assert VARIANTS[name].terms == twin.terms
         assert replace(VARIANTS[name].mpc, observer=twin.mpc.observer) == twin.mpc
 
 
 def test_the_local_only_variant_is_mpc_learned_without_the_route():
-    local, full = VARIANTS["mpc-learned-local"], VARIANTS["mpc-learned"]
+    local, full = VARIANTS["mpc-learned-local"], VARIANTS["mpc-learned-ipopt"]
     assert "cost_to_go" in [t.name for t in full.terms]
     assert local.terms == tuple(t for t in full.terms if t.name != "cost_to_go")
     assert local.mpc == full.mpc and local.reward_model == full.reward_model
@@ -136,7 +136,7 @@ def test_the_local_only_variant_is_mpc_learned_without_the_route():
 def test_the_local_hand_crafted_variant_is_mpc_handcrafted_without_the_route():
     # Its partner for "which cost finds the way" (docs/benchmark.md): no route, and the goal
     # pull that the route had confined to the last 1.5 m acts everywhere again.
-    local, full = VARIANTS["mpc-handcrafted-local"], VARIANTS["mpc-handcrafted"]
+    local, full = VARIANTS["mpc-handcrafted-local"], VARIANTS["mpc-handcrafted-ipopt"]
     assert local.mpc == full.mpc and local.reward_model == full.reward_model == "handcrafted"
     rest = [t for t in full.terms if t.name not in ("cost_to_go", "goal_pose")]
     assert [t for t in local.terms if t.name != "goal_pose"] == rest

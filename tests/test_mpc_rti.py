@@ -390,9 +390,18 @@ def test_rti_configuration_is_checked():
         MpcConfig(map_every=4)
     with pytest.raises(ConfigurationError, match="qp_solver"):
         SolverConfig(name="rti", qp_solver="quadprog")
-    assert VARIANTS["mpc-learned-rt"].mpc.solver.name == "rti"
-    assert VARIANTS["mpc-learned"].mpc.solver.name == "ipopt"
-    assert VARIANTS["mpc-learned"].mpc.map_every is None
+    # The default NMPCs are the real-time forms; their IPOPT references keep every step's
+    # maps and IPOPT; mpc-learned-rt is mpc-learned under its former name.
+    for name in ("mpc-learned", "mpc-handcrafted"):
+        rt, ref = VARIANTS[name], VARIANTS[f"{name}-ipopt"]
+        assert rt.mpc.solver.name == "rti" and rt.mpc.solver.jit
+        assert ref.mpc.solver.name == "ipopt" and ref.mpc.map_every is None
+        assert rt.terms == ref.terms and rt.mpc.observer == ref.mpc.observer
+    assert VARIANTS["mpc-learned"].mpc.map_every == 3
+    rt = VARIANTS["mpc-learned-rt"]
+    assert dataclasses.replace(rt, name="mpc-learned", description="") == dataclasses.replace(
+        VARIANTS["mpc-learned"], description=""
+    )
 
 
 # ------------------------------------------------------------------- low-rate fields

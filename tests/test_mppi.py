@@ -30,7 +30,7 @@ def scenario():
     return make_scenario(scenario_seed(0, "test", 3))
 
 
-@pytest.fixture(scope="module", params=["mpc-handcrafted", "mpc-learned"])
+@pytest.fixture(scope="module", params=["mpc-handcrafted-ipopt", "mpc-learned-ipopt"])
 def solved(scenario, request):
     """An IPOPT NMPC after a few steps from the spawn (the hand-crafted one, and the learned
     one with the shipped model's fields): its NLP, the parameters and bounds of the last

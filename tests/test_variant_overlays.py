@@ -23,7 +23,7 @@ from mpc.registry import VARIANTS
 
 VARIANT_DIR = Path(__file__).resolve().parents[1] / "mpc" / "variants"
 REFERENCE = json.loads((Path(__file__).parent / "fixtures" / "variant_specs.json").read_text())
-BASES = ("mpc-learned", "mpc-handcrafted")
+BASES = ("mpc-learned-ipopt", "mpc-handcrafted-ipopt")
 #: Variants written as overlays from the start, so with no complete copy to compare against
 #: (tests/test_mppi.py checks that they keep their base's problem).
 BORN_AS_OVERLAYS = (
@@ -225,21 +225,21 @@ def test_a_cycle_is_refused(tmp_path):
 
 
 def test_a_chain_of_max_extends_overlays_loads_and_one_more_is_refused(tmp_path):
-    write(tmp_path, "f0.toml", 'extends = "mpc-learned"\n[mpc]\nhorizon = 10\n')
+    write(tmp_path, "f0.toml", 'extends = "mpc-learned-ipopt"\n[mpc]\nhorizon = 10\n')
     for i in range(1, MAX_EXTENDS + 1):
         write(tmp_path, f"f{i}.toml", f'extends = "f{i - 1}.toml"\n[solver]\nmax_iter = {i}\n')
-    # f(MAX-1) -> ... -> f0 -> mpc-learned.toml: MAX_EXTENDS files above the base.
+    # f(MAX-1) -> ... -> f0 -> mpc-learned-ipopt.toml: MAX_EXTENDS files above the base.
     top = load_spec(tmp_path / f"f{MAX_EXTENDS - 1}.toml")
     assert top.mpc.horizon == 10 and top.mpc.solver.max_iter == MAX_EXTENDS - 1
     refused(tmp_path / f"f{MAX_EXTENDS}.toml", "deep")
 
 
 def test_an_overlay_dict_resolves_like_a_file():
-    spec = spec_from_dict({"extends": "mpc-learned", "observer": {"enabled": False}}, "x")
+    spec = spec_from_dict({"extends": "mpc-learned-ipopt", "observer": {"enabled": False}}, "x")
     expected = dataclasses.replace(
         VARIANTS["mpc-learned-no-observer"],
         name="x",
-        description=VARIANTS["mpc-learned"].description,
+        description=VARIANTS["mpc-learned-ipopt"].description,
     )
     assert spec == expected
 
