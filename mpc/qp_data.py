@@ -19,8 +19,10 @@ stage, so this module evaluates three parts and assembles them:
 
 With ``jit`` the dynamics and the rest are compiled to C (:func:`mpc.solver.compile_functions`,
 cached on disk; seconds, where the whole graph took minutes). A check at construction evaluates
-the assembled objective and rows against the whole expressions at a random point, so a part that
-does not add up is an error, not a wrong QP; the tests compare every output with CasADi's
+the assembled objective and rows against the whole expressions at a random point: where the
+field shortcut does not add up (a cost term reads a field without declaring its
+:class:`mpc.problem.FieldUse`) the fields go back into the graph, with a warning; where the
+rest does not, it is an error, never a wrong QP. The tests compare every output with CasADi's
 derivatives of the whole graph.
 """
 
@@ -88,7 +90,7 @@ class StageWiseQpData:
     ------
     ConfigurationError
         The problem is not stage-wise, has no dynamics, couples two stages in its Hessian, or
-        its parts do not add up to its expressions.
+        its parts do not add up to its expressions even with the fields in the graph.
     """
 
     def __init__(
@@ -98,33 +100,88 @@ class StageWiseQpData:
         if problem.dynamics is None or not hasattr(lay, "z_index"):
             raise ConfigurationError("the RTI's QP data need a stage-wise OCP with its dynamics")
         self.problem = problem
-        n, m, nz = lay.horizon, lay.block, lay.nz
-        self._n, self._m = n, m
+        self._n, self._m = lay.horizon, lay.block
+        self._index_rows_and_stages()
+        self._build(problem.fields, jit, jit_flags)
+        if self._parts_add_up():
+            return
+        if problem.fields:
+            # A term reads a field outside its FieldUse (a map-based term of a user's that
+            # declares none, say): differentiate the fields in the graph, as before.
+            warnings.warn(
+                "the real-time QP data's field shortcut does not match this problem's "
+                "objective (a cost term reads a learned field without declaring it in "
+                "field_uses, mpc.problem.FieldUse): the fields are differentiated in the "
+                "expression graph instead, which is slower",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            self._build((), jit, jit_flags)
+            if self._parts_add_up():
+                return
+        raise ConfigurationError(
+            "the stage-wise OCP's parts (dynamics, learned fields, the rest) do not add up to "
+            "its objective and rows: its gaps are not the stage-wise transcription's"
+        )
+
+    def _index_rows_and_stages(self) -> None:
+        """Row and variable indices of the stages: path rows, gap rows, x_k, u_k, sigma_k,
+        z_{k+1} and the parameters the parts read."""
+        problem, lay, n = self.problem, self.problem.layout, self._n
         gap_start, path = [-1] * n, []
         for kind, stages in problem.g_blocks:
             for k, start, stop in stages:
                 if kind == "defect":
-                    if stop - start != nz:
+                    if stop - start != lay.nz:
                         raise ConfigurationError(f"gap rows of stage {k} are not z_{k + 1}")
                     gap_start[k] = start
                 else:
                     path.extend(range(start, stop))
         self._path = np.asarray(sorted(path), dtype=np.intp)
-        self._gap_rows = np.asarray(gap_start)[:, None] + np.arange(nz)  # (N, nz)
+        self._gap_rows = np.asarray(gap_start)[:, None] + np.arange(lay.nz)  # (N, nz)
         self._x = np.stack([lay.x_index(k) for k in range(n + 1)])  # (N + 1, 6)
         self._u = np.stack([lay.u_index(k) for k in range(n)])  # (N, 3)
         self._sigma = np.stack([lay.sigma_index(k) for k in range(n)]).reshape(n, lay.n_slack)
         self._z_next = np.stack([lay.z_index(k + 1) for k in range(n)])  # (N, nz)
         self._d = problem.params.slices["disturbance"]
         self._weights = problem.params.slices["weights"]
-        slices = problem.params.slices
-        grids = list(dict.fromkeys(use.grid for use in problem.fields))
-        self._fields = [
-            _FieldGroup.of([u for u in problem.fields if u.grid == grid], slices) for grid in grids
-        ]
 
-        # The rest: the objective with every field coefficient zero (it is linear in them),
-        # and the path rows.
+    def _build(self, fields: tuple[FieldUse, ...], jit: bool, jit_flags: tuple[str, ...]) -> None:
+        """The parts' functions with the field uses ``fields`` taken out of the graph."""
+        slices = self.problem.params.slices
+        grids = list(dict.fromkeys(use.grid for use in fields))
+        self._fields = [
+            _FieldGroup.of([u for u in fields if u.grid == grid], slices) for grid in grids
+        ]
+        rest, rest_check = self._rest_functions()
+        dyn, dyn_value = self._dynamics_functions()
+        self._hessian_map = self._hessian_layout(rest.sparsity_out(0))
+        n_path = len(self._path)
+        self._rows_map = _scatter(
+            len(self.problem.lbg),
+            np.concatenate([self._path, self._gap_rows.ravel()]),
+            np.arange(n_path + self._gap_rows.size),
+            n_path + self._gap_rows.size,
+        )
+        self._a_gather, self.a_sparsity = self._jacobian_layout(rest.sparsity_out(3))
+        evaluate, check = self._fused(rest, rest_check, dyn.map(self._n), dyn_value.map(self._n))
+        if jit and not compiler_available():
+            # The shipped real-time variants compile; without a compiler they still run,
+            # about 1.3 times slower a step (docs/mpc.md), and say so once.
+            warnings.warn(
+                "solver.jit: no C compiler found (set CC); the real-time QP data run uncompiled",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        elif jit:
+            evaluate, check = compile_functions([evaluate, check], jit_flags, "rti")
+        self._evaluate, self._check = BufferedFunction(evaluate), BufferedFunction(check)
+
+    def _rest_functions(self) -> tuple[ca.Function, ca.Function]:
+        """The objective with the taken-out fields' coefficients zero (it is linear in them)
+        and the path rows: ``(w, p, lam_path) -> (tril Hessian, gradient, rows, Jacobian,
+        objective)`` and ``(w, p) -> (rows, objective)``."""
+        problem = self.problem
         w, p = problem.w, problem.p
         keep = np.ones(p.shape[0], dtype=bool)
         for group in self._fields:
@@ -139,22 +196,26 @@ class StageWiseQpData:
             "rti_rest", [w, p, lam],
             [hess, ca.gradient(f_rest, w), g_path, ca.jacobian(g_path, w), f_rest],
         )  # fmt: skip
-        rest_check = ca.Function("rti_rest_check", [w, p], [g_path, f_rest])
+        return rest, ca.Function("rti_rest_check", [w, p], [g_path, f_rest])
 
-        # The dynamics of one stage: value, Jacobian in [x, u], Hessian of lam^T F.
+    def _dynamics_functions(self) -> tuple[ca.Function, ca.Function]:
+        """One stage's dynamics: ``(x, u, d, lam_x) -> (F, dF/d[x, u], Hessian of lam_x^T F)``
+        and ``(x, u, d) -> F``."""
         x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
         d, lam_x = ca.SX.sym("d", NDIST), ca.SX.sym("lam_x", NX)
         xu = ca.vertcat(x, u)
-        fx = problem.dynamics(x, u, d)
+        fx = self.problem.dynamics(x, u, d)
         dyn = ca.Function(
             "rti_dynamics", [x, u, d, lam_x],
             [fx, ca.densify(ca.jacobian(fx, xu)), ca.densify(ca.hessian(ca.dot(lam_x, fx), xu)[0])],
         )  # fmt: skip
-        dyn_value = ca.Function("rti_dynamics_value", [x, u, d], [fx])
+        return dyn, ca.Function("rti_dynamics_value", [x, u, d], [fx])
 
-        # Where each part's numbers go: constant sparse maps from the parts' outputs to the
-        # Hessian blocks, the rows and the Jacobian's nonzeros.
-        r, c = (np.asarray(v, dtype=np.intp) for v in rest.sparsity_out(0).get_triplet())
+    def _hessian_layout(self, rest_sparsity: ca.Sparsity) -> ca.DM:
+        """The sparse map from ``[the rest's tril Hessian nonzeros, vec of the mapped
+        dynamics Hessians (9, 9N)]`` to the (N + 1) stage blocks, flattened."""
+        lay, n, m = self.problem.layout, self._n, self._m
+        r, c = (np.asarray(v, dtype=np.intp) for v in rest_sparsity.get_triplet())
         if np.any(r // m != c // m):
             raise ConfigurationError(
                 "the OCP's Hessian couples two stages: build it on mpc.transcription.StageWise"
@@ -168,34 +229,12 @@ class StageWiseQpData:
         lower, upper = block + (r % m) * m + c % m, block + (c % m) * m + r % m
         off = r != c  # the diagonal once
         n_rest = len(r)
-        self._hessian_map = _scatter(
+        return _scatter(
             (n + 1) * m * m,
             np.concatenate([lower, upper[off], dyn_target.ravel()]),
             np.concatenate([np.arange(n_rest), np.arange(n_rest)[off], n_rest + dyn_source.ravel()]),  # noqa: E501
             n_rest + n * nxu * nxu,
         )  # fmt: skip
-        n_path = len(self._path)
-        self._rows_map = _scatter(
-            len(problem.lbg),
-            np.concatenate([self._path, self._gap_rows.ravel()]),
-            np.arange(n_path + self._gap_rows.size),
-            n_path + self._gap_rows.size,
-        )
-        self._a_gather, self.a_sparsity = self._jacobian_layout(rest.sparsity_out(3))
-
-        evaluate, check = self._fused(rest, rest_check, dyn.map(n), dyn_value.map(n))
-        if jit and not compiler_available():
-            # The shipped real-time variants compile; without a compiler they still run,
-            # about 1.3 times slower a step (docs/mpc.md), and say so once.
-            warnings.warn(
-                "solver.jit: no C compiler found (set CC); the real-time QP data run uncompiled",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-        elif jit:
-            evaluate, check = compile_functions([evaluate, check], jit_flags, "rti")
-        self._evaluate, self._check = BufferedFunction(evaluate), BufferedFunction(check)
-        self._check_parts()
 
     def _fused(self, rest, rest_check, dyn, dyn_value) -> tuple[ca.Function, ca.Function]:
         """The parts in two MX functions, ``(w, p, lam) -> (Hessian blocks flat, gradient,
@@ -258,8 +297,9 @@ class StageWiseQpData:
             raise ConfigurationError("the gap rows overlap the path rows' Jacobian")
         return src[order], sparsity
 
-    def _check_parts(self) -> None:
-        """The assembled objective and rows against the whole expressions at a random point."""
+    def _parts_add_up(self) -> bool:
+        """Whether the assembled objective and rows equal the whole expressions at a random
+        point."""
         rng = np.random.default_rng(0)
         w = rng.uniform(-1.0, 1.0, self.problem.layout.size)
         p = rng.uniform(-1.0, 1.0, self.problem.params.size)
@@ -268,15 +308,8 @@ class StageWiseQpData:
         g_ref, f_ref = (np.asarray(v).reshape(-1) for v in whole(w, p))
         g, f = self.check(w, p)
         scale = 1.0 + max(np.max(np.abs(g_ref), initial=0.0), abs(float(f_ref[0])))
-        if (
-            np.max(np.abs(g - g_ref), initial=0.0) > _CHECK_RTOL * scale
-            or abs(f - float(f_ref[0])) > _CHECK_RTOL * scale
-        ):
-            raise ConfigurationError(
-                "the stage-wise OCP's parts (dynamics, learned fields, the rest) do not add "
-                "up to its objective and rows: a cost term reads a field coefficient outside "
-                "mpc.problem.FieldUse, or the gaps are not the stage-wise transcription's"
-            )
+        worst = max(np.max(np.abs(g - g_ref), initial=0.0), abs(f - float(f_ref[0])))
+        return bool(worst <= _CHECK_RTOL * scale)
 
     # ------------------------------------------------------------------------ evaluation
     def _field_inputs(self, w: np.ndarray, p: np.ndarray):

@@ -115,6 +115,19 @@ class SolverStrategy(Protocol):
     def prepare(self, ctl: StepProblem, t_next: float) -> dict[str, float]: ...
 
 
+def with_traffic_slacks_filled(solver: NlpSolver, nlp: NlpProblem, slacks: tuple) -> Any:
+    """``solver``, its warm starts' traffic slacks filled (:class:`mpc.problem.FilledSlacks`)
+    where the problem has traffic rows.
+
+    The traffic rows' data jump when a vessel's keep-out water changes, and IPOPT from the
+    shifted plan's old slacks can fail for many steps. Only theirs are filled, so that a
+    problem without traffic is solved exactly as before. ``slacks``: each constraint's
+    ``(name, n_slack)`` in order.
+    """
+    groups = slack_groups(nlp, slacks, kinds=(TrafficAvoidance.name,))
+    return FilledSlacks(solver, nlp, groups) if groups else solver
+
+
 class FullSolve:
     """One full, warm-started solve per step (IPOPT, another nlpsol plugin, or MPPI)."""
 
@@ -134,13 +147,7 @@ class FullSolve:
 
             self.solver = MppiSolver(nlp, model, cfg.solver, slacks)
         else:
-            self.solver = NlpSolver(nlp, cfg.solver)
-            # The traffic rows' data jump when a vessel's keep-out water changes: their
-            # slacks are filled at each warm start (FilledSlacks). Only theirs, so that a
-            # problem without traffic is solved exactly as before.
-            groups = slack_groups(nlp, slacks, kinds=(TrafficAvoidance.name,))
-            if groups:
-                self.solver = FilledSlacks(self.solver, nlp, groups)
+            self.solver = with_traffic_slacks_filled(NlpSolver(nlp, cfg.solver), nlp, slacks)
 
     def reset(self) -> None:
         """Nothing is kept between episodes."""
@@ -188,7 +195,10 @@ class RealTimeIteration:
     ) -> None:
         # The fallback is rare: its functions stay uncompiled whatever `jit` says (the
         # whole horizon compiles for minutes; the QP data, by parts, in seconds).
-        self.solver = NlpSolver(nlp, replace(cfg.solver, name="ipopt", jit=False))
+        slacks = tuple((c.name, c.n_slack(context)) for c in constraints)
+        self.solver = with_traffic_slacks_filled(
+            NlpSolver(nlp, replace(cfg.solver, name="ipopt", jit=False)), nlp, slacks
+        )
         self.rti = RtiSolver(
             nlp,
             qp_solver=cfg.solver.qp_solver or "hpipm",

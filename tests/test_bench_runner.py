@@ -296,6 +296,6 @@ def test_the_code_fingerprint_covers_the_variant_files(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "mpc", type(sys)("mpc"))
     sys.modules["mpc"].__file__ = str(copy / "__init__.py")
     before = code_fingerprint()
-    variant = copy / "variants" / "mpc-learned.toml"
+    variant = copy / "variants" / "mpc-learned-ipopt.toml"
     variant.write_text(variant.read_text().replace("weight = 2.0", "weight = 2.5", 1))
     assert code_fingerprint() != before

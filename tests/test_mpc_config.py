@@ -598,7 +598,7 @@ def test_overrides_set_weights_options_and_tables():
 )
 def test_bad_overrides_are_one_line_naming_the_assignment(assignments, message):
     with pytest.raises(ConfigurationError, match=message) as info:
-        apply_overrides(VARIANTS["mpc-learned"], assignments)
+        apply_overrides(VARIANTS["mpc-learned-ipopt"], assignments)
     assert "\n" not in str(info.value)
 
 

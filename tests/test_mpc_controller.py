@@ -191,7 +191,7 @@ class Switchable(ConstraintTerm):
             lbx[1, 3] = ubx[1, 3] = 5.0
 
 
-def small_spec(name="mpc-handcrafted", horizon=4, **mpc_changes):
+def small_spec(name="mpc-handcrafted-ipopt", horizon=4, **mpc_changes):
     spec = VARIANTS[name]
     solver = dataclasses.replace(spec.mpc.solver, max_iter=15)
     return dataclasses.replace(
@@ -406,7 +406,7 @@ def test_a_far_outlier_in_the_history_costs_no_more_than_a_near_one(scenario, mo
         return cells
 
     model = HandcraftedRewardModel(GridSpec(), horizon=20)
-    ctl = make_controller(small_spec("mpc-learned", horizon=6), model=model)
+    ctl = make_controller(small_spec("mpc-learned-ipopt", horizon=6), model=model)
     ctl.reset(scenario)
     spawn = np.array([*scenario.spawn, 0.0, 0.0, 0.0])
     ctl.act(0.0, spawn)
@@ -460,7 +460,9 @@ def test_registry_builds_every_variant_with_model_option():
 
 def test_learned_variant_runs_the_map_pipeline(scenario):
     model = HandcraftedRewardModel(GridSpec(), horizon=20)
-    ctl = make_controller(small_spec("mpc-learned", horizon=6), model=model, record_maps_every=0.2)
+    ctl = make_controller(
+        small_spec("mpc-learned-ipopt", horizon=6), model=model, record_maps_every=0.2
+    )
     episode = run_episode(scenario, ctl, PlantConfig(max_time=0.6))
     diag = episode.diagnostics
     assert episode.outcome == "timeout" and ctl.failures == 0

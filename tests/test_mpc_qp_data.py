@@ -133,25 +133,40 @@ class SquaredReward(LearnedReward):
         return super().stage(s) ** 2
 
 
-def test_a_term_that_reads_the_field_outside_field_use_is_refused():
+def test_a_term_that_reads_the_field_outside_field_use_puts_the_fields_back_in_the_graph():
+    """A user's map-based term that declares no FieldUse (or a wrong one) makes the shortcut
+    wrong: the data then differentiate the fields in the graph, say so, and stay exact."""
     ctx = small_context()
     terms = {**learned_terms(), "learned_reward": SquaredReward()}
     problem = build_nlp(PredictionModel(dt=ctx.dt), ctx, terms, [], StageWise())
-    with pytest.raises(ConfigurationError, match="do not add up"):
-        StageWiseQpData(problem)
+    with pytest.warns(RuntimeWarning, match="field_uses"):
+        data = StageWiseQpData(problem)
+    assert data._fields == []
+    assert_same_data(problem, data, points=1)
 
 
-def test_a_wrong_field_factor_changes_the_data():
+def test_a_wrong_field_factor_is_caught_by_the_construction_check():
     """The shortcut's guard bites: the reward field's factor flipped in sign (as a wrong
-    FieldUse would be) no longer matches the whole graph."""
+    FieldUse would be) no longer matches the whole graph, and the fields go back in it."""
     ctx = small_context()
     problem = build_nlp(PredictionModel(dt=ctx.dt), ctx, learned_terms(), [], StageWise())
+    assert StageWiseQpData(problem)._fields  # as declared: the shortcut is taken
     flipped = dataclasses.replace(
         problem,
         fields=tuple(dataclasses.replace(u, factor=-u.factor) for u in problem.fields),
     )
-    with pytest.raises(ConfigurationError, match="do not add up"):
-        StageWiseQpData(flipped)
+    with pytest.warns(RuntimeWarning, match="field_uses"):
+        data = StageWiseQpData(flipped)
+    assert_same_data(flipped, data, points=1)
+
+
+def test_gaps_that_are_not_the_stage_wise_transcriptions_are_refused():
+    ctx = small_context()
+    problem = build_nlp(PredictionModel(dt=ctx.dt), ctx, learned_terms(), [], StageWise())
+    x, u, d = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("d", 5)
+    other = ca.Function("F", [x, u, d], [x + 0.1 * ca.vertcat(u, u)])  # not the model's F
+    with pytest.raises(ConfigurationError, match="gaps"), pytest.warns(RuntimeWarning):
+        StageWiseQpData(dataclasses.replace(problem, dynamics=other))
 
 
 def test_a_multiple_shooting_problem_is_refused():

@@ -205,7 +205,7 @@ def test_more_control_points_than_stages_is_refused():
 
 def test_the_variants_are_overlays_of_their_nmpc(tmp_path):
     for name in ("mppi-learned", "mppi-handcrafted"):
-        spec, base = VARIANTS[name], VARIANTS[name.replace("mppi-", "mpc-")]
+        spec, base = VARIANTS[name], VARIANTS[name.replace("mppi-", "mpc-") + "-ipopt"]
         assert spec.terms == base.terms and spec.reward_model == base.reward_model
         assert spec.mpc.constraints == base.mpc.constraints
         assert spec.mpc.solver.name == "mppi"

@@ -48,6 +48,9 @@ def terminal_reward(monkeypatch):
     return cls
 
 
+# mpc-learned is the real-time form: the term's field_uses keeps its field out of the graph
+# (a mismatch would warn).
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_the_walkthrough_term_flies_from_its_two_blocks(terminal_reward, tmp_path):
     _, toml = _blocks()
     name = re.search(r'^name = "(.+)"', toml, re.M).group(1)
