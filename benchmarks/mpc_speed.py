@@ -234,6 +234,7 @@ def run_realtime(
     ctl = make_controller(variant, model=model)
     build_s = time.perf_counter() - t0
     parts: dict[str, list] = {p: [] for p in RT_PARTS}
+    later: list[float] = []  # every step but each episode's first (a cold IPOPT solve)
     episodes = []
     for scenario in scenarios:
         scenario = with_traffic(scenario, traffic) if traffic else scenario
@@ -241,6 +242,8 @@ def run_realtime(
         ep = run_episode(scenario, ctl, plant)
         d = ep.diagnostics
         parts["step"].extend(1e3 * ep.step_seconds)
+        later.extend(1e3 * ep.step_seconds[1:])
+        later.extend(1e3 * ep.step_seconds[1:])
         for p in RT_PARTS[1:]:
             parts[p].extend(d.get(f"{p}_ms", []))
         episodes.append(
@@ -261,6 +264,7 @@ def run_realtime(
         "traffic": traffic,
         "build_s": build_s,
         "ms": {p: _pct(v) for p, v in parts.items()},
+        "max_after_first_ms": float(np.max(later, initial=0.0)),
         "episodes": episodes,
         "docked": len(docked),
         "collisions": sum(e["outcome"] == "collision" for e in episodes),
@@ -296,8 +300,9 @@ def realtime_table(results: list[dict]) -> str:
     """Markdown: step time split (median / p95 / max, ms) and docking per variant."""
     head = (
         "| variant | disturbance | traffic | whole step | step CPU | preparation | feedback |"
-        " solve/QP | docked | collisions | median time to dock s | RTI steps | IPOPT fallbacks |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        " solve/QP | max after the first step | docked | collisions | median time to dock s |"
+        " RTI steps | IPOPT fallbacks |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
     for r in results:
@@ -315,7 +320,7 @@ def realtime_table(results: list[dict]) -> str:
         rows.append(
             f"| {r['variant']} | {r['disturbance']} | {r.get('traffic', 0)} | "
             + " | ".join(cells)
-            + f" | "
+            + f" | {r.get('max_after_first_ms', float('nan')):.1f} | "
             f"{r['docked']} / {len(eps)} | {r['collisions']} | "
             f"{r['median_time_to_dock_s']:.1f} | {rti} / {total} | "
             f"{sum(e['ipopt_fallbacks'] for e in eps)} |"
