@@ -252,7 +252,7 @@ def test_the_compiled_rti_step_is_the_sx_one(tmp_path, monkeypatch):
 
 def rt_controller(collision: str = "hard", **mpc_changes):
     """mpc-handcrafted's terms on the RTI solver (no maps), hard collision by default."""
-    spec = VARIANTS["mpc-handcrafted"]
+    spec = VARIANTS["mpc-handcrafted-ipopt"]  # as the RTI form is, uncompiled
     mpc = dataclasses.replace(
         spec.mpc,
         solver=dataclasses.replace(spec.mpc.solver, name="rti", feasibility_tol=1e-2),
