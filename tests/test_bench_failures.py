@@ -102,7 +102,9 @@ def _keys(path) -> list[tuple[int, str]]:
     return [(r["scenario"], r["controller"]) for r in rows]
 
 
-@pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.slow)])
+# Two workers in make test-acceptance (CI runs it): with the next two, make test's longest
+# tests (15 s each); make test keeps one worker's case.
+@pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.acceptance)])
 def test_ctrl_c_stops_the_run_and_a_resume_redoes_the_interrupted_episode(
     workers, tmp_path, monkeypatch
 ):
@@ -127,7 +129,7 @@ def test_ctrl_c_stops_the_run_and_a_resume_redoes_the_interrupted_episode(
     assert row.outcome == "timeout" and row.n_steps == 80  # a whole episode, not a torn one
 
 
-@pytest.mark.slow
+@pytest.mark.acceptance
 def test_a_worker_that_dies_costs_one_error_row_and_the_run_goes_on(tmp_path, monkeypatch):
     config = dataclasses.replace(_config(KILLS, scenarios=2), controllers=(KILLS, KILLS_ONCE))
     monkeypatch.setenv(KILL_SEED, _seed(config, 1))
@@ -147,11 +149,8 @@ def test_a_worker_that_dies_costs_one_error_row_and_the_run_goes_on(tmp_path, mo
     assert not mp.active_children()
 
 
-@pytest.mark.slow
-# gusts in make test-acceptance (CI runs it): the two together are make test's longest file.
-@pytest.mark.parametrize(
-    "disturbance", [pytest.param("gusts", marks=pytest.mark.acceptance), "current"]
-)
+@pytest.mark.acceptance  # both in make test-acceptance (CI runs it): make test's longest file
+@pytest.mark.parametrize("disturbance", ["gusts", "current"])
 def test_disturbed_rows_match_an_independent_run_for_one_and_two_workers(tmp_path, disturbance):
     """The disturbance is a function of the scenario alone: the expert's rows agree with
     run_episode on a plant built here, for 1 and for 2 worker processes."""
