@@ -112,9 +112,6 @@ class RtiSolver:
         self.h_sparsity = ca.Sparsity.triplet(size, size, rows, cols)
         rr, cc = (np.asarray(v) for v in self.h_sparsity.get_triplet())
         self._h_gather = (rr // m) * m * m + (rr % m) * m + (cc % m)
-        self._pad = np.zeros((n + 1, m, m), dtype=bool)
-        self._pad[n, size - n * m :, :] = True
-        self._pad[n, :, size - n * m :] = True
         self.a_sparsity = self._data.a_sparsity
         if qp_solver not in QP_SOLVERS:
             raise ConfigurationError(f"unknown QP solver {qp_solver!r}; known: {QP_SOLVERS}")
@@ -137,9 +134,9 @@ class RtiSolver:
     def prepare(self, w_bar: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> PreparedQp:
         """Linearise at ``w_bar`` with multipliers ``lam_g`` and parameters ``p``."""
         data = self._data.evaluate(w_bar, p, lam_g)
-        blocks = data.hessian_blocks
-        blocks[self._pad] = 0.0
-        eig, vec = np.linalg.eigh(blocks)
+        # The terminal block's padding beyond z_N is zero (StageWiseQpData writes none):
+        # its eigenvalues are floored there, and the gather leaves it out.
+        eig, vec = np.linalg.eigh(data.hessian_blocks)
         convex = (vec * np.maximum(eig, self.hessian_floor)[:, None, :]) @ vec.transpose(0, 2, 1)
         nlp = self.problem
         return PreparedQp(
