@@ -205,6 +205,8 @@ def run_case(case: Case, model: str, scenarios: list, seconds: float) -> dict:
     }
 
 
+MAX_SCENARIOS = 1000  # test-split scenarios a run may ask for
+
 RT_PARTS = (
     "step", "step_cpu", "prep", "feedback", "solve", "features", "network", "value", "fit"
 )  # fmt: skip
@@ -474,9 +476,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from asv.errors import ConfigurationError  # noqa: PLC0415
     from asv.traffic import drawn_count  # noqa: PLC0415
+    from mpc.config import load_spec  # noqa: PLC0415
+    from mpc.registry import VARIANTS  # noqa: PLC0415
 
+    if args.scenarios is not None and not 1 <= args.scenarios <= MAX_SCENARIOS:
+        parser.error(f"--scenarios must be an integer in 1..{MAX_SCENARIOS}, got {args.scenarios}")
     try:
         drawn_count(args.traffic, "--traffic")
+        for name in args.variants.split(","):  # before any episode: a bad name costs nothing
+            if name not in VARIANTS:
+                load_spec(name)
     except ConfigurationError as exc:
         parser.error(str(exc))
 
